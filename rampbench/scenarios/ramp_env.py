@@ -1,0 +1,554 @@
+"""The ramp environments ``rampbench/CutIn-v0`` and ``rampbench/CutOut-v0``.
+
+One decision (default 2 Hz) runs several simulation steps (default 10 Hz) in which the
+shared PID loops of the ego track the decided waypoint and speed; V2V messages are
+broadcast and filtered at every simulation step, and the episode ends at the first
+simulation step with an outcome:
+
+* ``success``  cut-in: on a main lane before the acceleration lane ends, then at goal x;
+               cut-out: ``success_along_ramp`` metres along the exit ramp;
+* ``collision`` with a vehicle or an obstacle;
+* ``off_road``  the ego's centre left the drivable lanes;
+* ``timeout``   the time limit passed, or (cut-out) the exit was passed and the goal
+               can no longer be reached (``info["reason"] == "missed_exit"``).
+"""
+
+from __future__ import annotations
+
+import copy
+
+import gymnasium as gym
+import numpy as np
+from highway_env.envs.common.abstract import AbstractEnv
+from highway_env.road.lane import LineType
+from highway_env.road.road import LaneIndex
+from highway_env.vehicle.objects import Obstacle
+
+from rampbench.control.planner import N_ACTIONS, Command, WaypointPlanner
+from rampbench.control.planner import default_config as planner_config
+from rampbench.control.vehicle import PIDVehicle
+from rampbench.control.vehicle import default_config as pid_config
+from rampbench.scenarios.geometry import BUILDERS, Layout
+from rampbench.scenarios.trace import Trace
+from rampbench.scenarios.traffic import StationaryVehicle, Traffic
+from rampbench.sensing import N_STATE, Sensor, TruthFrame
+from rampbench.sensing import default_config as sensing_config
+
+OUTCOMES = ("success", "collision", "timeout", "off_road")
+REWARD_COMPONENTS = (
+    "lc_success", "lc_fail", "goal_success", "goal_fail", "collision", "efficiency",
+    "speed_impact",
+)  # fmt: skip
+EGO_FEATURES = (
+    "x", "y", "vx", "vy", "ax", "ay", "lane_id", "speed", "heading", "lane_offset",
+    "target_lane_id", "to_zone_start", "to_zone_end", "lanes_to_goal", "time_left",
+    "speed_limit", "can_change", "to_dead_end", "left_marking", "left_solid",
+    "right_marking", "right_solid",
+)  # fmt: skip
+N_STATICS = 2
+FAR = 500.0  # stand-in distance for "nothing there" [m]
+
+
+def _deep_update(base: dict, extra: dict) -> dict:
+    for key, value in extra.items():
+        if isinstance(value, dict) and isinstance(base.get(key), dict):
+            _deep_update(base[key], value)
+        else:
+            base[key] = value
+    return base
+
+
+class RampEnv(AbstractEnv):
+    """Shared machinery of both ramp scenarios; subclasses set ``SCENARIO``."""
+
+    SCENARIO = ""
+
+    @classmethod
+    def default_config(cls) -> dict:
+        config = super().default_config()
+        config.update(
+            {
+                "scenario": cls.SCENARIO,
+                "simulation_frequency": 10,
+                "policy_frequency": 2,
+                "duration": 30.0,  # [s]
+                "density": "medium",  # low / medium / high, or vehicles per km per lane
+                "obstacle": False,  # a stationary vehicle in the target lane in the zone
+                "fast": True,  # rampbench's lane lookup, neighbour cache, collision pre-check
+                "action_mode": "hierarchical",  # Discrete(6), or "command": Box
+                "lanes": 2 if cls.SCENARIO == "cut-in" else 3,
+                "main_speed_limit": 30.0,
+                "ramp_speed_limit": 20.0,
+                "ego_speed": {"cut-in": 20.0, "cut-out": 25.0},
+                "ego_lanes_from_exit": [1, 2],  # cut-out: ego starts this many lanes away
+                "geometry": {
+                    "cut_in": {
+                        "upstream": 250.0,  # main road before the ramp starts
+                        "approach": 150.0,
+                        "converge": 80.0,
+                        "accel_lane": 100.0,
+                        "after": 200.0,
+                        "ego_start": 30.0,  # along the ramp
+                        "goal_after_accel_lane": 100.0,
+                    },
+                    "cut_out": {
+                        "upstream": 250.0,
+                        "ego_start": 0.0,  # x of the ego's start
+                        "to_diverge": 300.0,
+                        "decel_lane": 100.0,
+                        "decel_speed_limit": 25.0,
+                        "exit_curve": 80.0,
+                        "exit_offset": 10.0,
+                        "exit_after": 100.0,
+                        "after": 300.0,
+                        "success_along_ramp": 50.0,
+                    },
+                },
+                "traffic": {
+                    "min_gap": 12.0,  # [m] front to front
+                    "desired_speed_fraction": [0.75, 0.95],  # of the main speed limit
+                    "window_behind": 200.0,
+                    "window_ahead": 250.0,
+                    "ramp_vehicle_prob": 0.5,  # cut-in: a vehicle on the ramp ahead of the ego
+                    "exit_vehicle_prob": 0.5,  # cut-out: a vehicle on the deceleration lane
+                },
+                "sensing": sensing_config(),
+                "planner": planner_config(),
+                "pid": pid_config(),
+                "reward": {
+                    "lc_success": 0.5,
+                    "lc_fail": -0.2,
+                    "goal_success": 1.0,
+                    "goal_fail": -1.0,
+                    "collision": -1.5,
+                    "efficiency": 0.5,
+                    "speed_impact": 0.1,  # per m/s of speed lost by the vehicles behind
+                },
+                "record_trace": True,
+                "neighbour_vehicles_connected_lanes": True,
+                "screen_width": 1000,
+                "screen_height": 220,
+                "centering_position": [0.4, 0.5],
+                "scaling": 4.0,
+            }
+        )
+        return config
+
+    def __init__(self, config: dict | None = None, render_mode: str | None = None) -> None:
+        merged = self.default_config()
+        if config:
+            _deep_update(merged, copy.deepcopy(config))
+        self.layout: Layout | None = None
+        self.trace: Trace | None = None
+        self.planner = WaypointPlanner(merged["planner"])
+        super().__init__(merged, render_mode)
+
+    # -- gymnasium plumbing ---------------------------------------------------------
+    def configure(self, config: dict) -> None:
+        if config:
+            _deep_update(self.config, config)
+        if self.config["offscreen_rendering"] is None:
+            self.config["offscreen_rendering"] = self.render_mode != "human"
+
+    def define_spaces(self) -> None:
+        n = int(self.config["sensing"]["max_neighbours"])
+        box = gym.spaces.Box
+        self.observation_space = gym.spaces.Dict(
+            {
+                "vehicles": box(-np.inf, np.inf, (n, N_STATE), np.float32),
+                "mask": box(0.0, 1.0, (n,), np.float32),
+                "intentions": box(-1.0, 1.0, (n,), np.float32),
+                "ego": box(-np.inf, np.inf, (len(EGO_FEATURES),), np.float32),
+                "statics": box(-np.inf, np.inf, (N_STATICS, 3), np.float32),
+                "statics_mask": box(0.0, 1.0, (N_STATICS,), np.float32),
+            }
+        )
+        if self.config["action_mode"] == "hierarchical":
+            self.action_space = gym.spaces.Discrete(N_ACTIONS)
+        elif self.config["action_mode"] == "command":
+            # [lane change (> 0.5 = yes), lookahead [m], target speed [m/s]]
+            self.action_space = box(
+                np.array([0.0, 5.0, 0.0], np.float32),
+                np.array([1.0, 100.0, float(self.config["main_speed_limit"])], np.float32),
+            )
+        else:
+            raise ValueError(f"unknown action_mode {self.config['action_mode']!r}")
+        self.action_type = None
+        self.observation_type = None
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        gym.Env.reset(self, seed=seed)
+        if options and "config" in options:
+            self.configure(options["config"])
+        self.update_metadata()
+        self.define_spaces()
+        self.time = 0.0
+        self.steps = 0
+        self.done = False
+        seeds = self.np_random.integers(0, 2**63 - 1, size=3)
+        traffic_rng = np.random.default_rng(int(seeds[0]))
+        self._build(traffic_rng)
+        self.sensor = Sensor(self.config["sensing"], np.random.default_rng(int(seeds[1])))
+        self.sensor.reset(0.0)
+        self.trace = Trace() if self.config["record_trace"] else None
+        self._outcome: str | None = None
+        self._reason = ""
+        self._merged_x: float | None = None
+        self._lc_start: int | None = None
+        self._events = {k: 0.0 for k in REWARD_COMPONENTS}
+        self._lane_changes = 0
+        self._sense_and_record()
+        obs = self._observe()
+        return obs, self._info()
+
+    def _build(self, rng: np.random.Generator) -> None:
+        cfg = self.config
+        road, layout = BUILDERS[cfg["scenario"]](cfg, cfg["fast"], rng)
+        self.road, self.layout = road, layout
+        road.record_history = cfg.get("show_trajectories", False)
+        traffic = Traffic(road, layout, rng, cfg)
+        self.traffic = traffic
+        ego_lane = layout.ego_lane
+        if layout.scenario == "cut-out":
+            k = int(rng.choice(cfg["ego_lanes_from_exit"]))
+            ego_lane = (ego_lane[0], ego_lane[1], layout.n_main - k)
+        lane = road.network.get_lane(ego_lane)
+        ego = PIDVehicle(
+            road,
+            lane.position(layout.ego_s, 0.0),
+            lane.heading_at(layout.ego_s),
+            layout.ego_speed,
+            config=cfg["pid"],
+        )
+        ego.dt = 1.0 / cfg["simulation_frequency"]
+        ego.set_command(ego.lane_index, 20.0, layout.ego_speed)
+        ego.vid = 0
+        road.vehicles.append(ego)
+        self.vehicle = ego
+        traffic.ego = ego
+        ego_x = float(ego.position[0])
+        ego_lane_id = layout.lane_ids[ego.lane_index]
+        traffic.populate(ego_x, ego_lane_id)
+        self._add_scenario_vehicles(rng, ego_x)
+        road.invalidate()
+
+    def _add_scenario_vehicles(self, rng: np.random.Generator, ego_x: float) -> None:
+        cfg, lay, road = self.config, self.layout, self.road
+        x0, x1 = lay.zone
+        if lay.scenario == "cut-in":
+            if rng.random() < cfg["traffic"]["ramp_vehicle_prob"]:
+                s = lay.ego_s + rng.uniform(30.0, 80.0)
+                self.traffic.spawn_idm(("j", "k", 0), s, cfg["main_speed_limit"] * 0.9, 20.0)
+            obstacle_lane = lay.main_lane_at(lay.n_main - 1, 0.5 * (x0 + x1))[0]
+            obstacle_x = rng.uniform(x0 + 20.0, x1 - 10.0)
+        else:
+            if rng.random() < cfg["traffic"]["exit_vehicle_prob"]:
+                lane = ("b", "c", lay.n_main)
+                self.traffic.spawn_idm(lane, rng.uniform(5.0, 60.0), 20.0, 20.0)
+            obstacle_lane = ("b", "c", lay.n_main)
+            obstacle_x = rng.uniform(x0 + 10.0, x0 + 35.0)
+        if cfg["obstacle"]:
+            lane = road.network.get_lane(obstacle_lane)
+            s = obstacle_x - lane.start[0]
+            # Clear the spot, then park the construction vehicle there.
+            road.vehicles[:] = [
+                v
+                for v in road.vehicles
+                if v is self.vehicle
+                or lay.lane_ids.get(v.lane_index) != lay.lane_ids[obstacle_lane]
+                or abs(v.position[0] - obstacle_x) > 20.0
+            ]
+            parked = StationaryVehicle(road, lane.position(s, 0.0), lane.heading_at(s), 0.0)
+            self.traffic._add(parked)
+
+    # -- one decision -----------------------------------------------------------------
+    def step(self, action):
+        if self.road is None or self.vehicle is None:
+            raise RuntimeError("call reset() before step()")
+        cfg = self.config
+        self._events = {k: 0.0 for k in REWARD_COMPONENTS}
+        rear_before = self._rear_speeds()
+        self._apply(self._command(action))
+        frames = int(cfg["simulation_frequency"] // cfg["policy_frequency"])
+        dt = 1.0 / cfg["simulation_frequency"]
+        for _ in range(frames):
+            self.road.act()
+            self.road.step(dt)
+            self.steps += 1
+            self.time = self.steps * dt
+            self._track_lane_change()
+            self._sense_and_record()
+            self._outcome = self._check_outcome()
+            if self._outcome is not None:
+                break
+        if self._outcome is None:
+            self.traffic.maintain(float(self.vehicle.position[0]))
+        self._speed_impact(rear_before)
+        obs = self._observe()
+        reward = self._reward()
+        terminated = self._outcome is not None and not (
+            self._outcome == "timeout" and self._reason == "time_limit"
+        )
+        truncated = self._outcome == "timeout" and self._reason == "time_limit"
+        info = self._info()
+        if self.render_mode == "human":
+            self.render()
+        return obs, reward, terminated, truncated, info
+
+    def _command(self, action) -> Command:
+        speed_limit = self._speed_limit()
+        if self.config["action_mode"] == "hierarchical":
+            return self.planner.command(int(action), self.vehicle.speed, speed_limit)
+        a = np.asarray(action, dtype=float).reshape(-1)
+        return Command(
+            change_lane=bool(a[0] > 0.5),
+            lookahead_m=float(np.clip(a[1], 5.0, 100.0)),
+            target_speed=float(np.clip(a[2], 0.0, speed_limit)),
+        )
+
+    def lane_change_target(self) -> LaneIndex | None:
+        """The lane one step toward the goal on the ego's current road, if a lane change
+        is possible from here (and not already done)."""
+        ego, lay = self.vehicle, self.layout
+        current = ego.lane_index
+        lane_id = lay.lane_ids[current]
+        if lane_id in lay.goal_lanes:
+            return None
+        target_id = lane_id + lay.goal_direction
+        _from, _to, _ = current
+        for k, _lane in enumerate(self.road.network.graph[_from][_to]):
+            if lay.lane_ids.get((_from, _to, k)) == target_id:
+                lane = self.road.network.get_lane((_from, _to, k))
+                s, _ = lane.local_coordinates(ego.position)
+                if 0.0 <= s < lane.length - 5.0:
+                    return (_from, _to, k)
+        return None
+
+    def _apply(self, command: Command) -> None:
+        ego = self.vehicle
+        # A lane change where none is possible (or left) degrades to keeping the lane.
+        target = (self.lane_change_target() if command.change_lane else None) or ego.lane_index
+        ego.set_command(target, command.lookahead_m, command.target_speed)
+
+    def _speed_limit(self) -> float:
+        limit = self.vehicle.lane.speed_limit
+        return float(limit if limit is not None else self.config["main_speed_limit"])
+
+    # -- per simulation step ----------------------------------------------------------
+    def _truth(self) -> TruthFrame:
+        lane_ids = self.layout.lane_ids
+        others = [v for v in self.road.vehicles if v is not self.vehicle]
+        n = len(others)
+        states = np.zeros((n, N_STATE))
+        target = np.zeros(n)
+        ids = np.zeros(n, dtype=int)
+        for i, v in enumerate(others):
+            c, s = np.cos(v.heading), np.sin(v.heading)
+            a = v.action.get("acceleration", 0.0) if isinstance(v.action, dict) else 0.0
+            lane_id = lane_ids.get(v.lane_index, -1)
+            states[i] = (v.position[0], v.position[1], v.speed * c, v.speed * s, a * c, a * s, lane_id)
+            tl = getattr(v, "target_lane_index", None)
+            target[i] = lane_ids.get(tl, lane_id) if tl is not None else lane_id
+            ids[i] = v.vid
+        return TruthFrame(self.time, ids, states, target)
+
+    def _sense_and_record(self) -> None:
+        frame = self._truth()
+        ego = self.vehicle
+        self.sensor.sense(frame, ego.position)
+        self._last_frame = frame
+        if self.trace is None:
+            return
+        lane_ids = self.layout.lane_ids
+        target_lane = self.road.network.get_lane(ego.target_lane_index)
+        _, lat = target_lane.local_coordinates(ego.position)
+        front, _ = self.road.neighbour_vehicles(ego, ego.lane_index)
+        gap = ego.lane_distance_to(front) if front is not None else np.nan
+        lead_speed = front.speed if front is not None else np.nan
+        self.trace.record(
+            (
+                self.time, float(ego.position[0]), float(ego.position[1]), float(ego.speed),
+                float(ego.action["acceleration"]), float(ego.heading),
+                lane_ids.get(ego.lane_index, -1), lane_ids.get(ego.target_lane_index, -1),
+                float(lat), float(gap), float(lead_speed),
+            ),  # fmt: skip
+            np.column_stack(
+                [frame.ids, frame.states[:, 0], frame.states[:, 1], frame.states[:, 6],
+                 np.hypot(frame.states[:, 2], frame.states[:, 3])]
+            ) if len(frame.ids) else np.zeros((0, 5)),  # fmt: skip
+        )
+
+    def _track_lane_change(self) -> None:
+        """Count lane changes toward the goal: started when the target lane differs from
+        the lane, completed within 0.5 m of the target centre line, aborted otherwise."""
+        ego, lay = self.vehicle, self.layout
+        lane_id = lay.lane_ids[ego.lane_index]
+        target_id = lay.lane_ids[ego.target_lane_index]
+        changing = target_id != lane_id
+        if self._lc_start is None and changing:
+            self._lc_start = self.steps
+            self._lc_from = lane_id
+            self._lc_to = target_id
+        elif self._lc_start is not None:
+            if target_id == self._lc_to and lane_id == self._lc_to:
+                _, lat = ego.lane.local_coordinates(ego.position)
+                if abs(lat) < 0.5:
+                    self._events["lc_success"] += 1.0
+                    self._lane_changes += 1
+                    self._lc_start = None
+                    if lay.scenario == "cut-in" and lane_id in lay.goal_lanes:
+                        self._merged_x = float(ego.position[0])
+            elif target_id != self._lc_to:
+                self._events["lc_fail"] += 1.0
+                self._lc_start = None
+
+    def _check_outcome(self) -> str | None:
+        ego, lay = self.vehicle, self.layout
+        self._reason = ""
+        if ego.crashed:
+            return "collision"
+        lane = ego.lane
+        s, lat = lane.local_coordinates(ego.position)
+        if abs(lat) > lane.width_at(s) / 2 + 1.5 or s > lane.length + 10.0:
+            return "off_road"
+        lane_id = lay.lane_ids[ego.lane_index]
+        if lay.scenario == "cut-in":
+            if lane_id in lay.goal_lanes and self._merged_x is None:
+                self._merged_x = float(ego.position[0])  # merged mid lane change
+            if self._merged_x is not None and ego.position[0] >= lay.goal_x:
+                return "success"
+        else:
+            if ego.lane_index in lay.exit_lanes:
+                along = s + (0.0 if ego.lane_index == lay.exit_lanes[0] else lane.length)
+                if ego.lane_index != lay.exit_lanes[0] or along >= lay.exit_success_s:
+                    return "success"
+            elif ego.position[0] > lay.zone[1] + 5.0:
+                self._reason = "missed_exit"
+                return "timeout"
+        if self.time >= self.config["duration"] - 1e-9:
+            self._reason = "time_limit"
+            return "timeout"
+        return None
+
+    # -- reward eq. 7 -----------------------------------------------------------------
+    def _rear_speeds(self) -> dict[int, float]:
+        """Speeds of the vehicles up to 100 m behind the ego in its lane, by id."""
+        ego, lane_ids = self.vehicle, self.layout.lane_ids
+        lane_id = lane_ids[ego.lane_index]
+        x = ego.position[0]
+        return {
+            v.vid: v.speed
+            for v in self.road.vehicles
+            if v is not ego
+            and lane_ids.get(v.lane_index) == lane_id
+            and 0.0 < x - v.position[0] <= 100.0
+        }
+
+    def _speed_impact(self, before: dict[int, float]) -> None:
+        after = {v.vid: v.speed for v in self.road.vehicles if v.vid in before}
+        common = [k for k in before if k in after]
+        if common:
+            delta = float(np.mean([after[k] - before[k] for k in common]))
+            self._events["speed_impact"] = min(0.0, delta)
+
+    def _reward(self) -> float:
+        w = self.config["reward"]
+        ev = self._events
+        if self._outcome == "success":
+            ev["goal_success"] = 1.0
+            ev["efficiency"] = 1.0 - self.time / self.config["duration"]
+        elif self._outcome == "collision":
+            ev["collision"] = 1.0
+        elif self._outcome in ("timeout", "off_road"):
+            ev["goal_fail"] = 1.0
+        self._reward_parts = {k: float(w[k] * ev[k]) for k in REWARD_COMPONENTS}
+        return float(sum(self._reward_parts.values()))
+
+    # -- observation and info ---------------------------------------------------------
+    def _observe(self) -> dict[str, np.ndarray]:
+        ego, lay = self.vehicle, self.layout
+        lane_ids = lay.lane_ids
+        c, s = np.cos(ego.heading), np.sin(ego.heading)
+        a = float(ego.action.get("acceleration", 0.0))
+        lane_id = lane_ids[ego.lane_index]
+        ego_state = np.array(
+            [ego.position[0], ego.position[1], ego.speed * c, ego.speed * s, a * c, a * s, lane_id]
+        )
+        vehicles, mask, intents, _ = self.sensor.observe(self.time, ego_state)
+        lane = ego.lane
+        s_lane, lat = lane.local_coordinates(ego.position)
+        half = lane.width_at(s_lane) / 2
+        lines = lane.line_types
+        x = float(ego.position[0])
+        dead_end = lay.dead_ends.get(ego.lane_index)
+        lanes_to_goal = 0.0 if lane_id in lay.goal_lanes else abs(
+            (min(lay.goal_lanes) if lay.goal_direction < 0 else max(lay.goal_lanes)) - lane_id
+        )
+        ego_vec = np.array(
+            [
+                x, ego.position[1], ego_state[2], ego_state[3], ego_state[4], ego_state[5],
+                lane_id, ego.speed, ego.heading, lat, lane_ids[ego.target_lane_index],
+                lay.zone[0] - x, lay.zone[1] - x, lanes_to_goal,
+                self.config["duration"] - self.time, self._speed_limit(),
+                float(self.lane_change_target() is not None),
+                (dead_end - x) if dead_end is not None else FAR,
+                half + lat, float(lines[0] == LineType.CONTINUOUS_LINE),
+                half - lat, float(lines[1] == LineType.CONTINUOUS_LINE),
+            ],  # fmt: skip
+            dtype=np.float32,
+        )
+        statics = np.zeros((N_STATICS, 3), np.float32)
+        statics_mask = np.zeros(N_STATICS, np.float32)
+        fixed = [o for o in self.road.objects if isinstance(o, Obstacle)] + [
+            v for v in self.road.vehicles if isinstance(v, StationaryVehicle)
+        ]
+        fixed.sort(key=lambda o: float(np.hypot(*(o.position - ego.position))))
+        for i, o in enumerate(fixed[:N_STATICS]):
+            statics[i] = (o.position[0] - x, o.position[1] - ego.position[1], o.LENGTH)
+            statics_mask[i] = 1.0
+        return {
+            "vehicles": vehicles,
+            "mask": mask,
+            "intentions": np.clip(intents, -1.0, 1.0).astype(np.float32),
+            "ego": ego_vec,
+            "statics": statics,
+            "statics_mask": statics_mask,
+        }
+
+    def _info(self) -> dict:
+        ego = self.vehicle
+        return {
+            "outcome": self._outcome,
+            "reason": self._reason,
+            "success": self._outcome == "success",
+            "time": self.time,
+            "speed": float(ego.speed),
+            "lane_id": self.layout.lane_ids[ego.lane_index],
+            "lane_changes": self._lane_changes,
+            "rewards": dict(getattr(self, "_reward_parts", dict.fromkeys(REWARD_COMPONENTS, 0.0))),
+            "scenario": self.layout.scenario,
+        }
+
+    def _is_terminated(self) -> bool:
+        return self._outcome is not None
+
+    def _is_truncated(self) -> bool:
+        return False
+
+    def _reset(self) -> None:  # AbstractEnv hook; reset() builds the scene itself
+        raise NotImplementedError
+
+
+class CutInEnv(RampEnv):
+    """Ego starts on the on-ramp and must merge before the acceleration lane ends."""
+
+    SCENARIO = "cut-in"
+
+
+class CutOutEnv(RampEnv):
+    """Ego starts 1-2 lanes from the deceleration lane and must take the exit ramp."""
+
+    SCENARIO = "cut-out"
+
+
+__all__ = ["OUTCOMES", "REWARD_COMPONENTS", "EGO_FEATURES", "CutInEnv", "CutOutEnv", "RampEnv"]

@@ -1,0 +1,42 @@
+"""Per-simulation-step record of an episode: the ego and the traffic near it."""
+
+from __future__ import annotations
+
+import numpy as np
+
+EGO_COLUMNS = (
+    "t", "x", "y", "speed", "accel", "heading", "lane_id", "target_lane_id",
+    "lat_to_target", "lead_gap", "lead_speed",
+)  # fmt: skip
+OTHER_COLUMNS = ("t", "vid", "x", "y", "lane_id", "speed")
+
+
+class Trace:
+    """Rows appended every simulation step; ``ego()`` and ``others()`` return arrays."""
+
+    def __init__(self, radius: float = 200.0) -> None:
+        self.radius = radius
+        self._ego: list[tuple[float, ...]] = []
+        self._others: list[np.ndarray] = []
+
+    def record(self, ego_row: tuple[float, ...], others: np.ndarray) -> None:
+        """``others`` has OTHER_COLUMNS without t; rows farther than ``radius`` are dropped."""
+        self._ego.append(ego_row)
+        if len(others):
+            near = np.abs(others[:, 1] - ego_row[1]) <= self.radius
+            block = others[near]
+            self._others.append(
+                np.column_stack([np.full(len(block), ego_row[0]), block])
+            )
+
+    def ego(self) -> dict[str, np.ndarray]:
+        arr = np.asarray(self._ego, dtype=float).reshape(-1, len(EGO_COLUMNS))
+        return {c: arr[:, i] for i, c in enumerate(EGO_COLUMNS)}
+
+    def others(self) -> dict[str, np.ndarray]:
+        arr = (
+            np.concatenate(self._others)
+            if self._others
+            else np.zeros((0, len(OTHER_COLUMNS)))
+        )
+        return {c: arr[:, i] for i, c in enumerate(OTHER_COLUMNS)}

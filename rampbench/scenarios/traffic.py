@@ -1,0 +1,120 @@
+"""IDM/MOBIL traffic at a physical density, kept in a window around the ego.
+
+Density is vehicles per km per lane. Gaps are ``min_gap`` plus an exponential part, so
+their mean is 1000/density m. Vehicles are spawned in ``[ego_x - behind, ego_x + ahead]``
+at reset; afterwards vehicles that fall out of the window are removed and new ones enter
+at its upstream edge, so the density the ego meets stays what was asked for.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from highway_env.vehicle.behavior import IDMVehicle
+from highway_env.vehicle.kinematics import Vehicle
+
+from rampbench.scenarios.geometry import Layout
+
+DENSITIES = {"low": 10.0, "medium": 20.0, "high": 30.0}
+
+
+class StationaryVehicle(Vehicle):
+    """A parked vehicle (the paper's construction vehicle): never moves."""
+
+    def act(self, action=None) -> None:
+        self.action = {"steering": 0.0, "acceleration": 0.0}
+
+    def step(self, dt: float) -> None:
+        pass
+
+
+class Traffic:
+    """Spawns, removes and numbers the non-ego vehicles of one episode."""
+
+    def __init__(self, road, layout: Layout, rng: np.random.Generator, config: dict) -> None:
+        self.road = road
+        self.layout = layout
+        self.rng = rng
+        density = config["density"]
+        self.density = float(DENSITIES[density] if isinstance(density, str) else density)
+        self.mean_gap = 1000.0 / self.density
+        self.min_gap = float(config["traffic"]["min_gap"])
+        self.speed_range = tuple(config["traffic"]["desired_speed_fraction"])
+        self.behind = float(config["traffic"]["window_behind"])
+        self.ahead = float(config["traffic"]["window_ahead"])
+        self.limit = float(config["main_speed_limit"])
+        self.next_id = 1
+        self._pending_gap: dict[int, float] = {}
+
+    def _gap(self) -> float:
+        return self.min_gap + self.rng.exponential(self.mean_gap - self.min_gap)
+
+    def _add(self, vehicle: Vehicle) -> Vehicle:
+        vehicle.vid = self.next_id
+        self.next_id += 1
+        self.road.vehicles.append(vehicle)
+        return vehicle
+
+    def spawn_idm(self, lane_index, s: float, desired: float, speed: float) -> IDMVehicle:
+        lane = self.road.network.get_lane(lane_index)
+        v = IDMVehicle(
+            self.road, lane.position(s, 0.0), lane.heading_at(s), speed, target_speed=desired
+        )
+        v.target_lane_index = lane_index
+        v.randomize_behavior()
+        return self._add(v)
+
+    def _desired(self) -> float:
+        lo, hi = self.speed_range
+        return float(self.rng.uniform(lo, hi) * self.limit)
+
+    def populate(self, ego_x: float, ego_lane_id: int | None, keep_clear: float = 25.0) -> None:
+        """Fill every main lane of the window around the ego at the target density."""
+        lay = self.layout
+        x_lo = max(lay.x_start + 5.0, ego_x - self.behind)
+        x_hi = min(lay.x_end - 20.0, ego_x + self.ahead)
+        for lane_id in range(lay.n_main):
+            x = x_lo + self.rng.uniform(0.0, self.mean_gap)
+            while x < x_hi:
+                if not (lane_id == ego_lane_id and abs(x - ego_x) < keep_clear):
+                    where = lay.main_lane_at(lane_id, x)
+                    if where is not None:
+                        desired = self._desired()
+                        self.spawn_idm(where[0], where[1], desired, desired)
+                x += self._gap()
+            self._pending_gap[lane_id] = self._gap()
+
+    def maintain(self, ego_x: float) -> None:
+        """Remove vehicles outside the window; let new ones in at its upstream edge."""
+        lay = self.layout
+        lo = ego_x - self.behind - 30.0
+        hi = min(lay.x_end - 5.0, ego_x + self.ahead + 100.0)
+        ego = getattr(self, "ego", None)
+        kept = [
+            v
+            for v in self.road.vehicles
+            if v is ego or isinstance(v, StationaryVehicle) or lo <= v.position[0] <= hi
+        ]
+        if len(kept) != len(self.road.vehicles):
+            self.road.vehicles[:] = kept
+        x_edge = max(lay.x_start + 5.0, ego_x - self.behind)
+        for lane_id in range(lay.n_main):
+            where = lay.main_lane_at(lane_id, x_edge)
+            if where is None:
+                continue
+            lane_index = where[0]
+            in_lane = [
+                v
+                for v in self.road.vehicles
+                if v is not ego
+                and getattr(v, "lane_index", None) is not None
+                and lay.lane_ids.get(v.lane_index) == lane_id
+                and v.position[0] >= x_edge - 5.0
+            ]
+            rear = min(in_lane, key=lambda v: v.position[0], default=None)
+            room = (rear.position[0] - x_edge) if rear is not None else np.inf
+            if room >= self._pending_gap[lane_id]:
+                desired = self._desired()
+                speed = desired if rear is None else min(desired, rear.speed)
+                self.spawn_idm(lane_index, where[1], desired, speed)
+                self._pending_gap[lane_id] = self._gap()
+        self.road.invalidate()

@@ -1,0 +1,139 @@
+"""Ground truth -> V2V messages -> Kalman tracks -> the N nearest vehicles, ego-relative.
+
+Modes:
+* ``kalman`` (default): V2V messages filtered per vehicle, predicted to "now";
+* ``raw``: the latest V2V message of each vehicle as it is (noisy and late);
+* ``onboard``: no V2V; the ego's own sensors see a shorter range, without latency or
+  loss and without lane intentions, filtered as in ``kalman``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from rampbench.sensing.kalman import Track
+from rampbench.sensing.truth import N_STATE, TruthFrame
+from rampbench.sensing.v2v import V2VChannel
+
+MODES = ("kalman", "raw", "onboard")
+
+
+def default_config() -> dict:
+    """Sensing defaults (ours; the paper gives none)."""
+    return {
+        "mode": "kalman",
+        "max_neighbours": 16,
+        "range_m": 150.0,  # V2V range
+        "onboard_range_m": 60.0,  # no-V2V sensor range
+        "rate_hz": 5.0,  # message rate (DSRC allows 10 Hz; 5 keeps the filters cheap)
+        "latency_s": 0.1,
+        "loss_prob": 0.1,
+        "noise_pos": 0.5,  # [m]
+        "noise_vel": 0.3,  # [m/s]
+        "noise_acc": 0.3,  # [m/s^2]
+        "jerk_std": 2.0,  # process noise of the constant-acceleration model [m/s^3]
+        "max_track_age_s": 1.0,  # a track without messages for longer is dropped
+    }
+
+
+class Sensor:
+    """Turns one ground-truth frame per simulation step into the ego's view."""
+
+    def __init__(self, config: dict | None, rng: np.random.Generator) -> None:
+        self.config = default_config()
+        if config:
+            self.config.update(config)
+        mode = self.config["mode"]
+        if mode not in MODES:
+            raise ValueError(f"unknown sensing mode {mode!r}; choose from {', '.join(MODES)}")
+        c = self.config
+        onboard = mode == "onboard"
+        self.channel = V2VChannel(
+            rng,
+            range_m=c["onboard_range_m"] if onboard else c["range_m"],
+            rate_hz=c["rate_hz"],
+            latency_s=0.0 if onboard else c["latency_s"],
+            loss_prob=0.0 if onboard else c["loss_prob"],
+            noise_pos=c["noise_pos"],
+            noise_vel=c["noise_vel"],
+            noise_acc=c["noise_acc"],
+        )
+        self.mode = mode
+        self.n = int(c["max_neighbours"])
+        self.tracks: dict[int, Track] = {}
+        self.last: dict[int, tuple[float, np.ndarray, float]] = {}  # raw: (t, state, intent)
+
+    def reset(self, t0: float = 0.0) -> None:
+        self.channel.reset(t0)
+        self.tracks = {}
+        self.last = {}
+
+    def sense(self, frame: TruthFrame, ego_xy: np.ndarray) -> None:
+        """Called every simulation step: vehicles broadcast, arrived messages are used."""
+        self.channel.broadcast(frame, ego_xy)
+        for m in self.channel.deliver(frame.t):
+            if self.mode == "raw":
+                prev = self.last.get(m.sender)
+                if prev is None or prev[0] <= m.t_sent:
+                    self.last[m.sender] = (m.t_sent, m.state, m.target_lane)
+                continue
+            track = self.tracks.get(m.sender)
+            if track is None:
+                self.tracks[m.sender] = Track(
+                    m.t_sent, m.state[:6], self.channel.sigma, self.config["jerk_std"], m.state[6]
+                )
+                self.tracks[m.sender].target_lane = m.target_lane
+            else:
+                track.update(m.t_sent, m.state[:6], m.state[6], m.target_lane)
+
+    def estimates(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """World-frame estimates at ``t`` of every live track: (ids, states (n, 7), intents)."""
+        max_age = self.config["max_track_age_s"]
+        ids, rows, intents = [], [], []
+        if self.mode == "raw":
+            for vid, (ts, state, intent) in list(self.last.items()):
+                if t - ts > max_age:
+                    del self.last[vid]
+                    continue
+                ids.append(vid)
+                rows.append(state)
+                intents.append(intent - state[6])
+        else:
+            for vid, track in list(self.tracks.items()):
+                if t - track.t_last_message > max_age:
+                    del self.tracks[vid]
+                    continue
+                ids.append(vid)
+                rows.append(np.append(track.state_at(t), track.lane))
+                intents.append(track.target_lane - track.lane)
+        if not rows:
+            return np.zeros(0, dtype=int), np.zeros((0, N_STATE)), np.zeros(0)
+        intents_arr = np.asarray(intents, dtype=float)
+        if self.mode == "onboard":
+            intents_arr[:] = 0.0  # onboard sensors cannot read intentions
+        return np.asarray(ids), np.asarray(rows, dtype=float), intents_arr
+
+    def observe(
+        self, t: float, ego_state: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The N nearest tracked vehicles, positions relative to the ego.
+
+        Returns ``(vehicles (N, 7), mask (N,), intentions (N,), ids (N,))``; padding rows are
+        zero with mask 0 and id -1. Velocities and accelerations stay absolute.
+        """
+        ids, states, intents = self.estimates(t)
+        out = np.zeros((self.n, N_STATE), dtype=np.float32)
+        mask = np.zeros(self.n, dtype=np.float32)
+        intent_out = np.zeros(self.n, dtype=np.float32)
+        id_out = np.full(self.n, -1, dtype=np.int64)
+        if len(ids):
+            rel = states.copy()
+            rel[:, 0] -= ego_state[0]
+            rel[:, 1] -= ego_state[1]
+            order = np.argsort(np.hypot(rel[:, 0], rel[:, 1]), kind="stable")[: self.n]
+            k = len(order)
+            out[:k] = rel[order]
+            mask[:k] = 1.0
+            intent_out[:k] = intents[order]
+            id_out[:k] = ids[order]
+        return out, mask, intent_out, id_out
