@@ -15,7 +15,7 @@ def default_config() -> dict:
     longitudinal: speed error -> acceleration [m/s^2]."""
     return {
         "lateral": {"kp": 4.0, "ki": 0.0, "kd": 0.2},
-        "longitudinal": {"kp": 1.6, "ki": 0.15, "kd": 0.0, "integral_limit": 3.0},
+        "longitudinal": {"kp": 2.5, "ki": 0.15, "kd": 0.0, "integral_limit": 3.0},
         "max_acceleration": 3.0,
         "max_deceleration": 6.0,
     }

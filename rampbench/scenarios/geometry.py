@@ -49,7 +49,7 @@ class Layout:
     goal_x: float | None = None  # cut-in: x to reach on a main lane
     exit_lanes: tuple[LaneIndex, ...] = ()  # cut-out: (ramp lane, lane after it)
     exit_success_s: float = 50.0
-    dead_ends: dict[LaneIndex, float] = field(default_factory=dict)  # lane -> x of its end
+    dead_ends: dict[int, float] = field(default_factory=dict)  # lane id -> x where it ends
 
     def main_lane_at(self, lane_id: int, x: float) -> tuple[LaneIndex, float] | None:
         """(lane index, longitudinal coordinate) of main lane ``lane_id`` at ``x``."""
@@ -92,6 +92,7 @@ def cut_in(config: dict, fast: bool, np_random) -> tuple[FastRoad, Layout]:
     y_acc = n * W
     y_app = y_acc + 2 * amplitude
     _straight(net, "j", "k", 0.0, xk, y_app, [C, C], ramp_limit)
+    # The converging section is where ramp traffic speeds up: main-road limit.
     net.add_lane(
         "k",
         "b",
@@ -102,7 +103,7 @@ def cut_in(config: dict, fast: bool, np_random) -> tuple[FastRoad, Layout]:
             np.pi / (xb - xk),
             np.pi / 2,
             line_types=[C, C],
-            speed_limit=ramp_limit,
+            speed_limit=limit,
         ),
     )
     # Forbidden: IDM/MOBIL traffic never changes *into* the acceleration lane.
@@ -125,7 +126,7 @@ def cut_in(config: dict, fast: bool, np_random) -> tuple[FastRoad, Layout]:
         ego_s=float(g["ego_start"]),
         ego_speed=float(config["ego_speed"]["cut-in"]),
         goal_x=xc + float(g["goal_after_accel_lane"]),
-        dead_ends={("b", "c", n): xc},
+        dead_ends={n: xc},  # the ramp lane (approach, converging, acceleration) ends at c
     )
     return road, layout
 

@@ -28,13 +28,13 @@ from rampbench.control.planner import N_ACTIONS, Command, WaypointPlanner
 from rampbench.control.planner import default_config as planner_config
 from rampbench.control.vehicle import PIDVehicle
 from rampbench.control.vehicle import default_config as pid_config
+from rampbench.metrics import OUTCOMES
 from rampbench.scenarios.geometry import BUILDERS, Layout
 from rampbench.scenarios.trace import Trace
-from rampbench.scenarios.traffic import StationaryVehicle, Traffic
+from rampbench.scenarios.traffic import MergingVehicle, StationaryVehicle, Traffic
 from rampbench.sensing import N_STATE, Sensor, TruthFrame
 from rampbench.sensing import default_config as sensing_config
 
-OUTCOMES = ("success", "collision", "timeout", "off_road")
 REWARD_COMPONENTS = (
     "lc_success", "lc_fail", "goal_success", "goal_fail", "collision", "efficiency",
     "speed_impact",
@@ -42,7 +42,7 @@ REWARD_COMPONENTS = (
 EGO_FEATURES = (
     "x", "y", "vx", "vy", "ax", "ay", "lane_id", "speed", "heading", "lane_offset",
     "target_lane_id", "to_zone_start", "to_zone_end", "lanes_to_goal", "time_left",
-    "speed_limit", "can_change", "to_dead_end", "left_marking", "left_solid",
+    "speed_limit", "can_change", "goal_direction", "to_dead_end", "left_marking", "left_solid",
     "right_marking", "right_solid",
 )  # fmt: skip
 N_STATICS = 2
@@ -197,7 +197,7 @@ class RampEnv(AbstractEnv):
         self._lc_start: int | None = None
         self._events = {k: 0.0 for k in REWARD_COMPONENTS}
         self._lane_changes = 0
-        self._sense_and_record()
+        self._sense_and_record(prime=True)
         obs = self._observe()
         return obs, self._info()
 
@@ -238,7 +238,9 @@ class RampEnv(AbstractEnv):
         if lay.scenario == "cut-in":
             if rng.random() < cfg["traffic"]["ramp_vehicle_prob"]:
                 s = lay.ego_s + rng.uniform(30.0, 80.0)
-                self.traffic.spawn_idm(("j", "k", 0), s, cfg["main_speed_limit"] * 0.9, 20.0)
+                self.traffic.spawn_idm(
+                    ("j", "k", 0), s, cfg["main_speed_limit"] * 0.9, 20.0, MergingVehicle
+                )
             obstacle_lane = lay.main_lane_at(lay.n_main - 1, 0.5 * (x0 + x1))[0]
             obstacle_x = rng.uniform(x0 + 20.0, x1 - 10.0)
         else:
@@ -352,10 +354,13 @@ class RampEnv(AbstractEnv):
             ids[i] = v.vid
         return TruthFrame(self.time, ids, states, target)
 
-    def _sense_and_record(self) -> None:
+    def _sense_and_record(self, prime: bool = False) -> None:
         frame = self._truth()
         ego = self.vehicle
-        self.sensor.sense(frame, ego.position)
+        if prime:
+            self.sensor.prime(frame, ego.position)
+        else:
+            self.sensor.sense(frame, ego.position)
         self._last_frame = frame
         if self.trace is None:
             return
@@ -480,7 +485,7 @@ class RampEnv(AbstractEnv):
         half = lane.width_at(s_lane) / 2
         lines = lane.line_types
         x = float(ego.position[0])
-        dead_end = lay.dead_ends.get(ego.lane_index)
+        dead_end = lay.dead_ends.get(lane_id)
         lanes_to_goal = 0.0 if lane_id in lay.goal_lanes else abs(
             (min(lay.goal_lanes) if lay.goal_direction < 0 else max(lay.goal_lanes)) - lane_id
         )
@@ -490,7 +495,7 @@ class RampEnv(AbstractEnv):
                 lane_id, ego.speed, ego.heading, lat, lane_ids[ego.target_lane_index],
                 lay.zone[0] - x, lay.zone[1] - x, lanes_to_goal,
                 self.config["duration"] - self.time, self._speed_limit(),
-                float(self.lane_change_target() is not None),
+                float(self.lane_change_target() is not None), float(lay.goal_direction),
                 (dead_end - x) if dead_end is not None else FAR,
                 half + lat, float(lines[0] == LineType.CONTINUOUS_LINE),
                 half - lat, float(lines[1] == LineType.CONTINUOUS_LINE),

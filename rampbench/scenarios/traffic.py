@@ -27,6 +27,31 @@ class StationaryVehicle(Vehicle):
         pass
 
 
+class MergingVehicle(IDMVehicle):
+    """Ramp traffic: on the acceleration lane the lane change onto the main road is
+    mandatory (no acceleration-gain test, allowed at any speed, a firmer braking limit
+    for the new follower), so ramp vehicles do not stall at the lane end the way stock
+    IDM/MOBIL does in dense traffic (highway-env issue #259)."""
+
+    LANE_CHANGE_MAX_BRAKING_IMPOSED = 4.0
+    LANE_CHANGE_DELAY = 0.5
+
+    def change_lane_policy(self) -> None:
+        network = self.road.network
+        lane = network.get_lane(self.lane_index)
+        if self.lane_index != self.target_lane_index or not lane.forbidden:
+            return super().change_lane_policy()
+        for side in network.side_lanes(self.lane_index):
+            new_front, new_rear = self.road.neighbour_vehicles(self, side)
+            braking = self.acceleration(ego_vehicle=new_rear, front_vehicle=self)
+            own = self.acceleration(ego_vehicle=self, front_vehicle=new_front)
+            limit = -self.LANE_CHANGE_MAX_BRAKING_IMPOSED
+            if braking >= limit and own >= limit:
+                self.target_lane_index = side
+                return None
+        return None
+
+
 class Traffic:
     """Spawns, removes and numbers the non-ego vehicles of one episode."""
 
@@ -54,9 +79,11 @@ class Traffic:
         self.road.vehicles.append(vehicle)
         return vehicle
 
-    def spawn_idm(self, lane_index, s: float, desired: float, speed: float) -> IDMVehicle:
+    def spawn_idm(
+        self, lane_index, s: float, desired: float, speed: float, cls: type = IDMVehicle
+    ) -> IDMVehicle:
         lane = self.road.network.get_lane(lane_index)
-        v = IDMVehicle(
+        v = cls(
             self.road, lane.position(s, 0.0), lane.heading_at(s), speed, target_speed=desired
         )
         v.target_lane_index = lane_index

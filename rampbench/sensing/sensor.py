@@ -68,6 +68,17 @@ class Sensor:
         self.tracks = {}
         self.last = {}
 
+    def prime(self, frame: TruthFrame, ego_xy: np.ndarray) -> None:
+        """Start-up: one noisy message from every vehicle in range, received at once
+        (without it the first decision of an episode would be taken blind)."""
+        channel = self.channel
+        latency, loss = channel.latency_s, channel.loss_prob
+        channel.latency_s, channel.loss_prob = 0.0, 0.0
+        try:
+            self.sense(frame, ego_xy)
+        finally:
+            channel.latency_s, channel.loss_prob = latency, loss
+
     def sense(self, frame: TruthFrame, ego_xy: np.ndarray) -> None:
         """Called every simulation step: vehicles broadcast, arrived messages are used."""
         self.channel.broadcast(frame, ego_xy)

@@ -1,0 +1,105 @@
+"""The one interface every method implements, and the registry of methods.
+
+Methods register through the entry-point group ``rampbench.methods`` (see
+``pyproject.toml``); the core never imports a method package by name, so a user's own
+package adds a method the same way::
+
+    [project.entry-points."rampbench.methods"]
+    my-method = "my_package.module:MyMethod"
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from importlib.metadata import entry_points
+from pathlib import Path
+from typing import Any, ClassVar
+
+import gymnasium as gym
+import numpy as np
+
+from rampbench.scenarios.ramp_env import EGO_FEATURES
+
+ENTRY_POINT_GROUP = "rampbench.methods"
+EGO = {name: i for i, name in enumerate(EGO_FEATURES)}
+
+
+class Method(ABC):
+    """A driving policy for the ramp scenarios.
+
+    ``action_mode`` says which action space the method speaks: ``"hierarchical"``
+    (Discrete(6): {lane keep, lane change} x {danger, moderate, safe}, through the shared
+    planner) or ``"command"`` (Box: lane change flag, lookahead [m], target speed [m/s]).
+    """
+
+    name: ClassVar[str] = ""
+    description: ClassVar[str] = ""
+    action_mode: ClassVar[str] = "hierarchical"
+    trainable: ClassVar[bool] = False
+
+    def __init__(
+        self,
+        observation_space: gym.spaces.Space,
+        action_space: gym.spaces.Space,
+        config: dict | None = None,
+        seed: int = 0,
+    ) -> None:
+        self.observation_space = observation_space
+        self.action_space = action_space
+        self.config = self.default_config()
+        if config:
+            unknown = set(config) - set(self.config)
+            if unknown:
+                raise ValueError(f"{self.name}: unknown config keys {sorted(unknown)}")
+            self.config.update(config)
+        self.seed = seed
+        self.rng = np.random.default_rng(seed)
+
+    @classmethod
+    def default_config(cls) -> dict:
+        """Hyperparameters and their defaults."""
+        return {}
+
+    def reset(self) -> None:
+        """Called at the start of every episode (clear per-episode memory)."""
+
+    @abstractmethod
+    def act(self, obs: dict[str, np.ndarray], deterministic: bool = True) -> Any:
+        """The action for one decision step."""
+
+    def observe(
+        self,
+        obs: dict[str, np.ndarray],
+        action: Any,
+        reward: float,
+        next_obs: dict[str, np.ndarray],
+        terminated: bool,
+        truncated: bool,
+        info: dict,
+    ) -> dict[str, float]:
+        """One transition, for learning methods; returns training statistics."""
+        return {}
+
+    def save(self, path: str | Path) -> None:
+        """Write the policy to ``path`` (methods without parameters write nothing)."""
+
+    def load(self, path: str | Path) -> None:
+        """Read the policy written by :meth:`save`."""
+
+
+def available_methods() -> dict[str, type[Method]]:
+    """Every registered method, by its CLI name."""
+    methods: dict[str, type[Method]] = {}
+    for ep in entry_points(group=ENTRY_POINT_GROUP):
+        cls = ep.load()
+        if not (isinstance(cls, type) and issubclass(cls, Method)):
+            raise TypeError(f"entry point {ep.name!r} is not a rampbench Method")
+        methods[ep.name] = cls
+    return dict(sorted(methods.items()))
+
+
+def get_method(name: str) -> type[Method]:
+    methods = available_methods()
+    if name not in methods:
+        raise KeyError(f"unknown method {name!r}; choose from {', '.join(methods)}")
+    return methods[name]

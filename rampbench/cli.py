@@ -1,0 +1,207 @@
+"""The ``rampbench`` command line: thin — it parses, validates and calls the library.
+
+Errors (unknown names, bad numbers, unreadable files) print one line to stderr and
+exit with code 2; nothing existing is overwritten.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+from pathlib import Path
+from typing import Annotated, NoReturn
+
+import typer
+from pydantic import ValidationError
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+from rich.table import Table
+
+app = typer.Typer(
+    add_completion=False,
+    no_args_is_help=True,
+    help="Evaluation and ablation toolkit for RL lane-change policies at highway ramps.",
+)
+err = Console(stderr=True)
+out = Console()
+
+
+class UsageError(Exception):
+    """A user mistake: reported as one line, exit code 2."""
+
+
+def fail(message: str) -> NoReturn:
+    err.print(f"[bold red]error:[/] {message}", highlight=False, soft_wrap=True)
+    raise typer.Exit(code=2)
+
+
+def _validation_message(exc: ValidationError) -> str:
+    first = exc.errors()[0]
+    where = ".".join(str(p) for p in first["loc"])
+    msg = first["msg"].removeprefix("Value error, ")
+    return f"{where}: {msg}" if where else msg
+
+
+def _progress(label: str, total: int, enabled: bool) -> Progress:
+    return Progress(
+        TextColumn(f"[bold]{label}[/]"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn("success {task.fields[success]:5.1f} %"),
+        TimeRemainingColumn(),
+        console=err,
+        disable=not enabled,
+        transient=False,
+    )
+
+
+@app.command("list")
+def list_cmd(
+    what: Annotated[
+        str, typer.Argument(help="methods, scenarios, variants, profiles, or all")
+    ] = "all",
+) -> None:
+    """List methods, scenarios, sensing modes and densities, and profiles."""
+    from rampbench.agents import available_methods
+    from rampbench.config import PROFILES
+    from rampbench.scenarios import DENSITIES, ENV_IDS
+    from rampbench.sensing import MODES
+
+    sections = ("methods", "scenarios", "variants", "profiles")
+    if what != "all" and what not in sections:
+        fail(f"unknown list {what!r}; choose from {', '.join(sections)}, all")
+    if what in ("all", "methods"):
+        t = Table(title="methods", title_justify="left")
+        t.add_column("name")
+        t.add_column("action mode")
+        t.add_column("description")
+        for name, cls in available_methods().items():
+            t.add_row(name, cls.action_mode, cls.description)
+        out.print(t)
+    if what in ("all", "scenarios"):
+        t = Table(title="scenarios", title_justify="left")
+        t.add_column("name")
+        t.add_column("gymnasium id")
+        for name, env_id in ENV_IDS.items():
+            t.add_row(name, env_id)
+        out.print(t)
+    if what in ("all", "variants"):
+        t = Table(title="scenario variants", title_justify="left")
+        t.add_column("option")
+        t.add_column("values")
+        t.add_row("--density", ", ".join(f"{k} ({v:g} veh/km/lane)" for k, v in DENSITIES.items()))
+        t.add_row("--sensing", ", ".join(MODES))
+        t.add_row("--obstacle", "a stationary vehicle in the target lane in the merge zone")
+        out.print(t)
+    if what in ("all", "profiles"):
+        t = Table(title="profiles", title_justify="left")
+        for col in ("name", "train episodes", "eval episodes", "seeds", "description"):
+            t.add_column(col)
+        for p in PROFILES.values():
+            seeds = ",".join(map(str, p.seeds))
+            t.add_row(p.name, str(p.train_episodes), str(p.eval_episodes), seeds, p.description)
+        out.print(t)
+
+
+@app.command()
+def evaluate(
+    method: Annotated[str, typer.Option(help="method name (rampbench list methods)")] = "",
+    scenario: Annotated[str, typer.Option(help="cut-in or cut-out")] = "",
+    episodes: Annotated[int, typer.Option(help="evaluation episodes")] = 200,
+    seed: Annotated[int, typer.Option(help="first evaluation seed")] = 10_000,
+    density: Annotated[str, typer.Option(help="low, medium or high")] = "medium",
+    obstacle: Annotated[bool, typer.Option("--obstacle", help="stationary vehicle")] = False,
+    sensing: Annotated[str, typer.Option(help="kalman, raw or onboard")] = "kalman",
+    out_dir: Annotated[
+        Path | None, typer.Option("--out", help="write eval_episodes.csv, summary and traces here")
+    ] = None,
+    as_json: Annotated[bool, typer.Option("--json", help="print the summary as JSON")] = False,
+) -> None:
+    """Greedy evaluation of a method on held-out seeds."""
+    from rampbench.agents import get_method
+    from rampbench.config import EnvSettings, EvalSettings
+    from rampbench.evaluation import evaluate as run_evaluation
+
+    if not method or not scenario:
+        fail("give --method and --scenario")
+    try:
+        settings = EvalSettings(
+            method=method,
+            env=EnvSettings(scenario=scenario, density=density, obstacle=obstacle, sensing=sensing),
+            episodes=episodes,
+            seed=seed,
+        )
+    except ValidationError as exc:
+        fail(_validation_message(exc))
+    try:
+        cls = get_method(method)
+    except KeyError as exc:
+        fail(str(exc.args[0]))
+    if out_dir is not None:
+        if (out_dir / "eval_episodes.csv").exists():
+            fail(f"{out_dir / 'eval_episodes.csv'} exists; choose another --out")
+        try:
+            out_dir.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            fail(f"cannot create {out_dir}: {exc.strerror}")
+
+    from rampbench.evaluation import make_env
+
+    probe = make_env(settings.env, cls.action_mode)
+    agent = cls(probe.observation_space, probe.action_space, seed=seed)
+    successes = 0
+    with _progress(f"{method} on {scenario}", episodes, err.is_terminal) as bar:
+        task = bar.add_task("eval", total=episodes, success=0.0)
+
+        def hook(done: int, row: dict) -> None:
+            nonlocal successes
+            successes += row["outcome"] == "success"
+            bar.update(task, completed=done, success=100.0 * successes / done)
+
+        _, result = run_evaluation(agent, settings, out_dir=out_dir, progress=hook)
+    if out_dir is not None:
+        _write_json(out_dir / "eval_summary.json", result)
+    if as_json:
+        sys.stdout.write(json.dumps(_jsonable(result)) + "\n")
+    else:
+        _print_summary(result)
+
+
+def _jsonable(d: dict) -> dict:
+    return {k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in d.items()}
+
+
+def _write_json(path: Path, data: dict) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(_jsonable(data), indent=2) + "\n", encoding="utf-8")
+    tmp.replace(path)
+
+
+def _print_summary(s: dict) -> None:
+    t = Table(title=f"{s['method']} on {s['scenario']} ({s['episodes']} episodes)")
+    t.add_column("metric")
+    t.add_column("value", justify="right")
+    lo, hi = s["success_rate_ci95"]
+    t.add_row("success %", f"{s['success_rate']:.1f}  [{lo:.1f}, {hi:.1f}]")
+    for key in ("collision_rate", "timeout_rate", "off_road_rate"):
+        t.add_row(key.replace("_rate", " %"), f"{s[key]:.1f}")
+    for key in (
+        "speed_impact_kmh", "mean_speed_kmh", "lane_changes_per_episode", "time_to_goal_s",
+        "min_ttc_s", "max_abs_jerk",
+    ):  # fmt: skip
+        t.add_row(key, f"{s[key]:.2f}")
+    out.print(t)
+
+
+def main() -> None:
+    """Console-script entry point."""
+    try:
+        app()
+    except KeyboardInterrupt:
+        err.print("interrupted")
+        sys.exit(130)
+
+
+if __name__ == "__main__":
+    main()

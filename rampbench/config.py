@@ -1,0 +1,93 @@
+"""Typed settings of the command line and of runs, and the named profiles."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field, field_validator
+
+from rampbench.scenarios import DENSITIES, SCENARIOS
+from rampbench.sensing import MODES
+
+EVAL_SEED_START = 10_000  # evaluation seeds start here; training seeds stay below
+
+
+class EnvSettings(BaseModel):
+    """What selects one scenario variant; recorded with every evaluation."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    scenario: str
+    density: str = "medium"
+    obstacle: bool = False
+    sensing: str = "kalman"
+
+    @field_validator("scenario")
+    @classmethod
+    def _scenario(cls, v: str) -> str:
+        if v not in SCENARIOS:
+            raise ValueError(f"unknown scenario {v!r}; choose from {', '.join(SCENARIOS)}")
+        return v
+
+    @field_validator("density")
+    @classmethod
+    def _density(cls, v: str) -> str:
+        if v not in DENSITIES:
+            raise ValueError(f"unknown density {v!r}; choose from {', '.join(DENSITIES)}")
+        return v
+
+    @field_validator("sensing")
+    @classmethod
+    def _sensing(cls, v: str) -> str:
+        if v not in MODES:
+            raise ValueError(f"unknown sensing mode {v!r}; choose from {', '.join(MODES)}")
+        return v
+
+    def env_config(self, action_mode: str) -> dict:
+        """The environment config dict these settings stand for."""
+        return {
+            "density": self.density,
+            "obstacle": self.obstacle,
+            "sensing": {"mode": self.sensing},
+            "action_mode": action_mode,
+        }
+
+
+class EvalSettings(BaseModel):
+    """One greedy evaluation."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    method: str
+    env: EnvSettings
+    episodes: int = Field(200, ge=1, le=100_000)
+    seed: int = Field(EVAL_SEED_START, ge=0)
+    traces: int = Field(3, ge=0)
+
+
+class Profile(BaseModel):
+    """A budget: how long runs train and how many episodes evaluate them."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    name: Literal["smoke", "quick", "paper"]
+    train_episodes: int
+    eval_episodes: int
+    seeds: tuple[int, ...]
+    description: str
+
+
+PROFILES = {
+    "smoke": Profile(
+        name="smoke", train_episodes=3, eval_episodes=3, seeds=(0,),
+        description="seconds; for tests",
+    ),
+    "quick": Profile(
+        name="quick", train_episodes=150, eval_episodes=50, seeds=(0, 1, 2),
+        description="a complete table set in under 30 minutes on 2 cores",
+    ),
+    "paper": Profile(
+        name="paper", train_episodes=1500, eval_episodes=200, seeds=(0, 1, 2),
+        description="the paper's budget: 1 500 training episodes per run, 3 seeds",
+    ),
+}  # fmt: skip

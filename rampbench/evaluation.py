@@ -1,0 +1,163 @@
+"""Greedy evaluation of a method on held-out seeds: per-episode rows and a summary."""
+
+from __future__ import annotations
+
+import csv
+import math
+import os
+from collections.abc import Callable, Iterable
+from importlib.metadata import version
+from pathlib import Path
+
+import numpy as np
+
+from rampbench import metrics
+from rampbench.agents.base import Method
+from rampbench.config import EvalSettings
+from rampbench.scenarios import ENV_IDS, REWARD_COMPONENTS, RampEnv, make
+from rampbench.scenarios.trace import Trace
+
+ProgressHook = Callable[[int, dict], None]
+
+
+def make_env(settings_env, action_mode: str, extra: dict | None = None) -> RampEnv:
+    """The environment of an :class:`~rampbench.config.EnvSettings` for a method."""
+    config = settings_env.env_config(action_mode)
+    if extra:
+        config.update(extra)
+    return make(settings_env.scenario, config)
+
+
+def run_episode(
+    env: RampEnv, method: Method, seed: int, deterministic: bool = True, learn: bool = False
+) -> tuple[dict, Trace | None]:
+    """Play one episode; returns its metrics row and its trace."""
+    obs, info = env.reset(seed=seed)
+    method.reset()
+    parts = dict.fromkeys(REWARD_COMPONENTS, 0.0)
+    total, decisions, done = 0.0, 0, False
+    while not done:
+        action = method.act(obs, deterministic=deterministic)
+        next_obs, reward, terminated, truncated, info = env.step(action)
+        if learn:
+            method.observe(obs, action, reward, next_obs, terminated, truncated, info)
+        obs = next_obs
+        total += reward
+        decisions += 1
+        for k, v in info["rewards"].items():
+            parts[k] += v
+        done = terminated or truncated
+    trace = env.trace
+    row: dict = {"seed": seed, "outcome": info["outcome"], "reason": info["reason"]}
+    if trace is not None:
+        row.update(metrics.episode_metrics(trace.ego(), trace.others(), info["outcome"]))
+    row["reward"] = total
+    row.update({f"reward_{k}": v for k, v in parts.items()})
+    row["decisions"] = decisions
+    return row, trace
+
+
+def write_trace(trace: Trace, path: Path) -> None:
+    """A trace as two CSV files (ego and neighbours), written atomically."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    for suffix, table in (("ego", trace.ego()), ("others", trace.others())):
+        target = path.with_name(f"{path.name}_{suffix}.csv")
+        tmp = target.with_suffix(".csv.tmp")
+        keys = list(table)
+        with open(tmp, "w", newline="", encoding="utf-8") as fh:
+            w = csv.writer(fh)
+            w.writerow(keys)
+            for r in zip(*(table[k] for k in keys), strict=True):
+                w.writerow([f"{x:.4f}" if isinstance(x, float | np.floating) else x for x in r])
+        os.replace(tmp, target)
+
+
+class CsvRows:
+    """Rows appended (and flushed) as episodes finish, renamed into place on close."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self.tmp = path.with_name(path.name + ".tmp")
+        path.parent.mkdir(parents=True, exist_ok=True)
+        self._fh = open(self.tmp, "w", newline="", encoding="utf-8")  # noqa: SIM115
+        self._writer: csv.DictWriter | None = None
+
+    def write(self, row: dict) -> None:
+        if self._writer is None:
+            self._writer = csv.DictWriter(self._fh, fieldnames=list(row))
+            self._writer.writeheader()
+        self._writer.writerow({k: _fmt(v) for k, v in row.items()})
+        self._fh.flush()
+
+    def close(self) -> None:
+        self._fh.close()
+        os.replace(self.tmp, self.path)
+
+
+def _fmt(v):
+    if isinstance(v, float | np.floating):
+        return "nan" if math.isnan(v) else repr(round(float(v), 6))
+    return v
+
+
+def evaluate(
+    method: Method,
+    settings: EvalSettings,
+    out_dir: Path | None = None,
+    progress: ProgressHook | None = None,
+    env_extra: dict | None = None,
+) -> tuple[list[dict], dict]:
+    """Greedy episodes on seeds ``settings.seed ...``; returns (rows, summary)."""
+    env = make_env(settings.env, method.action_mode, env_extra)
+    rows: list[dict] = []
+    sink = CsvRows(out_dir / "eval_episodes.csv") if out_dir is not None else None
+    try:
+        for i in range(settings.episodes):
+            seed = settings.seed + i
+            row, trace = run_episode(env, method, seed, deterministic=True)
+            row = {"episode": i, **row}
+            rows.append(row)
+            if sink is not None:
+                sink.write(row)
+                if trace is not None and i < settings.traces:
+                    write_trace(trace, out_dir / "traces" / f"seed{seed}")
+            if progress is not None:
+                progress(i + 1, row)
+    finally:
+        if sink is not None:
+            sink.close()
+    return rows, summary(method.name, settings, rows)
+
+
+def summary(method_name: str, settings: EvalSettings, rows: Iterable[dict], variant: str = "") -> dict:
+    """The JSON summary of DESIGN.md (rates in %), with the settings that made it."""
+    rows = list(rows)
+    agg = metrics.summarize(rows)
+    n = len(rows)
+    lo, hi = metrics.proportion_ci(agg["success_rate"] * n / 100.0, n)
+    return {
+        "method": method_name,
+        "scenario": settings.env.scenario,
+        "variant": variant,
+        "episodes": n,
+        "success_rate": agg["success_rate"],
+        "success_rate_ci95": [lo, hi],
+        "collision_rate": agg["collision_rate"],
+        "timeout_rate": agg["timeout_rate"],
+        "off_road_rate": agg["off_road_rate"],
+        "speed_impact_kmh": agg["speed_impact_kmh"],
+        "episodes_with_dv": int(agg["episodes_with_dv"]),
+        "mean_speed_kmh": agg["mean_speed_kmh"],
+        "lane_changes_per_episode": agg["lane_changes_per_episode"],
+        "time_to_goal_s": agg["time_to_goal_s"],
+        "min_ttc_s": agg["min_ttc_s"],
+        "max_abs_jerk": agg["max_abs_jerk"],
+        "reward": agg["reward"],
+        "density": settings.env.density,
+        "obstacle": settings.env.obstacle,
+        "sensing": settings.env.sensing,
+        "seed": settings.seed,
+        "env_id": ENV_IDS[settings.env.scenario],
+        "highway_env_version": version("highway-env"),
+        "rampbench_version": version("rampbench"),
+    }

@@ -1,0 +1,236 @@
+"""Episode metrics from traces, and their aggregation across episodes and seeds.
+
+Definitions (DESIGN.md):
+
+* outcome: exactly one of ``success``, ``collision``, ``timeout``, ``off_road``;
+* ``speed_impact_kmh`` (ΔV): for each completed lane change of the ego into a target lane,
+  the mean speed of the vehicles in that lane within 100 m behind the ego over the 5 s
+  after the change completes, minus their mean speed over the 2 s before it starts
+  (speeds pooled over vehicles and simulation steps of each window); the episode's ΔV is
+  the mean over its lane changes with both windows populated; NaN when there is none.
+  Negative: the target lane slowed down;
+* ``lane_changes``: completed lane changes (started when the commanded lane differs
+  from the current one; completed when the ego is in the commanded lane within
+  ``LANE_CHANGE_TOLERANCE_M`` of its centre line; aborted when the command changes first);
+* ``mean_speed_kmh``, ``time_to_goal_s`` (NaN unless success), ``min_ttc_s`` (time to
+  collision with the leader in the ego's lane, bumper to bumper, capped at
+  ``TTC_CAP_S`` — no closing leader counts as the cap), ``max_abs_jerk`` [m/s^3].
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+OUTCOMES = ("success", "collision", "timeout", "off_road")
+LANE_CHANGE_TOLERANCE_M = 0.5
+SPEED_IMPACT_BEHIND_M = 100.0
+SPEED_IMPACT_BEFORE_S = 2.0
+SPEED_IMPACT_AFTER_S = 5.0
+TTC_CAP_S = 20.0
+VEHICLE_LENGTH_M = 5.0
+KMH = 3.6
+
+
+@dataclass(frozen=True)
+class LaneChange:
+    """Indices into the ego trace: first step commanded, first step completed."""
+
+    start: int
+    end: int
+    from_lane: int
+    to_lane: int
+
+
+def lane_change_events(
+    lane_id: np.ndarray,
+    target_lane_id: np.ndarray,
+    lat_to_target: np.ndarray,
+    tolerance: float = LANE_CHANGE_TOLERANCE_M,
+) -> list[LaneChange]:
+    """Completed lane changes in an ego trace (see the module docstring)."""
+    events: list[LaneChange] = []
+    start = None
+    origin = goal = -1
+    for i in range(len(lane_id)):
+        lane, target = int(lane_id[i]), int(target_lane_id[i])
+        if start is None:
+            if target != lane:
+                start, origin, goal = i, lane, target
+            continue
+        if target != goal:  # aborted, or re-targeted: a new change may start here
+            start = None
+            if target != lane:
+                start, origin, goal = i, lane, target
+            continue
+        if lane == goal and abs(float(lat_to_target[i])) < tolerance:
+            events.append(LaneChange(start, i, origin, goal))
+            start = None
+    return events
+
+
+def _window_mean_speed(
+    t: np.ndarray,
+    ego_x: np.ndarray,
+    others: dict[str, np.ndarray],
+    lane: int,
+    t0: float,
+    t1: float,
+    include_t0: bool,
+) -> float:
+    """Pooled mean speed of vehicles in ``lane`` up to 100 m behind the ego, t in window."""
+    # The "before" window is [t0, t1) (it ends as the change starts), "after" is (t0, t1].
+    in_window = ((t >= t0) & (t < t1)) if include_t0 else ((t > t0) & (t <= t1))
+    steps = np.flatnonzero(in_window)
+    if len(steps) == 0 or len(others["t"]) == 0:
+        return math.nan
+    ego_x_at = dict(zip(np.round(t[steps], 6), ego_x[steps], strict=True))
+    ot = np.round(others["t"], 6)
+    keep = np.isin(ot, list(ego_x_at)) & (others["lane_id"] == lane)
+    if not keep.any():
+        return math.nan
+    ex = np.array([ego_x_at[v] for v in ot[keep]])
+    behind = ex - others["x"][keep]
+    sel = (behind > 0) & (behind <= SPEED_IMPACT_BEHIND_M)
+    if not sel.any():
+        return math.nan
+    return float(np.mean(others["speed"][keep][sel]))
+
+
+def speed_impact_per_change(
+    ego: dict[str, np.ndarray], others: dict[str, np.ndarray], events: list[LaneChange]
+) -> list[float]:
+    """ΔV [km/h] of each lane change (NaN where a window has no vehicle)."""
+    t, x = ego["t"], ego["x"]
+    out = []
+    for ev in events:
+        t_start, t_end = float(t[ev.start]), float(t[ev.end])
+        before = _window_mean_speed(
+            t, x, others, ev.to_lane, t_start - SPEED_IMPACT_BEFORE_S, t_start, include_t0=True
+        )
+        after = _window_mean_speed(
+            t, x, others, ev.to_lane, t_end, t_end + SPEED_IMPACT_AFTER_S, include_t0=False
+        )
+        out.append((after - before) * KMH)
+    return out
+
+
+def min_ttc(
+    speed: np.ndarray, lead_gap: np.ndarray, lead_speed: np.ndarray, cap: float = TTC_CAP_S
+) -> float:
+    """Smallest time to collision with the leader; lead_gap is centre to centre."""
+    gap = np.asarray(lead_gap, dtype=float) - VEHICLE_LENGTH_M
+    closing = np.asarray(speed, dtype=float) - np.asarray(lead_speed, dtype=float)
+    valid = np.isfinite(gap) & np.isfinite(closing) & (closing > 1e-6)
+    if not valid.any():
+        return cap
+    ttc = np.maximum(gap[valid], 0.0) / closing[valid]
+    return float(min(cap, ttc.min()))
+
+
+def max_abs_jerk(t: np.ndarray, accel: np.ndarray) -> float:
+    """Largest |da/dt| between consecutive samples [m/s^3]."""
+    if len(t) < 2:
+        return 0.0
+    return float(np.max(np.abs(np.diff(accel) / np.diff(t))))
+
+
+def episode_metrics(
+    ego: dict[str, np.ndarray], others: dict[str, np.ndarray], outcome: str
+) -> dict[str, float]:
+    """All per-episode metrics of one finished episode."""
+    if outcome not in OUTCOMES:
+        raise ValueError(f"unknown outcome {outcome!r}")
+    events = lane_change_events(ego["lane_id"], ego["target_lane_id"], ego["lat_to_target"])
+    dv = [v for v in speed_impact_per_change(ego, others, events) if not math.isnan(v)]
+    duration = float(ego["t"][-1] - ego["t"][0]) if len(ego["t"]) else 0.0
+    row: dict[str, float] = {name: float(outcome == name) for name in OUTCOMES}
+    row.update(
+        {
+            "speed_impact_kmh": float(np.mean(dv)) if dv else math.nan,
+            "lane_changes": float(len(events)),
+            "lane_changes_with_dv": float(len(dv)),
+            "mean_speed_kmh": float(np.mean(ego["speed"]) * KMH) if len(ego["speed"]) else 0.0,
+            "time_to_goal_s": float(ego["t"][-1]) if outcome == "success" else math.nan,
+            "duration_s": duration,
+            "min_ttc_s": min_ttc(ego["speed"], ego["lead_gap"], ego["lead_speed"]),
+            "max_abs_jerk": max_abs_jerk(ego["t"], ego["accel"]),
+        }
+    )
+    return row
+
+
+# -- aggregation ---------------------------------------------------------------------
+def nanmean(values) -> float:
+    arr = np.asarray(list(values), dtype=float)
+    arr = arr[~np.isnan(arr)]
+    return float(arr.mean()) if len(arr) else math.nan
+
+
+def summarize(rows: list[dict[str, float]]) -> dict[str, float]:
+    """One run's aggregate: outcome rates in %, means of the rest (NaN-excluding)."""
+    n = len(rows)
+    if n == 0:
+        raise ValueError("no episodes to summarize")
+    out: dict[str, float] = {"episodes": float(n)}
+    for name in OUTCOMES:
+        out[f"{name}_rate"] = 100.0 * sum(r[name] for r in rows) / n
+    for key in (
+        "speed_impact_kmh", "mean_speed_kmh", "time_to_goal_s", "min_ttc_s", "max_abs_jerk",
+        "reward",
+    ):  # fmt: skip
+        if any(key in r for r in rows):
+            out[key] = nanmean(r.get(key, math.nan) for r in rows)
+    out["lane_changes_per_episode"] = nanmean(r["lane_changes"] for r in rows)
+    out["episodes_with_dv"] = float(sum(not math.isnan(r["speed_impact_kmh"]) for r in rows))
+    return out
+
+
+def bootstrap_ci(
+    values, level: float = 0.95, resamples: int = 10_000, seed: int = 0
+) -> tuple[float, float]:
+    """Percentile bootstrap CI of the mean (fixed seed: tables regenerate identically)."""
+    arr = np.asarray([v for v in values if not math.isnan(v)], dtype=float)
+    if len(arr) == 0:
+        return math.nan, math.nan
+    if len(arr) == 1:
+        return float(arr[0]), float(arr[0])
+    rng = np.random.default_rng(seed)
+    means = arr[rng.integers(0, len(arr), size=(resamples, len(arr)))].mean(axis=1)
+    lo, hi = np.quantile(means, [(1 - level) / 2, (1 + level) / 2])
+    return float(lo), float(hi)
+
+
+def proportion_ci(successes: float, n: float, level: float = 0.95) -> tuple[float, float]:
+    """Wilson score interval of a rate, in % (for one run's outcome rates)."""
+    if n <= 0:
+        return math.nan, math.nan
+    from scipy.stats import norm
+
+    z = float(norm.ppf((1 + level) / 2))
+    p = successes / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    return 100.0 * (centre - half), 100.0 * (centre + half)
+
+
+def iqm(values) -> float:
+    """Interquartile mean: the mean of the middle 50 % (rliable)."""
+    arr = np.sort(np.asarray([v for v in values if not math.isnan(v)], dtype=float))
+    if len(arr) == 0:
+        return math.nan
+    lo, hi = int(math.floor(0.25 * len(arr))), int(math.ceil(0.75 * len(arr)))
+    return float(arr[lo:hi].mean()) if hi > lo else float(arr.mean())
+
+
+def probability_of_improvement(x, y) -> float:
+    """P(X > Y) + 0.5 P(X = Y) over all pairs: the Mann-Whitney statistic / (n m)."""
+    a = np.asarray([v for v in x if not math.isnan(v)], dtype=float)
+    b = np.asarray([v for v in y if not math.isnan(v)], dtype=float)
+    if len(a) == 0 or len(b) == 0:
+        return math.nan
+    greater = (a[:, None] > b[None, :]).mean()
+    ties = (a[:, None] == b[None, :]).mean()
+    return float(greater + 0.5 * ties)
