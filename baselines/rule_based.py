@@ -54,8 +54,8 @@ class RuleBasedMethod(Method):
             "seek_accel": 2.0,  # [m/s^2] bound of the gap-tracking law
             "seek_kp": 0.25,  # [1/s^2] position error gain
             "seek_kv": 0.8,  # [1/s] speed error gain
-            "stop_margin_m": 8.0,
-            "end_clearance_s": 1.0,  # start a change only with this much time to the end  # stop this far before a dead end
+            "stop_margin_m": 8.0,  # stop this far before a dead end
+            "end_clearance_s": 1.0,  # start a change only with this much time to the end
             "stop_decel": 2.0,  # start braking for a dead end when this is needed
             "lookahead_s": 1.8,
             "min_lookahead_m": 10.0,

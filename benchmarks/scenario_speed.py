@@ -14,13 +14,14 @@ median and spread (min-max) are reported, ratios computed within one run.
 from __future__ import annotations
 
 import argparse
+import os
 import platform
 import statistics
 import time
+from importlib.metadata import version
 from itertools import repeat
 
 import gymnasium as gym
-import highway_env
 import numpy as np
 from highway_env.envs.merge_env import MergeGenericEnv
 
@@ -98,8 +99,8 @@ def main() -> None:
     lines = [
         "## Scenario step rate (`benchmarks/scenario_speed.py`)",
         "",
-        f"machine: {platform.processor() or platform.machine()}, python {platform.python_version()},"
-        f" highway-env {highway_env.__version__ if hasattr(highway_env, '__version__') else '1.12.1'},"
+        f"machine: {platform.machine()} ({os.cpu_count()} cores),"
+        f" python {platform.python_version()}, highway-env {version('highway-env')},"
         f" gymnasium {gym.__version__}; sim 10 Hz / decisions 2 Hz; random policy;"
         f" {args.episodes} episodes x {args.repeats} repeats, median (min-max);"
         f" density {args.density}, rampbench sensing {args.sensing}",

@@ -131,6 +131,7 @@ def evaluate(
             env=EnvSettings(scenario=scenario, density=density, obstacle=obstacle, sensing=sensing),
             episodes=episodes,
             seed=seed,
+            traces=3,
         )
     except ValidationError as exc:
         fail(_validation_message(exc))

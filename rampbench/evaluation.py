@@ -117,7 +117,7 @@ def evaluate(
             row, trace = run_episode(env, method, seed, deterministic=True)
             row = {"episode": i, **row}
             rows.append(row)
-            if sink is not None:
+            if sink is not None and out_dir is not None:
                 sink.write(row)
                 if trace is not None and i < settings.traces:
                     write_trace(trace, out_dir / "traces" / f"seed{seed}")
@@ -129,7 +129,9 @@ def evaluate(
     return rows, summary(method.name, settings, rows)
 
 
-def summary(method_name: str, settings: EvalSettings, rows: Iterable[dict], variant: str = "") -> dict:
+def summary(
+    method_name: str, settings: EvalSettings, rows: Iterable[dict], variant: str = ""
+) -> dict:
     """The JSON summary of DESIGN.md (rates in %), with the settings that made it."""
     rows = list(rows)
     agg = metrics.summarize(rows)

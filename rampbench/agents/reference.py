@@ -12,4 +12,4 @@ class RandomMethod(Method):
     description = "uniform random {keep, change} x {danger, moderate, safe} decisions (floor)"
 
     def act(self, obs, deterministic: bool = True) -> int:
-        return int(self.rng.integers(self.action_space.n))
+        return int(self.rng.integers(self.action_space.n))  # type: ignore[attr-defined]

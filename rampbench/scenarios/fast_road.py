@@ -37,9 +37,7 @@ class FastRoadNetwork(RoadNetwork):
     def __init__(self, fast: bool = True) -> None:
         super().__init__()
         self.fast = fast
-        self._boxes: list[tuple[float, float, float, float, LaneIndex, AbstractLane]] | None = (
-            None
-        )
+        self._boxes: list[tuple[float, float, float, float, LaneIndex, AbstractLane]] | None = None
 
     def add_lane(self, _from: str, _to: str, lane: AbstractLane) -> None:
         super().add_lane(_from, _to, lane)
@@ -51,9 +49,7 @@ class FastRoadNetwork(RoadNetwork):
             for index, lane in self.lanes_dict().items():
                 s = np.linspace(0.0, lane.length, 16)
                 w = lane.width_at(0.0) / 2
-                pts = np.array(
-                    [lane.position(si, lat) for si in s for lat in (-w, w)], dtype=float
-                )
+                pts = np.array([lane.position(si, lat) for si in s for lat in (-w, w)], dtype=float)
                 lo = pts.min(axis=0) - LOOKUP_PADDING
                 hi = pts.max(axis=0) + LOOKUP_PADDING
                 boxes.append((lo[0], hi[0], lo[1], hi[1], index, lane))

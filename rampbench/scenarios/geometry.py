@@ -110,7 +110,9 @@ def cut_in(config: dict, fast: bool, np_random) -> tuple[FastRoad, Layout]:
     accel = _straight(net, "b", "c", xb, xc, y_acc, [S, C], limit, forbidden=True)
     for index in (("j", "k", 0), ("k", "b", 0), ("b", "c", n)):
         lane_ids[index] = n
-    road = FastRoad(network=net, np_random=np_random, fast=fast, neighbour_vehicles_connected_lanes=True)
+    road = FastRoad(
+        network=net, np_random=np_random, fast=fast, neighbour_vehicles_connected_lanes=True
+    )
     road.objects.append(Obstacle(road, accel.position(accel.length, 0.0)))
     layout = Layout(
         scenario="cut-in",
@@ -162,12 +164,20 @@ def cut_out(config: dict, fast: bool, np_random) -> tuple[FastRoad, Layout]:
     )
     net.add_lane("c", "x", ramp)
     _straight(
-        net, "x", "y", xc + ramp_len, xc + ramp_len + g["exit_after"], y_dec + 2 * amplitude,
-        [C, C], ramp_limit,
+        net,
+        "x",
+        "y",
+        xc + ramp_len,
+        xc + ramp_len + g["exit_after"],
+        y_dec + 2 * amplitude,
+        [C, C],
+        ramp_limit,
     )
     for index in (("b", "c", n), ("c", "x", 0), ("x", "y", 0)):
         lane_ids[index] = n
-    road = FastRoad(network=net, np_random=np_random, fast=fast, neighbour_vehicles_connected_lanes=True)
+    road = FastRoad(
+        network=net, np_random=np_random, fast=fast, neighbour_vehicles_connected_lanes=True
+    )
     layout = Layout(
         scenario="cut-out",
         n_main=n,

@@ -62,6 +62,10 @@ class RampEnv(AbstractEnv):
     """Shared machinery of both ramp scenarios; subclasses set ``SCENARIO``."""
 
     SCENARIO = ""
+    layout: Layout  # set by reset(), which AbstractEnv.__init__ calls
+    trace: Trace | None
+    observation_space: gym.spaces.Dict
+    action_space: gym.spaces.Space
 
     @classmethod
     def default_config(cls) -> dict:
@@ -138,8 +142,7 @@ class RampEnv(AbstractEnv):
         merged = self.default_config()
         if config:
             _deep_update(merged, copy.deepcopy(config))
-        self.layout: Layout | None = None
-        self.trace: Trace | None = None
+        self.trace = None
         self.planner = WaypointPlanner(merged["planner"])
         super().__init__(merged, render_mode)
 
@@ -241,7 +244,9 @@ class RampEnv(AbstractEnv):
                 self.traffic.spawn_idm(
                     ("j", "k", 0), s, cfg["main_speed_limit"] * 0.9, 20.0, MergingVehicle
                 )
-            obstacle_lane = lay.main_lane_at(lay.n_main - 1, 0.5 * (x0 + x1))[0]
+            where = lay.main_lane_at(lay.n_main - 1, 0.5 * (x0 + x1))
+            assert where is not None
+            obstacle_lane = where[0]
             obstacle_x = rng.uniform(x0 + 20.0, x1 - 10.0)
         else:
             if rng.random() < cfg["traffic"]["exit_vehicle_prob"]:
@@ -348,7 +353,15 @@ class RampEnv(AbstractEnv):
             c, s = np.cos(v.heading), np.sin(v.heading)
             a = v.action.get("acceleration", 0.0) if isinstance(v.action, dict) else 0.0
             lane_id = lane_ids.get(v.lane_index, -1)
-            states[i] = (v.position[0], v.position[1], v.speed * c, v.speed * s, a * c, a * s, lane_id)
+            states[i] = (
+                v.position[0],
+                v.position[1],
+                v.speed * c,
+                v.speed * s,
+                a * c,
+                a * s,
+                lane_id,
+            )
             tl = getattr(v, "target_lane_index", None)
             target[i] = lane_ids.get(tl, lane_id) if tl is not None else lane_id
             ids[i] = v.vid
@@ -372,15 +385,29 @@ class RampEnv(AbstractEnv):
         lead_speed = front.speed if front is not None else np.nan
         self.trace.record(
             (
-                self.time, float(ego.position[0]), float(ego.position[1]), float(ego.speed),
-                float(ego.action["acceleration"]), float(ego.heading),
-                lane_ids.get(ego.lane_index, -1), lane_ids.get(ego.target_lane_index, -1),
-                float(lat), float(gap), float(lead_speed),
+                self.time,
+                float(ego.position[0]),
+                float(ego.position[1]),
+                float(ego.speed),
+                float(ego.action["acceleration"]),
+                float(ego.heading),
+                lane_ids.get(ego.lane_index, -1),
+                lane_ids.get(ego.target_lane_index, -1),
+                float(lat),
+                float(gap),
+                float(lead_speed),
             ),  # fmt: skip
             np.column_stack(
-                [frame.ids, frame.states[:, 0], frame.states[:, 1], frame.states[:, 6],
-                 np.hypot(frame.states[:, 2], frame.states[:, 3])]
-            ) if len(frame.ids) else np.zeros((0, 5)),  # fmt: skip
+                [
+                    frame.ids,
+                    frame.states[:, 0],
+                    frame.states[:, 1],
+                    frame.states[:, 6],
+                    np.hypot(frame.states[:, 2], frame.states[:, 3]),
+                ]
+            )
+            if len(frame.ids)
+            else np.zeros((0, 5)),  # fmt: skip
         )
 
     def _track_lane_change(self) -> None:
@@ -486,19 +513,38 @@ class RampEnv(AbstractEnv):
         lines = lane.line_types
         x = float(ego.position[0])
         dead_end = lay.dead_ends.get(lane_id)
-        lanes_to_goal = 0.0 if lane_id in lay.goal_lanes else abs(
-            (min(lay.goal_lanes) if lay.goal_direction < 0 else max(lay.goal_lanes)) - lane_id
+        lanes_to_goal = (
+            0.0
+            if lane_id in lay.goal_lanes
+            else abs(
+                (max(lay.goal_lanes) if lay.goal_direction < 0 else min(lay.goal_lanes)) - lane_id
+            )
         )
         ego_vec = np.array(
             [
-                x, ego.position[1], ego_state[2], ego_state[3], ego_state[4], ego_state[5],
-                lane_id, ego.speed, ego.heading, lat, lane_ids[ego.target_lane_index],
-                lay.zone[0] - x, lay.zone[1] - x, lanes_to_goal,
-                self.config["duration"] - self.time, self._speed_limit(),
-                float(self.lane_change_target() is not None), float(lay.goal_direction),
+                x,
+                ego.position[1],
+                ego_state[2],
+                ego_state[3],
+                ego_state[4],
+                ego_state[5],
+                lane_id,
+                ego.speed,
+                ego.heading,
+                lat,
+                lane_ids[ego.target_lane_index],
+                lay.zone[0] - x,
+                lay.zone[1] - x,
+                lanes_to_goal,
+                self.config["duration"] - self.time,
+                self._speed_limit(),
+                float(self.lane_change_target() is not None),
+                float(lay.goal_direction),
                 (dead_end - x) if dead_end is not None else FAR,
-                half + lat, float(lines[0] == LineType.CONTINUOUS_LINE),
-                half - lat, float(lines[1] == LineType.CONTINUOUS_LINE),
+                half + lat,
+                float(lines[0] == LineType.CONTINUOUS_LINE),
+                half - lat,
+                float(lines[1] == LineType.CONTINUOUS_LINE),
             ],  # fmt: skip
             dtype=np.float32,
         )

@@ -25,18 +25,12 @@ class Trace:
         if len(others):
             near = np.abs(others[:, 1] - ego_row[1]) <= self.radius
             block = others[near]
-            self._others.append(
-                np.column_stack([np.full(len(block), ego_row[0]), block])
-            )
+            self._others.append(np.column_stack([np.full(len(block), ego_row[0]), block]))
 
     def ego(self) -> dict[str, np.ndarray]:
         arr = np.asarray(self._ego, dtype=float).reshape(-1, len(EGO_COLUMNS))
         return {c: arr[:, i] for i, c in enumerate(EGO_COLUMNS)}
 
     def others(self) -> dict[str, np.ndarray]:
-        arr = (
-            np.concatenate(self._others)
-            if self._others
-            else np.zeros((0, len(OTHER_COLUMNS)))
-        )
+        arr = np.concatenate(self._others) if self._others else np.zeros((0, len(OTHER_COLUMNS)))
         return {c: arr[:, i] for i, c in enumerate(OTHER_COLUMNS)}

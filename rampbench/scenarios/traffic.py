@@ -39,7 +39,7 @@ class MergingVehicle(IDMVehicle):
     def change_lane_policy(self) -> None:
         network = self.road.network
         lane = network.get_lane(self.lane_index)
-        if self.lane_index != self.target_lane_index or not lane.forbidden:
+        if self.lane_index != self.target_lane_index or not lane.forbidden:  # type: ignore[has-type]
             return super().change_lane_policy()
         for side in network.side_lanes(self.lane_index):
             new_front, new_rear = self.road.neighbour_vehicles(self, side)
@@ -68,6 +68,7 @@ class Traffic:
         self.ahead = float(config["traffic"]["window_ahead"])
         self.limit = float(config["main_speed_limit"])
         self.next_id = 1
+        self.ego: Vehicle | None = None  # never removed from the window
         self._pending_gap: dict[int, float] = {}
 
     def _gap(self) -> float:
@@ -83,9 +84,7 @@ class Traffic:
         self, lane_index, s: float, desired: float, speed: float, cls: type = IDMVehicle
     ) -> IDMVehicle:
         lane = self.road.network.get_lane(lane_index)
-        v = cls(
-            self.road, lane.position(s, 0.0), lane.heading_at(s), speed, target_speed=desired
-        )
+        v = cls(self.road, lane.position(s, 0.0), lane.heading_at(s), speed, target_speed=desired)
         v.target_lane_index = lane_index
         v.randomize_behavior()
         return self._add(v)
@@ -115,7 +114,7 @@ class Traffic:
         lay = self.layout
         lo = ego_x - self.behind - 30.0
         hi = min(lay.x_end - 5.0, ego_x + self.ahead + 100.0)
-        ego = getattr(self, "ego", None)
+        ego = self.ego
         kept = [
             v
             for v in self.road.vehicles

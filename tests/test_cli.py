@@ -1,0 +1,74 @@
+"""The command line: JSON contract, run output, errors."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+
+def run(*args, cwd=None):
+    return subprocess.run(
+        [sys.executable, "-m", "rampbench.cli", *args],
+        capture_output=True,
+        text=True,
+        cwd=cwd,
+        timeout=300,
+    )
+
+
+def test_evaluate_json_contract(tmp_path):
+    out = tmp_path / "run"
+    r = run(
+        "evaluate", "--method", "rule-based", "--scenario", "cut-in", "--episodes", "2",
+        "--seed", "10000", "--json", "--out", str(out),
+    )  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    summary = json.loads(r.stdout)
+    for key in (
+        "method", "scenario", "variant", "episodes", "success_rate", "collision_rate",
+        "timeout_rate", "speed_impact_kmh", "mean_speed_kmh", "lane_changes_per_episode",
+    ):  # fmt: skip
+        assert key in summary
+    assert summary["episodes"] == 2 and summary["method"] == "rule-based"
+    assert 0 <= summary["success_rate"] <= 100
+    lines = (out / "eval_episodes.csv").read_text().splitlines()
+    assert len(lines) == 3 and lines[0].startswith("episode,seed,outcome")
+    assert (out / "traces" / "seed10000_ego.csv").exists()
+    # nothing existing is overwritten
+    again = run("evaluate", "--method", "random", "--scenario", "cut-in", "--episodes", "1",
+                "--out", str(out))  # fmt: skip
+    assert again.returncode == 2 and "exists" in again.stderr
+
+
+@pytest.mark.parametrize(
+    "args, needle",
+    [
+        (["--method", "nope", "--scenario", "cut-in"], "unknown method"),
+        (["--method", "random", "--scenario", "merge"], "unknown scenario"),
+        (["--method", "random", "--scenario", "cut-in", "--episodes", "0"], "episodes"),
+        (["--method", "random", "--scenario", "cut-in", "--density", "jam"], "density"),
+        (["--method", "random", "--scenario", "cut-in", "--sensing", "lidar"], "sensing"),
+        (["--method", "random", "--scenario", "cut-in", "--episodes", "x"], "episodes"),
+    ],
+)
+def test_errors_are_one_line_exit_2(args, needle):
+    r = run("evaluate", *args)
+    assert r.returncode == 2
+    assert needle in r.stderr
+    assert "Traceback" not in r.stderr
+
+
+def test_unwritable_out_is_a_clean_error(tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    r = run("evaluate", "--method", "random", "--scenario", "cut-in", "--episodes", "1",
+            "--out", str(blocker / "sub"))  # fmt: skip
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+
+
+def test_list_shows_methods_with_descriptions():
+    r = run("list")
+    assert r.returncode == 0
+    for name in ("random", "rule-based", "cut-in", "cut-out", "kalman", "onboard", "paper"):
+        assert name in r.stdout

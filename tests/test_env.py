@@ -1,0 +1,126 @@
+"""The scenarios as gymnasium environments: API, determinism, outcomes, variants."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import rampbench.scenarios  # noqa: F401  (registers the ids)
+from rampbench.metrics import OUTCOMES
+from rampbench.scenarios import make
+from rampbench.scenarios.traffic import StationaryVehicle
+
+
+@pytest.mark.parametrize("env_id", ["rampbench/CutIn-v0", "rampbench/CutOut-v0"])
+@pytest.mark.parametrize("mode", ["hierarchical", "command"])
+def test_check_env(env_id, mode):
+    env = gym.make(env_id, config={"action_mode": mode})
+    check_env(env.unwrapped, skip_render_check=True)
+
+
+def _rollout(env, seed, steps=12):
+    obs, _ = env.reset(seed=seed)
+    rng = np.random.default_rng(0)
+    frames = [obs["vehicles"].copy()]
+    positions = []
+    for _ in range(steps):
+        obs, _, term, trunc, _ = env.step(int(rng.integers(6)))
+        frames.append(obs["vehicles"].copy())
+        positions.append(np.array([v.position for v in env.road.vehicles]))
+        if term or trunc:
+            break
+    return frames, positions
+
+
+@pytest.mark.parametrize("scenario", ["cut-in", "cut-out"])
+def test_seed_determines_episode(scenario):
+    a, pa = _rollout(make(scenario), seed=7)
+    b, pb = _rollout(make(scenario), seed=7)
+    c, _ = _rollout(make(scenario), seed=8)
+    assert len(a) == len(b)
+    for x, y in zip(a, b, strict=True):
+        np.testing.assert_array_equal(x, y)
+    for x, y in zip(pa, pb, strict=True):
+        np.testing.assert_array_equal(x, y)
+    assert not np.array_equal(a[0], c[0])
+
+
+def test_cut_in_ego_starts_on_the_ramp():
+    env = make("cut-in")
+    obs, info = env.reset(seed=3)
+    assert env.vehicle.lane_index == ("j", "k", 0)
+    assert info["lane_id"] == env.layout.n_main  # the ramp lane id
+    assert obs["ego"][13] == 1  # one lane change to the main road
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_cut_out_ego_starts_one_or_two_lanes_from_exit(seed):
+    env = make("cut-out")
+    _, info = env.reset(seed=seed)
+    assert env.layout.n_main - info["lane_id"] in (1, 2)
+
+
+@pytest.mark.parametrize("scenario", ["cut-in", "cut-out"])
+def test_every_episode_ends_with_exactly_one_outcome(scenario):
+    env = make(scenario)
+    rng = np.random.default_rng(1)
+    for seed in range(3):
+        env.reset(seed=seed)
+        done, info = False, {}
+        while not done:
+            _, _, term, trunc, info = env.step(int(rng.integers(6)))
+            done = term or trunc
+        assert info["outcome"] in OUTCOMES
+        assert env.time <= env.config["duration"] + 1e-9
+
+
+def test_density_levels_are_physical():
+    counts = {}
+    for density in ("low", "medium", "high"):
+        env = make("cut-out", {"density": density})
+        counts[density] = np.mean([len(env.reset(seed=s) and env.road.vehicles) for s in range(5)])
+    # window of 450 m x 3 lanes at 10 / 20 / 30 veh/km/lane, give or take the ego and gaps
+    assert 8 < counts["low"] < 20 < counts["medium"] < 35 < counts["high"] < 50
+
+
+def test_traffic_on_every_main_lane():
+    env = make("cut-out")
+    env.reset(seed=0)
+    lanes = {env.layout.lane_ids[v.lane_index] for v in env.road.vehicles if v is not env.vehicle}
+    assert set(range(env.layout.n_main)) <= lanes
+
+
+@pytest.mark.parametrize("scenario", ["cut-in", "cut-out"])
+def test_obstacle_is_parked_in_the_target_lane_inside_the_zone(scenario):
+    env = make(scenario, {"obstacle": True})
+    env.reset(seed=2)
+    parked = [v for v in env.road.vehicles if isinstance(v, StationaryVehicle)]
+    assert len(parked) == 1
+    x0, x1 = env.layout.zone
+    assert x0 <= parked[0].position[0] <= x1
+    target = env.layout.n_main - 1 if scenario == "cut-in" else env.layout.n_main
+    assert env.layout.lane_ids[parked[0].lane_index] == target
+    env.step(0)
+    assert parked[0].speed == 0
+
+
+def test_render_rgb_array_headless():
+    env = make("cut-in", render_mode="rgb_array")
+    env.reset(seed=0)
+    env.step(1)
+    frame = env.render()
+    assert frame.ndim == 3 and frame.shape[2] == 3 and frame.std() > 0
+    env.close()
+
+
+def test_sensing_modes_differ_in_range():
+    seen = {}
+    for mode in ("kalman", "onboard"):
+        env = make("cut-out", {"sensing": {"mode": mode}})
+        obs, _ = env.reset(seed=4)
+        seen[mode] = obs["mask"].sum()
+        dist = np.hypot(obs["vehicles"][:, 0], obs["vehicles"][:, 1])[obs["mask"] > 0]
+        if mode == "onboard":
+            assert dist.max() <= 60.0 + 5.0
+            assert not obs["intentions"].any()
+    assert seen["kalman"] > seen["onboard"]

@@ -1,0 +1,54 @@
+"""The fast path answers exactly what stock highway-env answers."""
+
+import numpy as np
+import pytest
+from highway_env.road.road import Road, RoadNetwork
+
+from rampbench.scenarios import make
+
+
+def _scenes(scenario, seeds=(0, 1, 2), steps=6):
+    env = make(scenario)
+    rng = np.random.default_rng(0)
+    for seed in seeds:
+        env.reset(seed=seed)
+        for _ in range(steps):
+            env.step(int(rng.integers(6)))
+            yield env
+
+
+@pytest.mark.parametrize("scenario", ["cut-in", "cut-out"])
+def test_neighbours_and_lane_lookup_match_stock(scenario):
+    checked = 0
+    for env in _scenes(scenario):
+        road, network = env.road, env.road.network
+        road.invalidate()
+        for v in road.vehicles:
+            for lane_index in [v.lane_index, *network.side_lanes(v.lane_index)]:
+                fast = road.neighbour_vehicles(v, lane_index)
+                stock = Road.neighbour_vehicles(road, v, lane_index)
+                assert fast == stock, (v, lane_index)
+                checked += 1
+            assert network.get_closest_lane_index(v.position, v.heading) == (
+                RoadNetwork.get_closest_lane_index(network, v.position, v.heading)
+            )
+    assert checked > 100
+
+
+def test_collision_prefilter_matches_stock():
+    """Same crash flags after one step with fast and stock collision checks."""
+    for scenario in ("cut-in", "cut-out"):
+        env = make(scenario, {"density": "high"})
+        for seed in range(3):
+            env.reset(seed=seed)
+            for v in env.road.vehicles[1:4]:  # force overlaps
+                v.position = env.vehicle.position + np.array([1.0, 0.3])
+            road = env.road
+            import copy
+
+            twin = copy.deepcopy(road)
+            road.step(0.1)
+            twin.fast = False
+            twin.step(0.1)
+            assert [v.crashed for v in road.vehicles] == [v.crashed for v in twin.vehicles]
+            assert any(v.crashed for v in road.vehicles)

@@ -1,0 +1,114 @@
+"""Metric definitions on constructed traces whose answers are worked out by hand."""
+
+import math
+
+import numpy as np
+import pytest
+
+from rampbench import metrics as m
+
+
+def _ego(t, x, lane, target, lat, speed=None, accel=None, gap=None, lead_speed=None):
+    n = len(t)
+    return {
+        "t": np.asarray(t, float),
+        "x": np.asarray(x, float),
+        "y": np.zeros(n),
+        "speed": np.asarray(speed if speed is not None else np.full(n, 20.0), float),
+        "accel": np.asarray(accel if accel is not None else np.zeros(n), float),
+        "heading": np.zeros(n),
+        "lane_id": np.asarray(lane, float),
+        "target_lane_id": np.asarray(target, float),
+        "lat_to_target": np.asarray(lat, float),
+        "lead_gap": np.asarray(gap if gap is not None else np.full(n, np.nan), float),
+        "lead_speed": np.asarray(lead_speed if lead_speed is not None else np.full(n, np.nan)),
+    }
+
+
+def _merge_trace():
+    """Ego at 10 m/s, 0.5 s steps; lane change 2 -> 1 commanded at t=2, done at t=3."""
+    t = np.arange(0, 10.01, 0.5)
+    x = 10.0 * t
+    lane = np.where(t < 2.75, 2, 1)
+    target = np.where(t < 2.0, 2, 1)
+    lat = np.where(t < 2.0, 0.0, np.where(t < 3.0, 2.0, 0.2))
+    ego = _ego(t, x, lane, target, lat)
+    rows = []
+    for ti, xi in zip(t, x, strict=True):
+        # A: lane 1, 30 m behind; 20 m/s before the change starts, 16 m/s after it ends.
+        rows.append((ti, 1, xi - 30.0, 0.0, 1, 20.0 if ti < 2.0 else 16.0))
+        rows.append((ti, 2, xi + 10.0, 0.0, 1, 30.0))  # B: ahead of the ego: not counted
+        rows.append((ti, 3, xi - 150.0, 0.0, 1, 5.0))  # C: beyond 100 m behind
+        rows.append((ti, 4, xi - 20.0, 0.0, 0, 1.0))  # D: another lane
+    arr = np.array(rows)
+    others = {c: arr[:, i] for i, c in enumerate(("t", "vid", "x", "y", "lane_id", "speed"))}
+    return ego, others
+
+
+def test_lane_change_event_start_and_completion():
+    ego, _ = _merge_trace()
+    events = m.lane_change_events(ego["lane_id"], ego["target_lane_id"], ego["lat_to_target"])
+    assert events == [m.LaneChange(start=4, end=6, from_lane=2, to_lane=1)]
+
+
+def test_aborted_lane_change_is_not_counted():
+    lane = [2, 2, 2, 2, 2]
+    target = [2, 1, 1, 2, 2]
+    events = m.lane_change_events(np.array(lane), np.array(target), np.zeros(5))
+    assert events == []
+
+
+def test_speed_impact_by_hand():
+    ego, others = _merge_trace()
+    events = m.lane_change_events(ego["lane_id"], ego["target_lane_id"], ego["lat_to_target"])
+    # before: t in [0, 2): A at 20; after: t in (3, 8]: A at 16 -> -4 m/s = -14.4 km/h
+    assert m.speed_impact_per_change(ego, others, events) == [pytest.approx(-14.4)]
+    row = m.episode_metrics(ego, others, "success")
+    assert row["speed_impact_kmh"] == pytest.approx(-14.4)
+    assert row["lane_changes"] == 1
+
+
+def test_speed_impact_nan_without_lane_change_or_followers():
+    ego, others = _merge_trace()
+    no_change = dict(ego, target_lane_id=ego["lane_id"].copy())
+    assert math.isnan(m.episode_metrics(no_change, others, "timeout")["speed_impact_kmh"])
+    empty = {k: v[others["vid"] == 2] for k, v in others.items()}  # only the vehicle ahead
+    assert math.isnan(m.episode_metrics(ego, empty, "success")["speed_impact_kmh"])
+
+
+def test_min_ttc_and_jerk_by_hand():
+    # bumper gap 25-5 = 20 m, closing 5 m/s -> 4 s; second step not closing.
+    assert m.min_ttc(np.array([20.0, 20.0]), np.array([25.0, 45.0]), np.array([15.0, 20.0])) == 4.0
+    assert m.min_ttc(np.array([20.0]), np.array([np.nan]), np.array([np.nan])) == m.TTC_CAP_S
+    assert m.max_abs_jerk(np.array([0.0, 0.1, 0.2]), np.array([0.0, 1.0, -1.0])) == pytest.approx(
+        20.0
+    )
+
+
+def test_outcome_flags_and_time_to_goal():
+    ego, others = _merge_trace()
+    row = m.episode_metrics(ego, others, "collision")
+    assert [row[o] for o in m.OUTCOMES] == [0.0, 1.0, 0.0, 0.0]
+    assert math.isnan(row["time_to_goal_s"])
+    assert m.episode_metrics(ego, others, "success")["time_to_goal_s"] == 10.0
+    assert row["mean_speed_kmh"] == pytest.approx(72.0)
+    with pytest.raises(ValueError):
+        m.episode_metrics(ego, others, "crashed")
+
+
+def test_aggregates():
+    rows = [
+        {"success": 1.0, "collision": 0.0, "timeout": 0.0, "off_road": 0.0,
+         "speed_impact_kmh": -2.0, "lane_changes": 1.0, "mean_speed_kmh": 70.0},
+        {"success": 0.0, "collision": 1.0, "timeout": 0.0, "off_road": 0.0,
+         "speed_impact_kmh": math.nan, "lane_changes": 0.0, "mean_speed_kmh": 50.0},
+    ]  # fmt: skip
+    s = m.summarize(rows)
+    assert s["success_rate"] == 50.0 and s["collision_rate"] == 50.0
+    assert s["speed_impact_kmh"] == -2.0 and s["episodes_with_dv"] == 1
+    assert m.iqm(range(1, 9)) == 4.5
+    assert m.probability_of_improvement([1, 2], [1]) == 0.75
+    lo, hi = m.bootstrap_ci([1.0, 2.0, 3.0, 4.0])
+    assert lo < 2.5 < hi and (lo, hi) == m.bootstrap_ci([1.0, 2.0, 3.0, 4.0])
+    lo, hi = m.proportion_ci(50, 100)
+    assert 40 < lo < 50 < hi < 60

@@ -1,0 +1,86 @@
+"""V2V channel and Kalman filtering."""
+
+import numpy as np
+import pytest
+
+from rampbench.scenarios import make
+from rampbench.sensing import Sensor, TruthFrame
+
+
+def _estimate_errors(mode: str, seed: int = 5, steps: int = 40):
+    """Per-vehicle errors of the sensed estimates against ground truth (seeded traffic)."""
+    env = make("cut-out", {"sensing": {"mode": mode}})
+    env.reset(seed=seed)
+    pos_err, vel_err = [], []
+    for _ in range(steps):
+        env.step(1)  # keep lane, moderate
+        truth = env._last_frame
+        ids, est, _ = env.sensor.estimates(env.time)
+        index = {int(i): k for k, i in enumerate(truth.ids)}
+        for vid, row in zip(ids, est, strict=True):
+            k = index.get(int(vid))
+            if k is None:
+                continue
+            pos_err.append(row[:2] - truth.states[k, :2])
+            vel_err.append(row[2:4] - truth.states[k, 2:4])
+    rmse = lambda e: float(np.sqrt(np.mean(np.sum(np.square(e), axis=1))))  # noqa: E731
+    return rmse(pos_err), rmse(vel_err)
+
+
+def test_kalman_rmse_beats_raw_messages():
+    kalman_pos, kalman_vel = _estimate_errors("kalman")
+    raw_pos, raw_vel = _estimate_errors("raw")
+    assert kalman_pos <= 0.7 * raw_pos, (kalman_pos, raw_pos)
+    assert kalman_vel <= 0.7 * raw_vel, (kalman_vel, raw_vel)
+
+
+def _frame(t, x):
+    states = np.array([[x, 0.0, 20.0, 0.0, 0.0, 0.0, 1.0]])
+    return TruthFrame(t, np.array([1]), states, np.array([1.0]))
+
+
+def test_channel_latency_range_and_seeded_loss():
+    sensor = Sensor({"latency_s": 0.2, "loss_prob": 0.0, "rate_hz": 10}, np.random.default_rng(0))
+    sensor.sense(_frame(0.0, 10.0), np.zeros(2))
+    assert len(sensor.estimates(0.0)[0]) == 0  # not delivered yet
+    sensor.sense(_frame(0.1, 12.0), np.zeros(2))
+    sensor.sense(_frame(0.2, 14.0), np.zeros(2))
+    assert len(sensor.estimates(0.2)[0]) == 1
+    far = Sensor({"range_m": 50.0, "latency_s": 0.0}, np.random.default_rng(0))
+    far.sense(_frame(0.0, 80.0), np.zeros(2))
+    assert len(far.estimates(0.0)[0]) == 0
+
+    def received(seed):
+        s = Sensor({"loss_prob": 0.5, "latency_s": 0.0, "rate_hz": 10}, np.random.default_rng(seed))
+        got = []
+        for k in range(20):
+            s.sense(_frame(k / 10, 10.0), np.zeros(2))
+            got.append(s.tracks[1].t_last_message if 1 in s.tracks else -1)
+        return got
+
+    assert received(3) == received(3)
+    assert received(3) != received(4)
+
+
+def test_track_predicts_through_lost_packets():
+    sensor = Sensor(
+        {"loss_prob": 0.0, "latency_s": 0.0, "rate_hz": 10, "noise_pos": 0.01, "noise_vel": 0.01},
+        np.random.default_rng(1),
+    )
+    for k in range(10):
+        sensor.sense(_frame(k / 10, 20.0 * k / 10), np.zeros(2))
+    ids, est, _ = sensor.estimates(1.5)  # 0.6 s without messages
+    assert ids.tolist() == [1]
+    assert est[0, 0] == pytest.approx(30.0, abs=0.5)  # 20 m/s * 1.5 s
+    assert len(sensor.estimates(3.0)[0]) == 0  # older than max_track_age_s: dropped
+
+
+def test_observation_is_ego_relative_nearest_first():
+    env = make("cut-in")
+    obs, _ = env.reset(seed=0)
+    veh, mask = obs["vehicles"], obs["mask"]
+    n = int(mask.sum())
+    assert n > 0 and np.all(mask[:n] == 1) and np.all(mask[n:] == 0)
+    d = np.hypot(veh[:n, 0], veh[:n, 1])
+    assert np.all(np.diff(d) >= -1e-4)
+    assert np.all(veh[n:] == 0)
