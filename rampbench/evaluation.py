@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import math
 import os
+import subprocess
 from collections.abc import Callable, Iterable
 from importlib.metadata import version
 from pathlib import Path
@@ -129,6 +130,31 @@ def evaluate(
     return rows, summary(method.name, settings, rows)
 
 
+def git_commit() -> str:
+    """The commit of the code that produced a result ("-dirty" with local changes)."""
+    here = Path(__file__).resolve().parent
+    try:
+        head = subprocess.run(
+            ["git", "rev-parse", "--short=12", "HEAD"],
+            cwd=here,
+            capture_output=True,
+            text=True,
+            timeout=10,
+            check=True,
+        ).stdout.strip()
+        dirty = subprocess.run(
+            ["git", "status", "--porcelain", "--untracked-files=no"],
+            cwd=here,
+            capture_output=True,
+            text=True,
+            timeout=10,
+            check=True,
+        ).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+    return head + ("-dirty" if dirty else "")
+
+
 def summary(
     method_name: str, settings: EvalSettings, rows: Iterable[dict], variant: str = ""
 ) -> dict:
@@ -162,4 +188,5 @@ def summary(
         "env_id": ENV_IDS[settings.env.scenario],
         "highway_env_version": version("highway-env"),
         "rampbench_version": version("rampbench"),
+        "git_commit": git_commit(),
     }
