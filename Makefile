@@ -4,8 +4,9 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 PROFILE ?= paper
 WORKERS ?= 2
+EPISODES ?= 200
 
-.PHONY: setup test lint typecheck bench reproduce clean
+.PHONY: setup test lint bench reproduce clean
 
 $(BIN)/rampbench: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -27,9 +28,15 @@ lint: setup
 
 bench: setup
 	nice -n 10 $(BIN)/python benchmarks/scenario_speed.py --out results/bench.md
+	nice -n 10 $(BIN)/python benchmarks/fast_path_equivalence.py --out results/bench.md
 
+# Resumable: finished evaluations are skipped. PROFILE selects the training budget once
+# learned methods exist; the reference grid does not train.
 reproduce: setup
-	nice -n 10 $(BIN)/rampbench reproduce --profile $(PROFILE) --workers $(WORKERS)
+	@start=$$(date +%s); \
+	BIN=$(BIN) benchmarks/reference_grid.sh $(EPISODES) $(WORKERS) && \
+	$(BIN)/rampbench report --runs results/reference --out results && \
+	echo "make reproduce: $$(( $$(date +%s) - start )) s wall time"
 
 clean:
 	rm -rf $(VENV) .pytest_cache .ruff_cache .mypy_cache

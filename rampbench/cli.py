@@ -169,6 +169,31 @@ def evaluate(
         _print_summary(result)
 
 
+@app.command()
+def report(
+    runs: Annotated[Path, typer.Option(help="folder holding evaluation folders")] = Path(
+        "results/reference"
+    ),
+    out_dir: Annotated[Path, typer.Option("--out", help="where the tables go")] = Path("results"),
+    formats: Annotated[str, typer.Option("--format", help="comma-separated: md,csv")] = "md,csv",
+) -> None:
+    """Tables recomputed from the episode rows of evaluation folders."""
+    from rampbench.report import write_reference_report
+
+    wanted = {f.strip() for f in formats.split(",") if f.strip()}
+    unknown = wanted - {"md", "csv"}
+    if unknown or not wanted:
+        fail(f"unknown format {', '.join(sorted(unknown)) or '(none)'}; choose from md, csv")
+    if not runs.is_dir():
+        fail(f"{runs} is not a folder")
+    try:
+        written = write_reference_report(runs, out_dir, wanted)
+    except (FileNotFoundError, ValueError, KeyError, json.JSONDecodeError) as exc:
+        fail(str(exc))
+    for path in written:
+        err.print(f"wrote {path}")
+
+
 def _jsonable(d: dict) -> dict:
     return {k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in d.items()}
 
