@@ -106,6 +106,9 @@ def list_cmd(
 
 @app.command()
 def evaluate(
+    run: Annotated[
+        Path | None, typer.Option(help="a trained run folder: evaluate its policy.pt")
+    ] = None,
     method: Annotated[str, typer.Option(help="method name (rampbench list methods)")] = "",
     scenario: Annotated[str, typer.Option(help="cut-in or cut-out")] = "",
     episodes: Annotated[int, typer.Option(help="evaluation episodes")] = 200,
@@ -118,13 +121,16 @@ def evaluate(
     ] = None,
     as_json: Annotated[bool, typer.Option("--json", help="print the summary as JSON")] = False,
 ) -> None:
-    """Greedy evaluation of a method on held-out seeds."""
+    """Greedy evaluation of a method (or of a trained run) on held-out seeds."""
     from rampbench.agents import get_method
     from rampbench.config import EnvSettings, EvalSettings
     from rampbench.evaluation import evaluate as run_evaluation
 
+    if run is not None:
+        _evaluate_run(run, episodes, seed, as_json)
+        return
     if not method or not scenario:
-        fail("give --method and --scenario")
+        fail("give --run DIR, or --method and --scenario")
     try:
         settings = EvalSettings(
             method=method,
@@ -192,6 +198,125 @@ def report(
         fail(str(exc))
     for path in written:
         err.print(f"wrote {path}")
+
+
+def _evaluate_run(run: Path, episodes: int, seed: int, as_json: bool) -> None:
+    from rampbench.config import EnvSettings, EvalSettings
+    from rampbench.evaluation import evaluate as run_evaluation
+    from rampbench.evaluation import summary
+    from rampbench.training import load_run
+
+    if not run.is_dir():
+        fail(f"{run} is not a folder")
+    if (run / "eval_episodes.csv").exists():
+        fail(f"{run / 'eval_episodes.csv'} exists; this run is evaluated already")
+    try:
+        agent, config = load_run(run)
+        settings = EvalSettings(
+            method=config["method"], env=EnvSettings(**config["env_settings"]),
+            episodes=episodes, seed=seed,
+        )  # fmt: skip
+    except (FileNotFoundError, KeyError, ValueError, json.JSONDecodeError) as exc:
+        fail(f"cannot read run {run}: {exc}")
+    successes = 0
+    label = f"{config['method']}{'+' + config['variant'] if config['variant'] else ''}"
+    with _progress(f"{label} on {config['scenario']}", episodes, err.is_terminal) as bar:
+        task = bar.add_task("eval", total=episodes, success=0.0)
+
+        def hook(done: int, row: dict) -> None:
+            nonlocal successes
+            successes += row["outcome"] == "success"
+            bar.update(task, completed=done, success=100.0 * successes / done)
+
+        rows, _ = run_evaluation(agent, settings, out_dir=run, progress=hook)
+    result = summary(config["method"], settings, rows, variant=config["variant"])
+    result["train_seed"] = config["seed"]
+    result["profile"] = config["profile"]
+    _write_json(run / "eval_summary.json", result)
+    if as_json:
+        sys.stdout.write(json.dumps(_jsonable(result)) + "\n")
+    else:
+        _print_summary(result)
+
+
+@app.command()
+def train(
+    method: Annotated[str, typer.Option(help="a learning method (rampbench list methods)")],
+    scenario: Annotated[str, typer.Option(help="cut-in or cut-out")],
+    variant: Annotated[str, typer.Option(help="ablation variant (rampbench list)")] = "",
+    seeds: Annotated[str, typer.Option(help="comma-separated run seeds")] = "0",
+    episodes: Annotated[
+        int | None, typer.Option(help="training episodes (default: the profile's)")
+    ] = None,
+    profile: Annotated[str, typer.Option(help="smoke, quick or paper")] = "paper",
+    density: Annotated[str, typer.Option(help="low, medium or high")] = "medium",
+    obstacle: Annotated[bool, typer.Option("--obstacle")] = False,
+    out_dir: Annotated[Path, typer.Option("--out", help="root of the run folders")] = Path(
+        "results/runs"
+    ),
+    resume: Annotated[bool, typer.Option("--resume", help="continue unfinished runs")] = False,
+    checkpoint_every: Annotated[int, typer.Option(help="episodes between checkpoints")] = 50,
+    evaluate_after: Annotated[
+        bool, typer.Option("--evaluate/--no-evaluate", help="greedy evaluation when done")
+    ] = True,
+) -> None:
+    """Train a method; one run folder per seed, resumable."""
+    from rampbench.agents import get_method
+    from rampbench.config import PROFILES, EnvSettings
+    from rampbench.training import TrainingError, run_dir
+    from rampbench.training import train as run_training
+    from rampbench.variants import resolve
+
+    if profile not in PROFILES:
+        fail(f"unknown profile {profile!r}; choose from {', '.join(PROFILES)}")
+    prof = PROFILES[profile]
+    try:
+        seed_list = [int(s) for s in seeds.split(",") if s.strip()]
+    except ValueError:
+        fail(f"--seeds must be comma-separated integers, got {seeds!r}")
+    if not seed_list or any(s < 0 for s in seed_list):
+        fail("--seeds needs at least one non-negative integer")
+    n_episodes = prof.train_episodes if episodes is None else episodes
+    if n_episodes < 1 or checkpoint_every < 1:
+        fail("--episodes and --checkpoint-every must be at least 1")
+    try:
+        cls = get_method(method)
+        resolve(variant)
+        env_settings = EnvSettings(scenario=scenario, density=density, obstacle=obstacle)
+    except KeyError as exc:
+        fail(str(exc.args[0]))
+    except ValidationError as exc:
+        fail(_validation_message(exc))
+    if not cls.trainable:
+        fail(f"method {method!r} does not learn; use rampbench evaluate")
+    for seed in seed_list:
+        folder = run_dir(out_dir, scenario, method, variant or None, seed)
+        label = f"{folder.parent.name} seed {seed} on {scenario}"
+        recent: list[float] = []
+        with Progress(
+            TextColumn(f"[bold]{label}[/]"), BarColumn(), MofNCompleteColumn(),
+            TextColumn("success(100) {task.fields[success]:5.1f} %  ε {task.fields[eps]:.2f}"),
+            TimeRemainingColumn(), console=err, disable=not err.is_terminal,
+        ) as bar:  # fmt: skip
+            task = bar.add_task("train", total=n_episodes, success=0.0, eps=1.0)
+
+            def hook(done: int, total: int, row: dict, recent=recent, task=task, bar=bar) -> None:
+                recent.append(float(row["outcome"] == "success"))
+                del recent[:-100]
+                bar.update(task, completed=done, success=100 * sum(recent) / len(recent),
+                           eps=float(row.get("epsilon", 0.0)))  # fmt: skip
+
+            try:
+                run_training(
+                    method, env_settings, folder, seed=seed, episodes=n_episodes,
+                    variant=variant or None, profile=profile, resume=resume,
+                    checkpoint_every=checkpoint_every, progress=hook,
+                )  # fmt: skip
+            except TrainingError as exc:
+                fail(str(exc))
+        err.print(f"trained {folder}")
+        if evaluate_after and not (folder / "eval_episodes.csv").exists():
+            _evaluate_run(folder, prof.eval_episodes, 10_000, as_json=False)
 
 
 def _jsonable(d: dict) -> dict:

@@ -60,9 +60,9 @@ class EvalSettings(BaseModel):
 
     method: str
     env: EnvSettings
-    episodes: int = Field(200, ge=1, le=100_000)
-    seed: int = Field(EVAL_SEED_START, ge=0)
-    traces: int = Field(3, ge=0)
+    episodes: int = Field(default=200, ge=1, le=100_000)
+    seed: int = Field(default=EVAL_SEED_START, ge=0)
+    traces: int = Field(default=3, ge=0)
 
 
 class Profile(BaseModel):

@@ -30,9 +30,15 @@ def make_env(settings_env, action_mode: str, extra: dict | None = None) -> RampE
 
 
 def run_episode(
-    env: RampEnv, method: Method, seed: int, deterministic: bool = True, learn: bool = False
+    env: RampEnv,
+    method: Method,
+    seed: int,
+    deterministic: bool = True,
+    learn: bool = False,
+    stats: list[dict] | None = None,
 ) -> tuple[dict, Trace | None]:
-    """Play one episode; returns its metrics row and its trace."""
+    """Play one episode; returns its metrics row and its trace. With ``learn`` the method
+    observes every transition; its training statistics are appended to ``stats``."""
     obs, info = env.reset(seed=seed)
     method.reset()
     parts = dict.fromkeys(REWARD_COMPONENTS, 0.0)
@@ -41,7 +47,9 @@ def run_episode(
         action = method.act(obs, deterministic=deterministic)
         next_obs, reward, terminated, truncated, info = env.step(action)
         if learn:
-            method.observe(obs, action, reward, next_obs, terminated, truncated, info)
+            result = method.observe(obs, action, reward, next_obs, terminated, truncated, info)
+            if result and stats is not None:
+                stats.append(result)
         obs = next_obs
         total += reward
         decisions += 1

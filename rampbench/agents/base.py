@@ -63,6 +63,10 @@ class Method(ABC):
     def reset(self) -> None:
         """Called at the start of every episode (clear per-episode memory)."""
 
+    def schedule(self, episode: int, total: int) -> None:
+        """Called by the training loop before training episode ``episode`` of ``total``
+        (exploration and other annealed quantities)."""
+
     @abstractmethod
     def act(self, obs: dict[str, np.ndarray], deterministic: bool = True) -> Any:
         """The action for one decision step."""
@@ -85,6 +89,15 @@ class Method(ABC):
 
     def load(self, path: str | Path) -> None:
         """Read the policy written by :meth:`save`."""
+
+    def checkpoint_state(self) -> dict:
+        """Everything needed to resume training exactly (weights, optimizers, replay,
+        counters, random states)."""
+        return {"rng": self.rng.bit_generator.state}
+
+    def restore_checkpoint(self, state: dict) -> None:
+        """Undo :meth:`checkpoint_state`."""
+        self.rng.bit_generator.state = state["rng"]
 
 
 def available_methods() -> dict[str, type[Method]]:

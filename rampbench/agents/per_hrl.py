@@ -1,0 +1,262 @@
+"""PER-HRL (Wang et al.): spatial-temporal encoder + hierarchical double DQN + PER.
+
+Reads top to bottom: the network, acting, learning, state. Choices the paper leaves
+open are ours and marked so:
+
+* both levels learn from the same eq.-7 reward (ours; the paper's hybrid reward
+  mechanism does not give the split);
+* the lower head takes the encoder output and the upper choice (one-hot);
+* double-DQN targets: upper ``r + γ Q_u'(s', argmax_u Q_u(s'))``; lower
+  ``r + γ Q_l'(s', u*, argmax_l Q_l(s', u*))`` with ``u*`` the online greedy upper
+  choice at ``s'`` (ours);
+* Huber loss weighted by PER importance weights, Adam, gradient-norm clipping, hard
+  target updates; ε linear from ``eps_start`` to ``eps_end`` over ``eps_fraction`` of
+  the training episodes; β of PER from ``beta_start`` to 1 over training;
+* the history is ``seq_len`` decision steps (2 s at 2 Hz), zero-padded at the start.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+from torch.nn import functional as F
+
+from rampbench.agents.base import Method
+from rampbench.agents.replay import ReplayBuffer
+from rampbench.control.planner import LOWER_ACTIONS, UPPER_ACTIONS, decode, encode
+from rampbench.features.encoder import Encoder
+from rampbench.features.observation import feature_dim, featurize
+
+N_UPPER, N_LOWER = len(UPPER_ACTIONS), len(LOWER_ACTIONS)
+
+
+class HierarchicalQNet(nn.Module):
+    """Encoder -> upper Q over {keep, change}; encoder ⊕ upper choice -> lower Q (3)."""
+
+    def __init__(self, n_neighbours: int, config: dict) -> None:
+        super().__init__()
+        self.encoder = Encoder(
+            n_neighbours,
+            use_gat=config["use_gat"],
+            use_safety_field=config["use_safety_field"],
+            use_lstm=config["use_lstm"],
+            gat_heads=config["gat_heads"],
+            gat_dim=config["gat_dim"],
+            hidden=config["hidden"],
+        )
+        h = config["hidden"]
+        self.upper = nn.Sequential(nn.Linear(h, 64), nn.ReLU(), nn.Linear(64, N_UPPER))
+        self.lower = nn.Sequential(nn.Linear(h + N_UPPER, 64), nn.ReLU(), nn.Linear(64, N_LOWER))
+
+    def forward(self, seq: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(B, T, F) -> (Q_upper (B, 2), Q_lower for each upper choice (B, 2, 3))."""
+        z = self.encoder(seq)
+        q_upper = self.upper(z)
+        onehots = torch.eye(N_UPPER, device=seq.device)
+        z2 = z[:, None, :].expand(-1, N_UPPER, -1)
+        q_lower = self.lower(torch.cat([z2, onehots.expand(len(z), -1, -1)], dim=-1))
+        return q_upper, q_lower
+
+
+class PERHRL(Method):
+    """The paper's method: GAT + safety field + LSTM features, hierarchical DDQN, PER."""
+
+    name = "per-hrl"
+    description = "PER-HRL (paper): GAT + safety field + LSTM, hierarchical DDQN, combined-TD PER"
+    action_mode = "hierarchical"
+    trainable = True
+
+    @classmethod
+    def default_config(cls) -> dict:
+        return {
+            "use_gat": True,
+            "use_safety_field": True,
+            "use_lstm": True,
+            "prioritized": True,
+            "seq_len": 4,
+            "gat_heads": 2,
+            "gat_dim": 32,
+            "hidden": 64,
+            "gamma": 0.99,  # 60 decisions per episode: 0.99^50 = 0.6 keeps the goal in view
+            "lr": 5e-4,
+            "batch_size": 64,
+            "buffer_size": 50_000,
+            "learning_starts": 500,  # decisions before the first update
+            "train_every": 2,  # decisions per gradient update (the update-to-data ratio)
+            "target_update": 500,  # gradient updates between hard target syncs
+            "grad_clip": 10.0,
+            "eps_start": 1.0,
+            "eps_end": 0.05,
+            "eps_fraction": 0.4,
+            "alpha": 0.6,
+            "beta_start": 0.4,
+            "threads": 1,
+        }
+
+    def __init__(self, observation_space, action_space, config=None, seed: int = 0) -> None:
+        super().__init__(observation_space, action_space, config, seed)
+        c = self.config
+        torch.manual_seed(seed)
+        torch.set_num_threads(int(c["threads"]))
+        self.n_neighbours = observation_space["mask"].shape[0]
+        self.feature_dim = feature_dim(self.n_neighbours)
+        self.net = HierarchicalQNet(self.n_neighbours, c)
+        self.target = HierarchicalQNet(self.n_neighbours, c)
+        self.target.load_state_dict(self.net.state_dict())
+        self.optimizer = torch.optim.Adam(self.net.parameters(), lr=c["lr"])
+        t, f = c["seq_len"], self.feature_dim
+        self.replay = ReplayBuffer(
+            c["buffer_size"],
+            {
+                "seq": ((t, f), "float32"),
+                "next_seq": ((t, f), "float32"),
+                "upper": ((), "int64"),
+                "lower": ((), "int64"),
+                "reward": ((), "float32"),
+                "done": ((), "float32"),
+            },
+            prioritized=c["prioritized"],
+            alpha=c["alpha"],
+            seed=seed,
+        )
+        self.epsilon = c["eps_start"]
+        self.beta = c["beta_start"]
+        self.decisions = 0
+        self.updates = 0
+        self.history: deque[np.ndarray] = deque(maxlen=t)
+        self._cached: tuple[int, np.ndarray] | None = None
+        self._last_seq: np.ndarray | None = None
+        self._stats: list[float] = []
+
+    # -- acting ---------------------------------------------------------------------
+    def schedule(self, episode: int, total: int) -> None:
+        c = self.config
+        frac = min(1.0, episode / max(1.0, c["eps_fraction"] * total))
+        self.epsilon = c["eps_start"] + frac * (c["eps_end"] - c["eps_start"])
+        self.beta = min(1.0, c["beta_start"] + (1.0 - c["beta_start"]) * episode / max(1, total))
+
+    def reset(self) -> None:
+        self.history.clear()
+        self._cached = None
+
+    def _features(self, obs: dict) -> np.ndarray:
+        if self._cached is not None and self._cached[0] == id(obs):
+            return self._cached[1]
+        return featurize(obs, with_field=self.config["use_safety_field"])
+
+    def _sequence(self, frames) -> np.ndarray:
+        seq = np.zeros((self.config["seq_len"], self.feature_dim), np.float32)
+        frames = list(frames)
+        seq[len(seq) - len(frames) :] = frames
+        return seq
+
+    def act(self, obs, deterministic: bool = True) -> int:
+        self.history.append(self._features(obs))
+        seq = self._sequence(self.history)
+        self._last_seq = seq
+        if not deterministic and self.rng.random() < self.epsilon:
+            return encode(int(self.rng.integers(N_UPPER)), int(self.rng.integers(N_LOWER)))
+        with torch.no_grad():
+            q_upper, q_lower = self.net(torch.from_numpy(seq)[None])
+        upper = int(q_upper[0].argmax())
+        return encode(upper, int(q_lower[0, upper].argmax()))
+
+    # -- learning -------------------------------------------------------------------
+    def observe(self, obs, action, reward, next_obs, terminated, truncated, info) -> dict:
+        next_f = featurize(next_obs, with_field=self.config["use_safety_field"])
+        self._cached = (id(next_obs), next_f)
+        next_seq = self._sequence([*list(self.history)[1:], next_f]
+                                  if len(self.history) == self.config["seq_len"]
+                                  else [*self.history, next_f])  # fmt: skip
+        upper, lower = decode(action)
+        assert self._last_seq is not None, "act() before observe()"
+        self.replay.add(
+            seq=self._last_seq, next_seq=next_seq, upper=upper, lower=lower,
+            reward=reward, done=float(terminated),  # a time-limit cut still bootstraps
+        )  # fmt: skip
+        self.decisions += 1
+        c = self.config
+        if len(self.replay) >= c["learning_starts"] and self.decisions % c["train_every"] == 0:
+            return self.learn()
+        return {}
+
+    def learn(self) -> dict:
+        """One gradient step of both levels on a (prioritized) batch."""
+        c = self.config
+        index, weights, b = self.replay.sample(c["batch_size"], self.beta)
+        seq = torch.from_numpy(b["seq"])
+        next_seq = torch.from_numpy(b["next_seq"])
+        upper = torch.from_numpy(b["upper"])
+        lower = torch.from_numpy(b["lower"])
+        reward = torch.from_numpy(b["reward"])
+        not_done = 1.0 - torch.from_numpy(b["done"])
+        rows = torch.arange(len(index))
+
+        q_upper, q_lower_all = self.net(seq)
+        q_u = q_upper[rows, upper]
+        q_l = q_lower_all[rows, upper, lower]
+        with torch.no_grad():
+            next_upper_online, next_lower_online = self.net(next_seq)
+            next_upper_target, next_lower_target = self.target(next_seq)
+            u_star = next_upper_online.argmax(dim=1)
+            l_star = next_lower_online[rows, u_star].argmax(dim=1)
+            y_u = reward + c["gamma"] * not_done * next_upper_target[rows, u_star]
+            y_l = reward + c["gamma"] * not_done * next_lower_target[rows, u_star, l_star]
+        w = torch.from_numpy(weights.astype(np.float32))
+        loss_u = (w * F.smooth_l1_loss(q_u, y_u, reduction="none")).mean()
+        loss_l = (w * F.smooth_l1_loss(q_l, y_l, reduction="none")).mean()
+        loss = loss_u + loss_l
+        if not torch.isfinite(loss):
+            raise FloatingPointError(f"{self.name}: loss is {loss.item()} at update {self.updates}")
+        self.optimizer.zero_grad()
+        loss.backward()
+        nn.utils.clip_grad_norm_(self.net.parameters(), c["grad_clip"])
+        self.optimizer.step()
+        self.updates += 1
+        if self.updates % c["target_update"] == 0:
+            self.target.load_state_dict(self.net.state_dict())
+        td_u = (y_u - q_u).detach().numpy()
+        td_l = (y_l - q_l).detach().numpy()
+        self.replay.update_td(index, td_u, td_l)
+        return {
+            "loss": float(loss.item()),
+            "loss_upper": float(loss_u),
+            "loss_lower": float(loss_l),
+        }
+
+    # -- state ----------------------------------------------------------------------
+    def save(self, path: str | Path) -> None:
+        torch.save({"method": self.name, "config": self.config, "net": self.net.state_dict()}, path)
+
+    def load(self, path: str | Path) -> None:
+        blob = torch.load(path, map_location="cpu", weights_only=False)
+        self.net.load_state_dict(blob["net"])
+        self.target.load_state_dict(blob["net"])
+
+    def checkpoint_state(self) -> dict:
+        return {
+            "net": self.net.state_dict(),
+            "target": self.target.state_dict(),
+            "optimizer": self.optimizer.state_dict(),
+            "replay": self.replay.state(),
+            "epsilon": self.epsilon,
+            "beta": self.beta,
+            "decisions": self.decisions,
+            "updates": self.updates,
+            "rng": self.rng.bit_generator.state,
+            "torch_rng": torch.get_rng_state(),
+        }
+
+    def restore_checkpoint(self, state: dict) -> None:
+        self.net.load_state_dict(state["net"])
+        self.target.load_state_dict(state["target"])
+        self.optimizer.load_state_dict(state["optimizer"])
+        self.replay.restore(state["replay"])
+        self.epsilon, self.beta = state["epsilon"], state["beta"]
+        self.decisions, self.updates = state["decisions"], state["updates"]
+        self.rng.bit_generator.state = state["rng"]
+        torch.set_rng_state(state["torch_rng"])

@@ -1,0 +1,1 @@
+"""Features: the driving-safety field, graph attention, the spatial-temporal encoder."""

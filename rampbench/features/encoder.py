@@ -1,0 +1,72 @@
+"""Spatial-temporal encoder: per step GAT ⊕ safety field ⊕ ego state, then an LSTM.
+
+Switches give the paper's ablations: ``use_gat=False`` replaces the graph attention by
+an MLP over the nearest-first, zero-padded neighbour set; ``use_safety_field=False``
+drops the field features; ``use_lstm=False`` encodes the last step only.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from rampbench.features.gat import GraphAttention
+from rampbench.features.observation import EGO_DIM, FIELD_DIM, NODE_DIM, layout
+
+
+class Encoder(nn.Module):
+    """(B, T, feature_dim) -> (B, hidden); ``last_attention`` keeps the GAT weights."""
+
+    def __init__(
+        self,
+        n_neighbours: int,
+        use_gat: bool = True,
+        use_safety_field: bool = True,
+        use_lstm: bool = True,
+        gat_heads: int = 2,
+        gat_dim: int = 32,
+        hidden: int = 64,
+    ) -> None:
+        super().__init__()
+        self.parts = layout(n_neighbours)
+        self.m = n_neighbours + 1
+        self.use_gat, self.use_safety_field, self.use_lstm = use_gat, use_safety_field, use_lstm
+        if use_gat:
+            self.gat = GraphAttention(NODE_DIM, gat_dim, gat_heads)
+            spatial = gat_heads * gat_dim
+        else:
+            spatial = gat_heads * gat_dim
+            self.set_mlp = nn.Sequential(
+                nn.Linear(self.m * NODE_DIM, 128), nn.ReLU(), nn.Linear(128, spatial), nn.ELU()
+            )
+        step_dim = spatial + EGO_DIM + (FIELD_DIM if use_safety_field else 0)
+        self.step = nn.Sequential(nn.Linear(step_dim, hidden), nn.ReLU())
+        if use_lstm:
+            self.lstm = nn.LSTM(hidden, hidden, batch_first=True)
+        else:
+            self.last = nn.Sequential(nn.Linear(hidden, hidden), nn.ReLU())
+        self.hidden = hidden
+        self.last_attention: torch.Tensor | None = None
+
+    def step_features(self, flat: torch.Tensor) -> torch.Tensor:
+        """(K, feature_dim) -> (K, hidden): one decision step's spatial features."""
+        p = self.parts
+        nodes = flat[:, p["nodes"]].reshape(-1, self.m, NODE_DIM)
+        if self.use_gat:
+            out, attn = self.gat(nodes, flat[:, p["mask"]])
+            spatial = out[:, 0]  # the ego node's aggregate
+            self.last_attention = attn.detach()
+        else:
+            spatial = self.set_mlp(nodes.reshape(len(flat), -1))
+        parts = [spatial, flat[:, p["ego"]]]
+        if self.use_safety_field:
+            parts.append(flat[:, p["field"]])
+        return self.step(torch.cat(parts, dim=-1))
+
+    def forward(self, seq: torch.Tensor) -> torch.Tensor:
+        b, t, f = seq.shape
+        if not self.use_lstm:
+            return self.last(self.step_features(seq[:, -1]))
+        steps = self.step_features(seq.reshape(b * t, f)).reshape(b, t, self.hidden)
+        out, _ = self.lstm(steps)
+        return out[:, -1]

@@ -1,0 +1,229 @@
+"""The shared training loop: run folder, per-episode rows, checkpoints, exact resume.
+
+Run folder (DESIGN.md): ``config.json`` (resolved config, versions, commit),
+``train_episodes.csv`` (a row per finished episode, flushed at once),
+``checkpoint.pt`` (everything to resume: method state with replay and random states,
+the episode count; written atomically every ``checkpoint_every`` episodes and at the
+end), ``policy.pt`` (final weights), ``DONE`` (written last).
+
+Resuming loads the checkpoint, cuts ``train_episodes.csv`` back to the episodes it
+covers and carries on; because every episode's traffic comes from its seed and every
+random state of the learner is in the checkpoint, a resumed run equals an uninterrupted
+one (but for wall-time columns).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import platform
+import time
+from collections.abc import Callable
+from importlib.metadata import version
+from pathlib import Path
+
+import torch
+
+from rampbench.agents.base import Method, get_method
+from rampbench.config import EVAL_SEED_START, EnvSettings
+from rampbench.evaluation import git_commit, make_env, run_episode
+from rampbench.scenarios import ENV_IDS
+from rampbench.variants import resolve
+
+WALL_COLUMNS = ("wall_time_s", "episode_time_s")
+ProgressHook = Callable[[int, int, dict], None]
+
+
+class TrainingError(RuntimeError):
+    """Training cannot go on (diverged, or the run folder is not resumable)."""
+
+
+def train_seed(run_seed: int, episode: int) -> int:
+    """Seed of a training episode: always below the evaluation seeds."""
+    return (run_seed * 1_000_003 + episode) % EVAL_SEED_START
+
+
+def run_name(method: str, variant: str | None) -> str:
+    return f"{method}+{variant}" if variant else method
+
+
+def run_dir(root: Path, scenario: str, method: str, variant: str | None, seed: int) -> Path:
+    return root / scenario / run_name(method, variant) / f"seed{seed}"
+
+
+def _atomic_json(path: Path, data: dict) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(data, indent=2, sort_keys=True) + "\n", encoding="utf-8")
+    os.replace(tmp, path)
+
+
+def _atomic_torch(path: Path, data: dict) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    torch.save(data, tmp)
+    os.replace(tmp, path)
+
+
+def build_method(
+    method: str, env_settings: EnvSettings, variant: str | None, seed: int,
+    method_config: dict | None = None,
+) -> tuple[Method, dict]:  # fmt: skip
+    """The method object of a run, with the env config it is trained and evaluated in."""
+    cls = get_method(method)
+    overrides = resolve(variant)
+    env_settings = env_settings.model_copy(update=overrides["env"])
+    config = {**overrides["method"], **(method_config or {})}
+    env = make_env(env_settings, cls.action_mode)
+    agent = cls(env.observation_space, env.action_space, config=config, seed=seed)
+    return agent, {"env": env_settings.model_dump(), "action_mode": cls.action_mode}
+
+
+class _Rows:
+    """train_episodes.csv, appended and flushed per episode."""
+
+    def __init__(self, path: Path, keep: int) -> None:
+        self.path = path
+        rows: list[dict] = []
+        if path.exists() and keep > 0:
+            with open(path, newline="", encoding="utf-8") as fh:
+                rows = list(csv.DictReader(fh))[:keep]
+        self.fields = list(rows[0]) if rows else None
+        tmp = path.with_name(path.name + ".tmp")
+        with open(tmp, "w", newline="", encoding="utf-8") as fh:
+            if self.fields:
+                w = csv.DictWriter(fh, fieldnames=self.fields)
+                w.writeheader()
+                w.writerows(rows)
+        os.replace(tmp, path)
+        self.fh = open(path, "a", newline="", encoding="utf-8")  # noqa: SIM115
+
+    def write(self, row: dict) -> None:
+        if self.fields is None:
+            self.fields = list(row)
+            csv.DictWriter(self.fh, fieldnames=self.fields).writeheader()
+        csv.DictWriter(self.fh, fieldnames=self.fields).writerow(
+            {
+                k: (repr(round(v, 6)) if isinstance(v, float) and not math.isnan(v) else v)
+                for k, v in row.items()
+            }  # fmt: skip
+        )
+        self.fh.flush()
+
+    def close(self) -> None:
+        self.fh.close()
+
+
+def train(
+    method: str,
+    env_settings: EnvSettings,
+    out: Path,
+    seed: int = 0,
+    episodes: int = 1500,
+    variant: str | None = None,
+    profile: str = "custom",
+    resume: bool = False,
+    checkpoint_every: int = 50,
+    method_config: dict | None = None,
+    progress: ProgressHook | None = None,
+) -> Path:
+    """Train one (scenario, method, variant, seed) run into ``out``; returns the folder."""
+    out.mkdir(parents=True, exist_ok=True)
+    if (out / "DONE").exists():
+        return out
+    checkpoint_path = out / "checkpoint.pt"
+    has_state = checkpoint_path.exists() or (out / "train_episodes.csv").exists()
+    if has_state and not resume:
+        raise TrainingError(f"{out} holds an unfinished run; pass --resume to continue it")
+    agent, env_info = build_method(method, env_settings, variant, seed, method_config)
+    if not agent.trainable:
+        raise TrainingError(f"method {method!r} does not learn; evaluate it instead")
+    env = make_env(EnvSettings(**env_info["env"]), agent.action_mode)
+    config = {
+        "method": method,
+        "variant": variant or "",
+        "scenario": env_settings.scenario,
+        "seed": seed,
+        "episodes": episodes,
+        "profile": profile,
+        "method_config": agent.config,
+        "env_settings": env_info["env"],
+        "env_config": env.config,
+        "env_id": ENV_IDS[env_settings.scenario],
+        "checkpoint_every": checkpoint_every,
+        "versions": {
+            "rampbench": version("rampbench"),
+            "highway-env": version("highway-env"),
+            "torch": torch.__version__,
+            "python": platform.python_version(),
+        },
+        "git_commit": git_commit(),
+    }
+    start = 0
+    if checkpoint_path.exists():
+        state = torch.load(checkpoint_path, map_location="cpu", weights_only=False)
+        agent.restore_checkpoint(state["method"])
+        start = int(state["episodes_done"])
+    if not (out / "config.json").exists():
+        _atomic_json(out / "config.json", json.loads(json.dumps(config, default=str)))
+    rows = _Rows(out / "train_episodes.csv", keep=start)
+    t0 = time.perf_counter()
+    try:
+        for episode in range(start, episodes):
+            agent.schedule(episode, episodes)
+            ep_t0 = time.perf_counter()
+            stats: list[dict] = []
+            row, _ = run_episode(
+                env,
+                agent,
+                train_seed(seed, episode),
+                deterministic=False,
+                learn=True,
+                stats=stats,
+            )
+            losses = [s["loss"] for s in stats if "loss" in s]
+            row = {
+                "episode": episode,
+                **row,
+                "epsilon": getattr(agent, "epsilon", math.nan),
+                "updates": len(losses),
+                "loss": sum(losses) / len(losses) if losses else math.nan,
+                "wall_time_s": time.perf_counter() - t0,
+                "episode_time_s": time.perf_counter() - ep_t0,
+            }
+            rows.write(row)
+            done = episode + 1
+            if done % checkpoint_every == 0 or done == episodes:
+                _atomic_torch(
+                    checkpoint_path, {"method": agent.checkpoint_state(), "episodes_done": done}
+                )
+            if progress is not None:
+                progress(done, episodes, row)
+    except FloatingPointError as exc:
+        raise TrainingError(
+            f"{exc}; stopped, the last good checkpoint stays in {checkpoint_path}"
+        ) from exc
+    finally:
+        rows.close()
+    agent.save(out / "policy.pt.tmp")
+    os.replace(out / "policy.pt.tmp", out / "policy.pt")
+    (out / "DONE").write_text("done\n", encoding="utf-8")
+    return out
+
+
+def load_run(path: Path) -> tuple[Method, dict]:
+    """The trained method of a run folder and its config (for re-evaluation)."""
+    config_path = path / "config.json"
+    if not config_path.exists():
+        raise FileNotFoundError(f"{path} is not a run folder (no config.json)")
+    config = json.loads(config_path.read_text(encoding="utf-8"))
+    policy = path / "policy.pt"
+    if not policy.exists():
+        raise FileNotFoundError(f"{path} has no policy.pt (unfinished run?)")
+    env_settings = EnvSettings(**config["env_settings"])
+    cls = get_method(config["method"])
+    env = make_env(env_settings, cls.action_mode)
+    agent = cls(env.observation_space, env.action_space, config=config["method_config"],
+                seed=config["seed"])  # fmt: skip
+    agent.load(policy)
+    return agent, config

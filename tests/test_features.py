@@ -1,0 +1,90 @@
+"""Safety field (eqs. 1-4), graph attention and the encoder switches."""
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from rampbench.features import safety_field as sf
+from rampbench.features.encoder import Encoder
+from rampbench.features.gat import GraphAttention
+from rampbench.features.observation import feature_dim, featurize
+from rampbench.scenarios import make
+
+C = sf.default_config()
+
+
+def test_lane_field_by_hand():
+    # marking at y=2 (solid, M=1), D=4, k=2: at y=0 (lane centre) 0; at y=1: (2-1)^2 = 1;
+    # on the marking: (2-0)^2 = 4; dashed weighs M_dashed.
+    y = np.array([0.0, 1.0, 2.0, 5.0])
+    e = sf.lane_field(y, np.array([2.0]), np.array([True]), C)
+    np.testing.assert_allclose(e, [0.0, 1.0, 4.0, 0.0])
+    dashed = sf.lane_field(np.array([2.0]), np.array([2.0]), np.array([False]), C)
+    assert dashed[0] == pytest.approx(4.0 * C["M_dashed"]) and dashed[0] < 4.0
+
+
+def test_static_field_by_hand_and_clipped():
+    statics = np.array([[10.0, 0.0, 2.0]])  # a 2 m obstacle: M_s = 2 x 2 = 4 m^2
+    e = sf.static_field(np.array([[0.0, 0.0], [8.0, 0.0], [10.0, 0.0]]), statics,
+                        np.array([1.0]), C)  # fmt: skip
+    np.testing.assert_allclose(e, [4.0 / 10.0, 4.0 / 2.0, 4.0 / 1.0])  # d clipped at 1 m
+    assert sf.static_field(np.zeros((1, 2)), statics, np.array([0.0]), C)[0] == 0.0  # masked
+
+
+def test_kinematic_field_by_hand_and_direction():
+    car = np.array([[0.0, 0.0, 20.0, 0.0]])
+    ahead, behind = np.array([[10.0, 0.0]]), np.array([[-10.0, 0.0]])
+    e_ahead = sf.kinematic_field(ahead, car, np.array([1.0]), C)[0]
+    e_behind = sf.kinematic_field(behind, car, np.array([1.0]), C)[0]
+    assert e_ahead == pytest.approx(10.0 / 10.0 * math.exp(0.05 * 20.0))
+    assert e_behind == pytest.approx(10.0 / 10.0 * math.exp(-0.05 * 20.0))
+    side = sf.kinematic_field(np.array([[0.0, 10.0]]), car, np.array([1.0]), C)[0]
+    assert side == pytest.approx(1.0)  # cos θ = 0
+    far = sf.kinematic_field(np.array([[40.0, 0.0]]), car, np.array([1.0]), C)[0]
+    assert far < e_ahead  # decreasing with distance
+    assert np.isfinite(sf.kinematic_field(np.zeros((1, 2)), car, np.array([1.0]), C)).all()
+
+
+def test_field_features_and_grid_on_a_scene():
+    env = make("cut-in", {"obstacle": True})
+    obs, _ = env.reset(seed=0)
+    f = sf.field_features(obs)
+    assert f.shape == (len(sf.FIELD_FEATURES),) and np.isfinite(f).all() and (f >= 0).all()
+    assert f[0] == pytest.approx(np.log1p(np.expm1(f[1:4]).sum()), rel=1e-5)  # E = sum
+    grid = sf.field_grid(obs, np.linspace(-50, 50, 21), np.linspace(-10, 10, 9))
+    assert grid.shape == (9, 21) and np.isfinite(grid).all()
+
+
+def test_gat_masks_padded_nodes():
+    torch.manual_seed(0)
+    layer = GraphAttention(8, 4, heads=2)
+    x = torch.randn(1, 5, 8)
+    mask = torch.tensor([[1.0, 1.0, 1.0, 0.0, 0.0]])
+    out, attn = layer(x, mask)
+    assert out.shape == (1, 5, 8) and attn.shape == (1, 2, 5, 5)
+    assert torch.all(attn[..., 3:] == 0)  # no attention to padding
+    np.testing.assert_allclose(attn[0, :, :3].sum(-1).detach().numpy(), 1.0, rtol=1e-5)
+    x2 = x.clone()
+    x2[0, 3:] = 100.0  # changing padded nodes changes nothing for the valid ones
+    out2, _ = layer(x2, mask)
+    torch.testing.assert_close(out[0, :3], out2[0, :3])
+
+
+@pytest.mark.parametrize("switch", ["use_gat", "use_safety_field", "use_lstm"])
+def test_each_switch_changes_the_network(switch):
+    env = make("cut-in")
+    obs, _ = env.reset(seed=0)
+    n = len(obs["mask"])
+    seq = torch.from_numpy(np.stack([featurize(obs)] * 4))[None]
+    torch.manual_seed(0)
+    full = Encoder(n)
+    torch.manual_seed(0)
+    ablated = Encoder(n, **{switch: False})
+    names_full = {k: tuple(v.shape) for k, v in full.named_parameters()}
+    names_ablated = {k: tuple(v.shape) for k, v in ablated.named_parameters()}
+    assert names_full != names_ablated
+    assert full(seq).shape == ablated(seq).shape == (1, 64)
+    assert not torch.allclose(full(seq), ablated(seq))
+    assert featurize(obs).shape == (feature_dim(n),)

@@ -1,0 +1,69 @@
+"""Prioritized replay: sampling frequencies, importance weights, eqs. 5-6."""
+
+import numpy as np
+from scipy.stats import chisquare
+
+from rampbench.agents.replay import ReplayBuffer, SumTree
+
+
+def _buffer(n=8, prioritized=True, capacity=8):
+    buf = ReplayBuffer(capacity, {"x": ((), "int64")}, prioritized=prioritized, alpha=1.0,
+                       epsilon=0.0, seed=0)  # fmt: skip
+    for i in range(n):
+        buf.add(x=i)
+    return buf
+
+
+def test_sum_tree_vectorized_update_and_find():
+    tree = SumTree(5)  # rounds up to 8 leaves
+    assert tree.size == 8
+    tree.update(np.arange(5), np.array([1.0, 2.0, 3.0, 4.0, 0.0]))
+    assert tree.total == 10.0
+    np.testing.assert_array_equal(tree.find(np.array([0.5, 1.5, 3.5, 9.9])), [0, 1, 2, 3])
+
+
+def test_sampling_frequencies_match_priorities():
+    buf = _buffer()
+    priorities = np.arange(1, 9, dtype=float)
+    buf.update_priorities(np.arange(8), priorities)
+    counts = np.zeros(8)
+    for _ in range(2000):
+        index, _, _ = buf.sample(16)
+        np.add.at(counts, index, 1)
+    expected = priorities / priorities.sum() * counts.sum()
+    assert chisquare(counts, expected).pvalue > 0.01
+
+
+def test_importance_weights():
+    buf = _buffer()
+    buf.update_priorities(np.arange(8), np.array([1, 1, 1, 1, 1, 1, 1, 9.0]))
+    index, weights, batch = buf.sample(64, beta=1.0)
+    p = np.where(batch["x"] == 7, 9 / 16, 1 / 16)
+    w = (8 * p) ** -1.0
+    np.testing.assert_allclose(weights, w / w.max())
+    assert weights.max() == 1.0
+
+
+def test_new_samples_get_max_priority_and_uniform_mode():
+    buf = _buffer(n=4)
+    buf.update_priorities(np.arange(4), np.array([1.0, 5.0, 2.0, 1.0]))
+    buf.add(x=99)
+    assert buf.tree.leaves(np.array([4]))[0] == 5.0
+    uniform = _buffer(prioritized=False)
+    _, weights, _ = uniform.sample(32)
+    assert np.all(weights == 1.0)
+
+
+def test_combined_td_eqs_5_6():
+    # Δ_u = |3 - 1| = 2, Δ_l = |1 - 0| = 1 -> λ = 2/3 -> δ = 2/3*3 + 1/3*1 = 7/3
+    out = ReplayBuffer.combined_td(np.array([3.0]), np.array([-1.0]), np.array([1.0]),
+                                   np.array([0.0]))  # fmt: skip
+    np.testing.assert_allclose(out, [7.0 / 3.0])
+    # 0/0: no change on either level -> λ = 0.5
+    out = ReplayBuffer.combined_td(np.array([2.0]), np.array([4.0]), np.array([2.0]),
+                                   np.array([4.0]))  # fmt: skip
+    np.testing.assert_allclose(out, [3.0])
+    buf = _buffer()
+    buf.update_td(np.array([0]), np.array([3.0]), np.array([1.0]))  # first time: from 0
+    np.testing.assert_allclose(buf.prev_td[0], [3.0, 1.0])
+    assert buf.tree.leaves(np.array([0]))[0] == np.float64(0.75 * 3 + 0.25 * 1)

@@ -1,0 +1,74 @@
+"""Training loop: run folder, resume after SIGKILL equals an uninterrupted run."""
+
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from rampbench.config import EnvSettings
+from rampbench.training import WALL_COLUMNS, TrainingError, load_run, train
+
+TINY = {"learning_starts": 16, "batch_size": 8, "buffer_size": 2000, "train_every": 1,
+        "target_update": 5, "hidden": 16, "gat_dim": 8}  # fmt: skip
+EPISODES = 6
+
+
+def _train_script(out):
+    return (
+        "from pathlib import Path\n"
+        "from rampbench.config import EnvSettings\n"
+        "from rampbench.training import train\n"
+        f"train('per-hrl', EnvSettings(scenario='cut-in'), Path({str(out)!r}), seed=3,"
+        f" episodes={EPISODES}, checkpoint_every=2, method_config={TINY!r}, resume=True)\n"
+    )
+
+
+def _rows(path):
+    with open(path, newline="") as fh:
+        return [{k: v for k, v in r.items() if k not in WALL_COLUMNS} for r in csv.DictReader(fh)]
+
+
+def test_run_folder_contract(tmp_path):
+    out = tmp_path / "run"
+    train("per-hrl", EnvSettings(scenario="cut-in"), out, seed=1, episodes=2,
+          checkpoint_every=1, method_config=TINY)  # fmt: skip
+    for name in ("config.json", "train_episodes.csv", "checkpoint.pt", "policy.pt", "DONE"):
+        assert (out / name).exists(), name
+    config = json.loads((out / "config.json").read_text())
+    assert config["versions"]["highway-env"] == "1.12.1"
+    assert config["env_id"] == "rampbench/CutIn-v0" and config["method"] == "per-hrl"
+    rows = _rows(out / "train_episodes.csv")
+    assert [r["episode"] for r in rows] == ["0", "1"]
+    assert all(int(r["seed"]) < 10_000 for r in rows)  # never an evaluation seed
+    agent, _ = load_run(out)
+    assert agent.name == "per-hrl"
+    with pytest.raises(TrainingError):  # unfinished-run guard: a fresh run refuses old state
+        (out / "DONE").unlink()
+        train("per-hrl", EnvSettings(scenario="cut-in"), out, seed=1, episodes=2,
+              method_config=TINY)  # fmt: skip
+
+
+def test_sigkill_then_resume_equals_uninterrupted(tmp_path):
+    reference = tmp_path / "reference"
+    train("per-hrl", EnvSettings(scenario="cut-in"), reference, seed=3, episodes=EPISODES,
+          checkpoint_every=2, method_config=TINY)  # fmt: skip
+
+    killed = tmp_path / "killed"
+    proc = subprocess.Popen([sys.executable, "-c", _train_script(killed)])
+    csv_path = killed / "train_episodes.csv"
+    deadline = time.time() + 240
+    while time.time() < deadline:  # kill after the 2nd checkpoint, mid-episode 5
+        if csv_path.exists() and len(csv_path.read_text().splitlines()) >= 5:
+            break
+        time.sleep(0.05)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert not (killed / "DONE").exists()
+    subprocess.run([sys.executable, "-c", _train_script(killed)], check=True, timeout=300)
+    assert (killed / "DONE").exists()
+    assert _rows(csv_path) == _rows(reference / "train_episodes.csv")
