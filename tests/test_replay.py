@@ -15,11 +15,25 @@ def _buffer(n=8, prioritized=True, capacity=8):
 
 
 def test_sum_tree_vectorized_update_and_find():
-    tree = SumTree(5)  # rounds up to 8 leaves
-    assert tree.size == 8
-    tree.update(np.arange(5), np.array([1.0, 2.0, 3.0, 4.0, 0.0]))
-    assert tree.total == 10.0
-    np.testing.assert_array_equal(tree.find(np.array([0.5, 1.5, 3.5, 9.9])), [0, 1, 2, 3])
+    for capacity in (5, 100, 70_000):
+        tree = SumTree(capacity)
+        assert tree.size >= capacity
+        tree.update(np.arange(5), np.array([1.0, 2.0, 3.0, 4.0, 0.0]))
+        assert tree.total == 10.0
+        found = tree.find(np.array([0.5, 1.5, 3.5, 9.9]))
+        np.testing.assert_array_equal(found, [0, 1, 2, 3])
+        tree.update(np.array([3, 3]), np.array([0.0, 2.0]))  # duplicates: last wins
+        assert tree.total == 8.0
+
+
+def test_find_matches_a_linear_scan():
+    rng = np.random.default_rng(1)
+    tree = SumTree(1000)
+    p = rng.random(1000)
+    tree.update(np.arange(1000), p)
+    mass = rng.random(500) * tree.total
+    expected = np.searchsorted(np.cumsum(p), mass, side="left")
+    np.testing.assert_array_equal(tree.find(mass), expected)
 
 
 def test_sampling_frequencies_match_priorities():

@@ -1,10 +1,10 @@
 """Replay buffers: proportional prioritized replay on a numpy sum tree, or uniform.
 
-The sum tree is an array of ``2 * capacity`` partial sums (capacity a power of two, leaf
-``i`` at ``capacity + i``). Sampling descends all ``batch`` paths level by level at once
-and a priority update rewrites all touched parents level by level, so neither has a
-per-sample Python loop (Schaul et al. 2016: proportional variant, stratified sampling,
-importance weights ``(N P(i))^-β / max``, new samples at the maximum priority).
+The sum tree keeps partial sums in a wide tree (root, blocks of 32 leaves, leaves).
+Sampling finds all ``batch`` leaves at once and a priority update rewrites all touched
+blocks at once, so neither has a per-sample Python loop (Schaul et al. 2016:
+proportional variant, stratified sampling, importance weights ``(N P(i))^-β / max``,
+new samples at the maximum priority).
 
 Hierarchical agents give two TD errors per sample. :meth:`ReplayBuffer.update_td` turns
 them into one priority with the paper's eqs. 5-6:
@@ -17,42 +17,64 @@ where Δ is the change of that level's |δ| since it was last computed for this 
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 
 class SumTree:
-    """Partial sums over ``capacity`` leaves (rounded up to a power of two)."""
+    """Partial sums over ``capacity`` leaves: root -> blocks -> leaves.
 
-    def __init__(self, capacity: int) -> None:
-        self.size = 1 << max(0, int(capacity - 1).bit_length())
-        self.tree = np.zeros(2 * self.size)
-        self.depth = self.size.bit_length() - 1
+    Leaves come in blocks of ``block`` (32); a batch needs a constant handful of numpy
+    calls whatever the size: the block of every sample comes from one ``searchsorted``
+    on the running sum of the block sums, its leaf from one ``cumsum`` over the gathered
+    blocks; an update rewrites the leaves and then the sums of the touched blocks. (A
+    binary tree needs one call per level, 17 levels at 100 k, and numpy's per-call
+    overhead then dominates.)
+    """
+
+    def __init__(self, capacity: int, block: int = 32) -> None:
+        self.k = int(block)
+        self.n_blocks = max(1, math.ceil(capacity / self.k))
+        self.size = self.n_blocks * self.k
+        self.blocks = np.zeros(self.n_blocks)
+        self.leaf = np.zeros(self.size)
+        self._grid = self.leaf.reshape(self.n_blocks, self.k)  # row b = leaves of block b
 
     @property
     def total(self) -> float:
-        return float(self.tree[1])
+        return float(self.blocks.sum())
 
     def update(self, index: np.ndarray, value: np.ndarray) -> None:
         """Set leaves ``index`` to ``value`` (duplicates: the last one wins)."""
-        node = np.asarray(index, dtype=np.int64) + self.size
-        self.tree[node] = value
-        for _ in range(self.depth):
-            node = np.unique(node >> 1)
-            self.tree[node] = self.tree[2 * node] + self.tree[2 * node + 1]
+        index = np.asarray(index, dtype=np.int64)
+        self.leaf[index] = value
+        block = index // self.k  # duplicates only rewrite the same sum
+        self.blocks[block] = self._grid[block].sum(axis=1)
 
-    def find(self, mass: np.ndarray) -> np.ndarray:
-        """Leaf index holding each cumulative ``mass`` (all paths descended together)."""
-        node = np.ones(len(mass), dtype=np.int64)
-        mass = np.array(mass, dtype=float)
-        for _ in range(self.depth):
-            left = 2 * node
-            go_right = mass > self.tree[left]
-            mass = mass - self.tree[left] * go_right
-            node = left + go_right
-        return node - self.size
+    def find(self, mass: np.ndarray, running: np.ndarray | None = None) -> np.ndarray:
+        """Leaf index holding each cumulative ``mass`` (all samples at once);
+        ``running`` is ``cumsum(blocks)`` if the caller has it already."""
+        mass = np.asarray(mass, dtype=float)
+        if running is None:
+            running = np.cumsum(self.blocks)
+        block = np.searchsorted(running, mass, side="left")
+        np.minimum(block, self.n_blocks - 1, out=block)
+        within = mass - running[block] + self.blocks[block]
+        cum = np.cumsum(self._grid[block], axis=1)
+        j = (cum < within[:, None]).sum(axis=1)
+        np.minimum(j, self.k - 1, out=j)
+        return block * self.k + j
+
+    def stratified(self, batch: int, rng: np.random.Generator) -> tuple[np.ndarray, float]:
+        """One leaf from each of ``batch`` equal slices of the total mass, and the total."""
+        running = np.cumsum(self.blocks)
+        total = float(running[-1])
+        mass = (np.arange(batch) + rng.random(batch)) * (total / batch)
+        return self.find(mass, running), total
 
     def leaves(self, index: np.ndarray) -> np.ndarray:
-        return self.tree[np.asarray(index, dtype=np.int64) + self.size]
+        return self.leaf[np.asarray(index, dtype=np.int64)]
 
 
 class ReplayBuffer:
@@ -105,12 +127,9 @@ class ReplayBuffer:
             index = self.rng.integers(0, self.size, size=batch)
             weights = np.ones(batch)
         else:
-            total = self.tree.total
-            bounds = np.linspace(0.0, total, batch + 1)
-            mass = self.rng.uniform(bounds[:-1], bounds[1:])
-            index = np.minimum(self.tree.find(mass), self.size - 1)
-            p = self.tree.leaves(index) / total
-            weights = (self.size * np.maximum(p, 1e-12)) ** (-beta)
+            index, total = self.tree.stratified(batch, self.rng)
+            np.minimum(index, self.size - 1, out=index)
+            weights = (self.tree.leaf[index] * (self.size / total) + 1e-12) ** (-beta)
             weights /= weights.max()
         return index, weights, {k: v[index] for k, v in self.data.items()}
 
@@ -126,12 +145,12 @@ class ReplayBuffer:
     def combined_td(
         td_upper: np.ndarray, td_lower: np.ndarray, prev_upper: np.ndarray, prev_lower: np.ndarray
     ) -> np.ndarray:
-        """Eqs. 5-6 on absolute TD errors and their previous values."""
-        du = np.abs(np.abs(td_upper) - prev_upper)
-        dl = np.abs(np.abs(td_lower) - prev_lower)
+        """Eqs. 5-6 on TD errors and the previous absolute values."""
+        au, al = np.abs(td_upper), np.abs(td_lower)
+        du, dl = np.abs(au - prev_upper), np.abs(al - prev_lower)
         denom = du + dl
         lam = np.divide(du, denom, out=np.full_like(denom, 0.5, dtype=float), where=denom > 0)
-        return lam * np.abs(td_upper) + (1.0 - lam) * np.abs(td_lower)
+        return al + lam * (au - al)
 
     def update_td(
         self, index: np.ndarray, td_upper: np.ndarray, td_lower: np.ndarray
@@ -140,8 +159,7 @@ class ReplayBuffer:
         prev = self.prev_td[index]
         combined = self.combined_td(td_upper, td_lower, prev[:, 0], prev[:, 1])
         self.update_priorities(index, combined)
-        self.prev_td[index, 0] = np.abs(td_upper)
-        self.prev_td[index, 1] = np.abs(td_lower)
+        self.prev_td[index] = np.abs(np.column_stack([td_upper, td_lower]))
         return combined
 
     # -- checkpoints --------------------------------------------------------------
@@ -151,7 +169,7 @@ class ReplayBuffer:
         return {
             "data": {k: v[:n].copy() for k, v in self.data.items()},
             "prev_td": self.prev_td[:n].copy(),
-            "tree": self.tree.tree.copy() if self.tree is not None else None,
+            "tree": self.tree.leaf.copy() if self.tree is not None else None,
             "max_priority": self.max_priority,
             "pos": self.pos,
             "size": self.size,
@@ -164,7 +182,8 @@ class ReplayBuffer:
             self.data[k][:n] = v
         self.prev_td[:n] = state["prev_td"]
         if self.tree is not None and state["tree"] is not None:
-            self.tree.tree[:] = state["tree"]
+            self.tree.leaf[:] = state["tree"]
+            self.tree.blocks[:] = self.tree._grid.sum(axis=1)
         self.max_priority = state["max_priority"]
         self.pos, self.size = state["pos"], n
         self.rng.bit_generator.state = state["rng"]
