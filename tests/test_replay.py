@@ -81,3 +81,14 @@ def test_combined_td_eqs_5_6():
     buf.update_td(np.array([0]), np.array([3.0]), np.array([1.0]))  # first time: from 0
     np.testing.assert_allclose(buf.prev_td[0], [3.0, 1.0])
     assert buf.tree.leaves(np.array([0]))[0] == np.float64(0.75 * 3 + 0.25 * 1)
+
+
+def test_state_round_trip_continues_identically():
+    a = _buffer()
+    a.update_priorities(np.arange(8), np.arange(1, 9, dtype=float))
+    b = _buffer()
+    b.restore(a.state())
+    ia, wa, _ = a.sample(16)
+    ib, wb, _ = b.sample(16)
+    np.testing.assert_array_equal(ia, ib)
+    np.testing.assert_array_equal(wa, wb)

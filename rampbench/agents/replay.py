@@ -182,7 +182,12 @@ class ReplayBuffer:
             self.data[k][:n] = v
         self.prev_td[:n] = state["prev_td"]
         if self.tree is not None and state["tree"] is not None:
-            self.tree.leaf[:] = state["tree"]
+            saved = np.asarray(state["tree"])
+            if len(saved) != len(self.tree.leaf):
+                # checkpoints of the first release: a binary tree, leaves in its 2nd half
+                saved = saved[len(saved) // 2 :][: len(self.tree.leaf)]
+            self.tree.leaf[:] = 0.0
+            self.tree.leaf[: len(saved)] = saved
             self.tree.blocks[:] = self.tree._grid.sum(axis=1)
         self.max_priority = state["max_priority"]
         self.pos, self.size = state["pos"], n

@@ -1,0 +1,86 @@
+"""Training-loop throughput: decisions/s with learning vs bare stepping, same scenario.
+
+Bare: a random policy stepping the environment (nothing else). Training: a method's
+``act`` + ``observe`` with learning from the first decisions on (``learning_starts``
+small), its documented update-to-data ratio (``train_every``) unchanged. Both interleaved
+``--repeats`` times; median, spread and the ratio.
+
+    python benchmarks/training_speed.py [--method per-hrl] [--episodes 6] [--out results/bench.md]
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+
+import numpy as np
+
+from rampbench.config import EnvSettings
+from rampbench.evaluation import make_env, run_episode
+from rampbench.training import build_method
+
+
+def bare(scenario: str, episodes: int, seed: int) -> float:
+    env = make_env(EnvSettings(scenario=scenario), "hierarchical")
+    rng = np.random.default_rng(seed)
+    n, t0 = 0, time.perf_counter()
+    for ep in range(episodes):
+        env.reset(seed=seed + ep)
+        done = False
+        while not done:
+            _, _, term, trunc, _ = env.step(int(rng.integers(6)))
+            n += 1
+            done = term or trunc
+    return n / (time.perf_counter() - t0)
+
+
+def training(method: str, scenario: str, episodes: int, seed: int) -> float:
+    settings = EnvSettings(scenario=scenario)
+    agent, info = build_method(method, settings, None, seed, {"learning_starts": 64})
+    env = make_env(EnvSettings(**info["env"]), agent.action_mode)
+    run_episode(env, agent, seed + 999, deterministic=False, learn=True)  # fill to start
+    n, t0 = 0, time.perf_counter()
+    for ep in range(episodes):
+        row, _ = run_episode(env, agent, seed + ep, deterministic=False, learn=True)
+        n += int(row["decisions"])
+    return n / (time.perf_counter() - t0)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--method", default="per-hrl")
+    parser.add_argument("--episodes", type=int, default=6)
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--out", default=None)
+    args = parser.parse_args()
+    lines = [
+        "## Training loop vs bare stepping (`benchmarks/training_speed.py`)",
+        "",
+        f"{args.method}, {args.episodes} episodes x {args.repeats} repeats, medium density;"
+        " decisions/s, median (min-max)",
+        "",
+        "| scenario | bare stepping | training loop | ratio |",
+        "|---|---|---|---|",
+    ]
+    for scenario in ("cut-in", "cut-out"):
+        b, t, r = [], [], []
+        for rep in range(args.repeats):
+            b.append(bare(scenario, args.episodes, 100 * rep))
+            t.append(training(args.method, scenario, args.episodes, 100 * rep))
+            r.append(t[-1] / b[-1])
+
+        def fmt(v):
+            return f"{statistics.median(v):.1f} ({min(v):.1f}-{max(v):.1f})"
+
+        lines.append(f"| {scenario} | {fmt(b)} | {fmt(t)} | {fmt(r)} |")
+        print(lines[-1], flush=True)
+    text = "\n".join(lines) + "\n"
+    print(text)
+    if args.out:
+        with open(args.out, "a", encoding="utf-8") as fh:
+            fh.write(text + "\n")
+
+
+if __name__ == "__main__":
+    main()
