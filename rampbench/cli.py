@@ -182,8 +182,11 @@ def report(
     ),
     out_dir: Annotated[Path, typer.Option("--out", help="where the tables go")] = Path("results"),
     formats: Annotated[str, typer.Option("--format", help="comma-separated: md,csv")] = "md,csv",
+    trained: Annotated[
+        Path | None, typer.Option(help="root of trained run folders (results/runs)")
+    ] = Path("results/runs"),
 ) -> None:
-    """Tables recomputed from the episode rows of evaluation folders."""
+    """Tables recomputed from the episode rows of evaluation and run folders."""
     from rampbench.report import write_reference_report
 
     wanted = {f.strip() for f in formats.split(",") if f.strip()}
@@ -194,6 +197,17 @@ def report(
         fail(f"{runs} is not a folder")
     try:
         written = write_reference_report(runs, out_dir, wanted)
+        if trained is not None and trained.is_dir():
+            from rampbench.report import learning_curves_figure, load_runs, runs_markdown
+
+            found = load_runs(trained)
+            if found:
+                target = out_dir / "runs.md"
+                target.write_text(runs_markdown(found, trained), encoding="utf-8")
+                written.append(target)
+                written.append(
+                    learning_curves_figure(found, out_dir / "figures" / "learning_curves.png")
+                )
     except (FileNotFoundError, ValueError, KeyError, json.JSONDecodeError) as exc:
         fail(str(exc))
     for path in written:

@@ -117,6 +117,7 @@ def evaluate(
     env_extra: dict | None = None,
 ) -> tuple[list[dict], dict]:
     """Greedy episodes on seeds ``settings.seed ...``; returns (rows, summary)."""
+    commit = git_commit()  # the code as it is when the evaluation starts
     env = make_env(settings.env, method.action_mode, env_extra)
     rows: list[dict] = []
     sink = CsvRows(out_dir / "eval_episodes.csv") if out_dir is not None else None
@@ -135,11 +136,17 @@ def evaluate(
     finally:
         if sink is not None:
             sink.close()
-    return rows, summary(method.name, settings, rows)
+    result = summary(method.name, settings, rows)
+    result["git_commit"] = commit
+    return rows, result
+
+
+CODE_PATHS = ("rampbench", "baselines", "pyproject.toml")
 
 
 def git_commit() -> str:
-    """The commit of the code that produced a result ("-dirty" with local changes)."""
+    """The commit of the code that produced a result ("-dirty" with local changes to the
+    code; result files do not count)."""
     here = Path(__file__).resolve().parent
     try:
         head = subprocess.run(
