@@ -23,6 +23,7 @@ import numpy as np
 from highway_env.vehicle.behavior import IDMVehicle
 
 from rampbench.agents.base import EGO, Method
+from rampbench.agents.common import lane_neighbours
 
 FAR = 400.0
 
@@ -79,12 +80,7 @@ class RuleBasedMethod(Method):
     @staticmethod
     def neighbours(obs: dict, lane: int) -> tuple[np.ndarray | None, np.ndarray | None]:
         """(leader row, follower row) in a lane, from the sensed vehicles."""
-        rows = obs["vehicles"][obs["mask"] > 0.5]
-        rows = rows[np.round(rows[:, 6]).astype(int) == lane]
-        ahead, behind = rows[rows[:, 0] > 0.0], rows[rows[:, 0] <= 0.0]
-        lead = ahead[np.argmin(ahead[:, 0])] if len(ahead) else None
-        lag = behind[np.argmax(behind[:, 0])] if len(behind) else None
-        return lead, lag
+        return lane_neighbours(obs, lane)
 
     def _follow(self, v: float, v0: float, lead: np.ndarray | None, dead_end: float) -> float:
         """IDM behind a leader, plus a late, firm stop before a dead end (IDM would treat

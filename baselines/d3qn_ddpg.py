@@ -1,0 +1,334 @@
+"""D3QN-DDPG (Peng, Zhang, Zhou, Li, IEEE T-ITS 2022), reimplemented on rampbench.
+
+From the abstract: two layers trained together — an upper dueling double DQN deciding
+lane changes with a lane-change benefit function and a dangerous-action shield, and a
+lower DDPG producing continuous car-following speed.
+
+Our reading (marked in :meth:`D3QNDDPG.default_config`): the upper level chooses
+{lane keep, lane change} every ``upper_every`` decisions with Q = V + A - mean(A) and
+double targets over ``upper_every``-step transitions; the shield masks "change" when a
+lane change is impossible here or a target-lane gap is under 5 m or closing with TTC
+under 3 s (in acting and in the target's argmax); the upper reward adds a benefit term
+— the normalized speed gain of the target lane over the ego lane plus a bonus while the
+goal lane is still ahead — to the scenario's eq.-7 reward. The lower DDPG actor outputs
+the target acceleration in [-5, 5] m/s² from the state and the upper decision; its
+reward is eq. 7 plus speed tracking, jerk and short-headway terms. The shared planner
+(moderate lookahead) and PID execute both.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+from torch.nn import functional as F
+
+from rampbench.agents.base import EGO, Method
+from rampbench.agents.common import (
+    ego_features,
+    ego_lanes,
+    gap_is_dangerous,
+    hard_update,
+    lane_neighbours,
+    mlp,
+    relation_features,
+    soft_update,
+    speed_of,
+)
+from rampbench.agents.replay import ReplayBuffer
+
+STATE_DIM = 18
+KEEP, CHANGE = 0, 1
+
+
+def d3qn_state(obs: dict) -> np.ndarray:
+    return np.concatenate([relation_features(obs), ego_features(obs)])
+
+
+class DuelingQ(nn.Module):
+    """Q(s, ·) = V(s) + A(s, ·) - mean A(s, ·)."""
+
+    def __init__(self, in_dim: int, n_actions: int, hidden: int) -> None:
+        super().__init__()
+        self.body = mlp([in_dim, hidden, hidden], out_activation=nn.ReLU)
+        self.value = nn.Linear(hidden, 1)
+        self.advantage = nn.Linear(hidden, n_actions)
+
+    def forward(self, s: torch.Tensor) -> torch.Tensor:
+        h = self.body(s)
+        a = self.advantage(h)
+        return self.value(h) + a - a.mean(dim=1, keepdim=True)
+
+
+class D3QNDDPG(Method):
+    """Upper dueling double DQN with shield and benefit; lower DDPG acceleration."""
+
+    name = "d3qn-ddpg"
+    description = "D3QN-DDPG (Peng et al. 2022): shielded dueling DDQN lane change + DDPG speed"
+    action_mode = "command"
+    trainable = True
+
+    @classmethod
+    def default_config(cls) -> dict:
+        return {
+            "upper_every": 5,  # decisions per upper decision
+            "gamma": 0.99,  # ours: the same discount as every method here
+            "upper_lr": 5e-4,
+            "actor_lr": 1e-4,
+            "critic_lr": 1e-3,
+            "tau": 0.005,
+            "batch_size": 64,
+            "buffer_size": 50_000,
+            "learning_starts": 300,
+            "target_update": 500,
+            "eps_start": 1.0,
+            "eps_end": 0.05,
+            "eps_fraction": 0.4,
+            "action_noise": 0.1,  # Gaussian, in the [-1, 1] actor scale
+            "max_accel": 5.0,
+            "hidden": 256,
+            "benefit_weight": 0.05,  # ours
+            "goal_bonus": 0.05,  # ours: benefit of a change while the goal lane is ahead
+            "shield_ttc_s": 3.0,
+            "speed_weight": 0.02,  # ours: lower-level shaping, per decision
+            "jerk_weight": 0.01,
+            "headway_weight": 0.05,
+            "lookahead_s": 1.8,
+            "command_horizon_s": 0.4,
+            "grad_clip": 10.0,
+            "threads": 1,
+        }
+
+    def __init__(self, observation_space, action_space, config=None, seed: int = 0) -> None:
+        super().__init__(observation_space, action_space, config, seed)
+        c = self.config
+        torch.manual_seed(seed)
+        torch.set_num_threads(int(c["threads"]))
+        h = c["hidden"]
+        self.upper = DuelingQ(STATE_DIM, 2, h)
+        self.upper_target = DuelingQ(STATE_DIM, 2, h)
+        self.actor = mlp([STATE_DIM + 2, h, h, 1], out_activation=nn.Tanh)
+        self.actor_target = mlp([STATE_DIM + 2, h, h, 1], out_activation=nn.Tanh)
+        self.critic = mlp([STATE_DIM + 3, h, h, 1])
+        self.critic_target = mlp([STATE_DIM + 3, h, h, 1])
+        for target, source in ((self.upper_target, self.upper), (self.actor_target, self.actor),
+                               (self.critic_target, self.critic)):  # fmt: skip
+            hard_update(target, source)
+        self.upper_opt = torch.optim.Adam(self.upper.parameters(), lr=c["upper_lr"])
+        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=c["actor_lr"])
+        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=c["critic_lr"])
+        self.upper_replay = ReplayBuffer(
+            c["buffer_size"],
+            {"s": ((STATE_DIM,), "float32"), "u": ((), "int64"), "r": ((), "float32"),
+             "s2": ((STATE_DIM,), "float32"), "mask2": ((2,), "float32"),
+             "discount": ((), "float32")},
+            prioritized=False, seed=seed,
+        )  # fmt: skip
+        self.lower_replay = ReplayBuffer(
+            c["buffer_size"],
+            {"s": ((STATE_DIM + 2,), "float32"), "a": ((1,), "float32"),
+             "r": ((), "float32"), "s2": ((STATE_DIM + 2,), "float32"),
+             "discount": ((), "float32")},
+            prioritized=False, seed=seed + 1,
+        )  # fmt: skip
+        self.epsilon = c["eps_start"]
+        self.updates = 0
+        self._steps = 0
+        self._segment: dict | None = None
+        self._lower: dict | None = None
+        self._last_accel = 0.0
+
+    # -- acting ---------------------------------------------------------------------
+    def schedule(self, episode: int, total: int) -> None:
+        c = self.config
+        frac = min(1.0, episode / max(1.0, c["eps_fraction"] * total))
+        self.epsilon = c["eps_start"] + frac * (c["eps_end"] - c["eps_start"])
+
+    def reset(self) -> None:
+        self._steps = 0
+        self._segment = None
+        self._lower = None
+        self._last_accel = 0.0
+
+    def shield(self, obs: dict) -> np.ndarray:
+        """1 for allowed upper actions: "change" is masked when dangerous."""
+        danger = gap_is_dangerous(obs, self.config["shield_ttc_s"])
+        return np.array([1.0, 0.0 if danger else 1.0], dtype=np.float32)
+
+    def benefit(self, obs: dict) -> float:
+        """Speed gain of the target lane over the ego's (normalized) + goal-lane bonus."""
+        _, lane, target = ego_lanes(obs)
+        limit = max(float(obs["ego"][EGO["speed_limit"]]), 1.0)
+        own = speed_of(lane_neighbours(obs, lane)[0]) or limit
+        other = speed_of(lane_neighbours(obs, target)[0]) or limit
+        bonus = self.config["goal_bonus"] if obs["ego"][EGO["lanes_to_goal"]] > 0 else 0.0
+        return (other - own) / limit + bonus
+
+    def _upper_choice(self, s: np.ndarray, mask: np.ndarray, deterministic: bool) -> int:
+        if not deterministic and self.rng.random() < self.epsilon:
+            return int(self.rng.choice(np.flatnonzero(mask)))
+        with torch.no_grad():
+            q = self.upper(torch.from_numpy(s)[None])[0].numpy()
+        return int(np.argmax(np.where(mask > 0, q, -np.inf)))
+
+    def act(self, obs, deterministic: bool = True) -> np.ndarray:
+        c = self.config
+        s = d3qn_state(obs)
+        mask = self.shield(obs)
+        if self._segment is None or self._steps % c["upper_every"] == 0:
+            u = self._upper_choice(s, mask, deterministic)
+            self._segment = {"s": s, "u": u, "r": 0.0, "k": 0}
+            if u == CHANGE:
+                self._segment["r"] += c["benefit_weight"] * self.benefit(obs)
+        self._steps += 1
+        u = self._segment["u"]
+        if mask[CHANGE] == 0 and obs["ego"][EGO["target_lane_id"]] == obs["ego"][EGO["lane_id"]]:
+            u_exec = KEEP  # the shield also holds back a not-yet-started change
+        else:
+            u_exec = u
+        s_low = np.concatenate([s, np.eye(2, dtype=np.float32)[u]])
+        with torch.no_grad():
+            a = float(self.actor(torch.from_numpy(s_low)[None])[0, 0])
+        if not deterministic:
+            a = float(np.clip(a + self.rng.normal(0.0, c["action_noise"]), -1.0, 1.0))
+        self._lower = {"s": s_low, "a": a}
+        v = float(obs["ego"][EGO["speed"]])
+        limit = float(obs["ego"][EGO["speed_limit"]])
+        accel = a * c["max_accel"]
+        target_speed = float(np.clip(v + accel * c["command_horizon_s"], 0.0, limit))
+        lookahead = max(10.0, c["lookahead_s"] * v)
+        return np.array([float(u_exec == CHANGE), lookahead, target_speed], dtype=np.float32)
+
+    # -- learning -------------------------------------------------------------------
+    def lower_reward(self, next_obs: dict, reward: float, accel: float) -> float:
+        c = self.config
+        ego = next_obs["ego"]
+        v, limit = float(ego[EGO["speed"]]), max(float(ego[EGO["speed_limit"]]), 1.0)
+        lead, _ = lane_neighbours(next_obs, int(round(float(ego[EGO["lane_id"]]))))
+        short = 0.0
+        if lead is not None and v > 1.0:
+            short = float((float(lead[0]) - 5.0) / v < 1.0)
+        jerk = abs(accel - self._last_accel)
+        self._last_accel = accel
+        return (
+            reward
+            - c["speed_weight"] * abs(v - limit) / limit * 10
+            - (c["jerk_weight"] * jerk)
+            - c["headway_weight"] * short
+        )
+
+    def observe(self, obs, action, reward, next_obs, terminated, truncated, info) -> dict:
+        c = self.config
+        seg, low = self._segment, self._lower
+        assert seg is not None and low is not None, "act() before observe()"
+        done = terminated or truncated
+        s2 = d3qn_state(next_obs)
+        # lower level: every decision
+        s2_low = np.concatenate([s2, np.eye(2, dtype=np.float32)[seg["u"]]])
+        self.lower_replay.add(
+            s=low["s"], a=[low["a"]],
+            r=self.lower_reward(next_obs, reward, low["a"] * c["max_accel"]),
+            s2=s2_low, discount=0.0 if terminated else c["gamma"],
+        )  # fmt: skip
+        # upper level: over its `upper_every` decisions
+        seg["r"] += (c["gamma"] ** seg["k"]) * float(reward)
+        seg["k"] += 1
+        if seg["k"] >= c["upper_every"] or done:
+            self.upper_replay.add(
+                s=seg["s"], u=seg["u"], r=seg["r"], s2=s2, mask2=self.shield(next_obs),
+                discount=0.0 if terminated else c["gamma"] ** seg["k"],
+            )  # fmt: skip
+            self._segment = None
+        if min(len(self.upper_replay), len(self.lower_replay)) >= c["learning_starts"]:
+            return self.learn()
+        return {}
+
+    def learn(self) -> dict:
+        """One step of both levels: shielded dueling DDQN, then DDPG."""
+        c = self.config
+        # upper
+        _, _, b = self.upper_replay.sample(c["batch_size"])
+        s, u = torch.from_numpy(b["s"]), torch.from_numpy(b["u"])
+        s2, mask2 = torch.from_numpy(b["s2"]), torch.from_numpy(b["mask2"])
+        rows = torch.arange(len(u))
+        q = self.upper(s)[rows, u]
+        with torch.no_grad():
+            online = self.upper(s2).masked_fill(mask2 < 0.5, float("-inf"))
+            u_star = online.argmax(dim=1)
+            y = (
+                torch.from_numpy(b["r"])
+                + torch.from_numpy(b["discount"]) * (self.upper_target(s2)[rows, u_star])
+            )
+        loss_u = F.smooth_l1_loss(q, y)
+        # lower
+        _, _, lb = self.lower_replay.sample(c["batch_size"])
+        ls, la = torch.from_numpy(lb["s"]), torch.from_numpy(lb["a"])
+        ls2 = torch.from_numpy(lb["s2"])
+        with torch.no_grad():
+            y_l = (
+                torch.from_numpy(lb["r"])
+                + torch.from_numpy(lb["discount"])
+                * (self.critic_target(torch.cat([ls2, self.actor_target(ls2)], 1))[:, 0])
+            )
+        critic_loss = F.mse_loss(self.critic(torch.cat([ls, la], 1))[:, 0], y_l)
+        if not (torch.isfinite(loss_u) and torch.isfinite(critic_loss)):
+            raise FloatingPointError(f"{self.name}: non-finite loss at update {self.updates}")
+        self.upper_opt.zero_grad()
+        loss_u.backward()
+        nn.utils.clip_grad_norm_(self.upper.parameters(), c["grad_clip"])
+        self.upper_opt.step()
+        self.critic_opt.zero_grad()
+        critic_loss.backward()
+        self.critic_opt.step()
+        actor_loss = -self.critic(torch.cat([ls, self.actor(ls)], 1)).mean()
+        self.actor_opt.zero_grad()
+        actor_loss.backward()
+        self.actor_opt.step()
+        soft_update(self.actor_target, self.actor, c["tau"])
+        soft_update(self.critic_target, self.critic, c["tau"])
+        self.updates += 1
+        if self.updates % c["target_update"] == 0:
+            hard_update(self.upper_target, self.upper)
+        return {"loss": float(loss_u.item() + critic_loss.item()),
+                "loss_upper": float(loss_u.item()), "critic_loss": float(critic_loss.item()),
+                "actor_loss": float(actor_loss.item())}  # fmt: skip
+
+    # -- state ----------------------------------------------------------------------
+    def _nets(self) -> dict[str, nn.Module]:
+        return {"upper": self.upper, "upper_target": self.upper_target, "actor": self.actor,
+                "actor_target": self.actor_target, "critic": self.critic,
+                "critic_target": self.critic_target}  # fmt: skip
+
+    def save(self, path: str | Path) -> None:
+        torch.save({"method": self.name, "config": self.config,
+                    "upper": self.upper.state_dict(), "actor": self.actor.state_dict(),
+                    "critic": self.critic.state_dict()}, path)  # fmt: skip
+
+    def load(self, path: str | Path) -> None:
+        blob = torch.load(path, map_location="cpu", weights_only=False)
+        for name in ("upper", "actor", "critic"):
+            getattr(self, name).load_state_dict(blob[name])
+            hard_update(getattr(self, f"{name}_target"), getattr(self, name))
+
+    def checkpoint_state(self) -> dict:
+        return {
+            **{k: v.state_dict() for k, v in self._nets().items()},
+            "upper_opt": self.upper_opt.state_dict(), "actor_opt": self.actor_opt.state_dict(),
+            "critic_opt": self.critic_opt.state_dict(),
+            "upper_replay": self.upper_replay.state(), "lower_replay": self.lower_replay.state(),
+            "epsilon": self.epsilon, "updates": self.updates,
+            "rng": self.rng.bit_generator.state, "torch_rng": torch.get_rng_state(),
+        }  # fmt: skip
+
+    def restore_checkpoint(self, state: dict) -> None:
+        for k, net in self._nets().items():
+            net.load_state_dict(state[k])
+        for k in ("upper_opt", "actor_opt", "critic_opt"):
+            getattr(self, k).load_state_dict(state[k])
+        self.upper_replay.restore(state["upper_replay"])
+        self.lower_replay.restore(state["lower_replay"])
+        self.epsilon, self.updates = state["epsilon"], state["updates"]
+        self.rng.bit_generator.state = state["rng"]
+        torch.set_rng_state(state["torch_rng"])

@@ -1,0 +1,203 @@
+"""HIDS-DRL (Zhang, Sun, Wang, Sun, IEEE OJ-ITS 2023), reimplemented on rampbench.
+
+From the abstract: deep RL outputs an *instantaneous desired speed* (IDS); rule-based
+car-following and a three-stage lane-change model driven by the IDS do the rest.
+
+Our reading (marked in :meth:`HIDSDRL.default_config`): the high level is **TD3**
+(twin critics, target-policy smoothing, delayed actor updates) choosing the IDS in
+[``ids_min``, speed limit] every ``ids_every`` decisions (1 Hz at 2 Hz decisions); its
+transitions span those decisions (rewards summed with discounting, γ^k bootstrap).
+The low level is the rule-based reference's driver with desired speed = IDS: IDM
+car-following, and the three stages — motivation (the goal lane), gap acceptance
+(headways + kinematic MOBIL safety), execution (the shared planner waypoint and PID) —
+reused from ``baselines.rule_based``, not copied. The state is the 3 relevant vehicles'
+relations and the ego features of ``rampbench.agents.common``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+from torch.nn import functional as F
+
+from baselines.rule_based import RuleBasedMethod
+from rampbench.agents.base import EGO, Method
+from rampbench.agents.common import ego_features, hard_update, mlp, relation_features, soft_update
+from rampbench.agents.replay import ReplayBuffer
+
+STATE_DIM = 18
+
+
+def hids_state(obs: dict) -> np.ndarray:
+    return np.concatenate([relation_features(obs), ego_features(obs)])
+
+
+class HIDSDRL(Method):
+    """TD3 sets the desired speed of an IDM + three-stage lane-change driver."""
+
+    name = "hids-drl"
+    description = "HIDS-DRL (Zhang et al. 2023): TD3 sets IDM's desired speed, rule lane changes"
+    action_mode = "command"
+    trainable = True
+
+    @classmethod
+    def default_config(cls) -> dict:
+        return {
+            "ids_every": 2,  # ours: decisions per IDS choice (1 Hz)
+            "ids_min": 5.0,  # [m/s] ours
+            "gamma": 0.99,
+            "actor_lr": 1e-3,
+            "critic_lr": 1e-3,
+            "tau": 0.005,
+            "batch_size": 64,
+            "buffer_size": 50_000,
+            "learning_starts": 300,
+            "exploration_noise": 0.2,  # in the [-1, 1] action scale
+            "policy_noise": 0.2,
+            "noise_clip": 0.5,
+            "policy_delay": 2,
+            "hidden": 256,
+            "threads": 1,
+        }
+
+    def __init__(self, observation_space, action_space, config=None, seed: int = 0) -> None:
+        super().__init__(observation_space, action_space, config, seed)
+        c = self.config
+        torch.manual_seed(seed)
+        torch.set_num_threads(int(c["threads"]))
+        h = c["hidden"]
+        self.actor = mlp([STATE_DIM, h, h, 1], out_activation=nn.Tanh)
+        self.actor_target = mlp([STATE_DIM, h, h, 1], out_activation=nn.Tanh)
+        self.critics = nn.ModuleList([mlp([STATE_DIM + 1, h, h, 1]) for _ in range(2)])
+        self.critics_target = nn.ModuleList([mlp([STATE_DIM + 1, h, h, 1]) for _ in range(2)])
+        hard_update(self.actor_target, self.actor)
+        hard_update(self.critics_target, self.critics)
+        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=c["actor_lr"])
+        self.critic_opt = torch.optim.Adam(self.critics.parameters(), lr=c["critic_lr"])
+        self.replay = ReplayBuffer(
+            c["buffer_size"],
+            {
+                "s": ((STATE_DIM,), "float32"), "a": ((1,), "float32"),
+                "r": ((), "float32"), "s2": ((STATE_DIM,), "float32"),
+                "discount": ((), "float32"),
+            },
+            prioritized=False, seed=seed,
+        )  # fmt: skip
+        self.driver = RuleBasedMethod(observation_space, action_space, seed=seed)
+        self.updates = 0
+        self._segment: dict | None = None  # the IDS decision being carried out
+        self._steps = 0
+
+    # -- acting ---------------------------------------------------------------------
+    def ids_of(self, a: float, limit: float) -> float:
+        lo = self.config["ids_min"]
+        return lo + (float(a) + 1.0) / 2.0 * max(limit - lo, 0.0)
+
+    def reset(self) -> None:
+        self._segment = None
+        self._steps = 0
+
+    def _choose(self, s: np.ndarray, deterministic: bool) -> float:
+        with torch.no_grad():
+            a = float(self.actor(torch.from_numpy(s)[None])[0, 0])
+        if not deterministic:
+            a += float(self.rng.normal(0.0, self.config["exploration_noise"]))
+        return float(np.clip(a, -1.0, 1.0))
+
+    def act(self, obs, deterministic: bool = True) -> np.ndarray:
+        if self._segment is None or self._steps % self.config["ids_every"] == 0:
+            s = hids_state(obs)
+            self._segment = {"s": s, "a": self._choose(s, deterministic), "r": 0.0, "k": 0}
+        self._steps += 1
+        limit = float(obs["ego"][EGO["speed_limit"]])
+        view = dict(obs, ego=obs["ego"].copy())
+        view["ego"][EGO["speed_limit"]] = min(self.ids_of(self._segment["a"], limit), limit)
+        return self.driver.act(view, deterministic=True)
+
+    # -- learning -------------------------------------------------------------------
+    def observe(self, obs, action, reward, next_obs, terminated, truncated, info) -> dict:
+        seg = self._segment
+        assert seg is not None, "act() before observe()"
+        seg["r"] += (self.config["gamma"] ** seg["k"]) * float(reward)
+        seg["k"] += 1
+        done = terminated or truncated
+        if seg["k"] < self.config["ids_every"] and not done:
+            return {}
+        discount = 0.0 if terminated else self.config["gamma"] ** seg["k"]
+        self.replay.add(s=seg["s"], a=[seg["a"]], r=seg["r"], s2=hids_state(next_obs),
+                        discount=discount)  # fmt: skip
+        self._segment = None if done else seg
+        if len(self.replay) >= self.config["learning_starts"]:
+            return self.learn()
+        return {}
+
+    def learn(self) -> dict:
+        """One TD3 step: twin critics, smoothed target policy, delayed actor update."""
+        c = self.config
+        _, _, b = self.replay.sample(c["batch_size"])
+        s, a = torch.from_numpy(b["s"]), torch.from_numpy(b["a"])
+        r, s2 = torch.from_numpy(b["r"]), torch.from_numpy(b["s2"])
+        discount = torch.from_numpy(b["discount"])
+        with torch.no_grad():
+            noise = (torch.randn_like(a) * c["policy_noise"]).clamp(
+                -c["noise_clip"], c["noise_clip"]
+            )
+            a2 = (self.actor_target(s2) + noise).clamp(-1.0, 1.0)
+            q_next = torch.min(*[q(torch.cat([s2, a2], 1)) for q in self.critics_target])
+            y = r + discount * q_next[:, 0]
+        qs = [q(torch.cat([s, a], 1))[:, 0] for q in self.critics]
+        critic_loss = sum(F.mse_loss(q, y) for q in qs)
+        if not torch.isfinite(critic_loss):
+            raise FloatingPointError(f"{self.name}: critic loss {critic_loss.item()}")
+        self.critic_opt.zero_grad()
+        critic_loss.backward()
+        self.critic_opt.step()
+        self.updates += 1
+        stats = {"loss": float(critic_loss.item())}
+        if self.updates % c["policy_delay"] == 0:
+            actor_loss = -self.critics[0](torch.cat([s, self.actor(s)], 1)).mean()
+            self.actor_opt.zero_grad()
+            actor_loss.backward()
+            self.actor_opt.step()
+            soft_update(self.actor_target, self.actor, c["tau"])
+            soft_update(self.critics_target, self.critics, c["tau"])
+            stats["actor_loss"] = float(actor_loss.item())
+        return stats
+
+    # -- state ----------------------------------------------------------------------
+    def save(self, path: str | Path) -> None:
+        torch.save({"method": self.name, "config": self.config,
+                    "actor": self.actor.state_dict(),
+                    "critics": self.critics.state_dict()}, path)  # fmt: skip
+
+    def load(self, path: str | Path) -> None:
+        blob = torch.load(path, map_location="cpu", weights_only=False)
+        self.actor.load_state_dict(blob["actor"])
+        self.critics.load_state_dict(blob["critics"])
+        hard_update(self.actor_target, self.actor)
+        hard_update(self.critics_target, self.critics)
+
+    def checkpoint_state(self) -> dict:
+        return {
+            "actor": self.actor.state_dict(), "actor_target": self.actor_target.state_dict(),
+            "critics": self.critics.state_dict(),
+            "critics_target": self.critics_target.state_dict(),
+            "actor_opt": self.actor_opt.state_dict(), "critic_opt": self.critic_opt.state_dict(),
+            "replay": self.replay.state(), "updates": self.updates,
+            "rng": self.rng.bit_generator.state, "torch_rng": torch.get_rng_state(),
+        }  # fmt: skip
+
+    def restore_checkpoint(self, state: dict) -> None:
+        self.actor.load_state_dict(state["actor"])
+        self.actor_target.load_state_dict(state["actor_target"])
+        self.critics.load_state_dict(state["critics"])
+        self.critics_target.load_state_dict(state["critics_target"])
+        self.actor_opt.load_state_dict(state["actor_opt"])
+        self.critic_opt.load_state_dict(state["critic_opt"])
+        self.replay.restore(state["replay"])
+        self.updates = state["updates"]
+        self.rng.bit_generator.state = state["rng"]
+        torch.set_rng_state(state["torch_rng"])

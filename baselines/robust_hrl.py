@@ -1,0 +1,299 @@
+"""Robust-HRL (Naveed, Qiao, Dolan, ITSC 2021), reimplemented on rampbench.
+
+From the paper and its authors' code: an options network {lane follow/wait, lane
+change} and a planner network choosing one of 3 waypoints for that option (here: the
+shared planner's danger / moderate / safe classes), tracked by the shared PID; a
+14-value state over a 3-step history through an LSTM (-> 256 -> 64 -> Q); Gaussian
+input noise (σ = 0.1) in training; hierarchical double DQN with target networks;
+uniform replay; a hybrid reward; exploration ε adapted by reward.
+
+Our choices (not fixed by the paper), marked in :meth:`RobustHRL.default_config`:
+LSTM width 256; the options level learns from the scenario's eq.-7 reward and the
+planner level from the hybrid reward = eq.-7 reward + time penalty + progress reward
+- exp(-d / d_safe) for an unsafe leader distance; γ = 0.99 as for every method here
+(baselines.md suggests 0.9, which at 2 Hz decisions discounts the goal away); the
+ε adaptation compares the mean return of the last ``eps_window`` episodes with the
+window before it. Reads top to bottom: networks, acting, learning, state.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+from torch.nn import functional as F
+
+from rampbench.agents.base import EGO, Method
+from rampbench.agents.common import (
+    EpisodeReturns,
+    hard_update,
+    lane_neighbours,
+    mlp,
+    relation_features,
+    speed_of,
+)
+from rampbench.agents.replay import ReplayBuffer
+from rampbench.control.planner import decode, encode
+
+STATE_DIM = 14  # ego speed, ego lane offset to the goal, 3 vehicles x 4
+
+
+def robust_state(obs: dict) -> np.ndarray:
+    """The paper's 14 values: ego speed, ego lane, and for the 3 relevant vehicles
+    speed, distance, distance / safety threshold and lane (relative to the ego's)."""
+    ego = obs["ego"]
+    head = np.array([ego[EGO["speed"]] / 30.0, ego[EGO["lanes_to_goal"]]], dtype=np.float32)
+    return np.concatenate([head, relation_features(obs)])
+
+
+class RecurrentQ(nn.Module):
+    """History (B, T, in) -> LSTM (tanh) -> 256 -> 64 -> Q (n_out)."""
+
+    def __init__(self, in_dim: int, n_out: int, lstm: int) -> None:
+        super().__init__()
+        self.lstm = nn.LSTM(in_dim, lstm, batch_first=True)
+        self.head = mlp([lstm, 256, 64, n_out])
+
+    def forward(self, seq: torch.Tensor) -> torch.Tensor:
+        out, _ = self.lstm(seq)
+        return self.head(out[:, -1])
+
+
+class RobustHRL(Method):
+    """Options {follow/wait, change} + planner {3 waypoints}, hierarchical DDQN."""
+
+    name = "robust-hrl"
+    description = "Robust-HRL (Naveed et al. 2021): options + planner DDQN, LSTM, input noise"
+    action_mode = "hierarchical"
+    trainable = True
+
+    @classmethod
+    def default_config(cls) -> dict:
+        return {
+            "history": 3,
+            "lstm": 256,  # ours: the authors' code uses 512 or 256
+            "input_noise": 0.1,
+            "gamma": 0.99,  # ours (see module docstring)
+            "lr": 5e-4,
+            "batch_size": 64,
+            "buffer_size": 50_000,
+            "learning_starts": 500,
+            "train_every": 2,
+            "target_update": 500,
+            "grad_clip": 10.0,
+            "eps_start": 1.0,
+            "eps_min": 0.05,
+            "eps_max": 1.0,
+            "eps_factor": 0.9,  # ours: shrink or grow ε by this per window
+            "eps_window": 20,  # ours: episodes per reward window
+            "time_penalty": 0.01,  # ours: hybrid planner reward terms, per decision
+            "progress_weight": 0.01,  # per metre
+            "unsafe_weight": 0.1,
+            "threads": 1,
+        }
+
+    def __init__(self, observation_space, action_space, config=None, seed: int = 0) -> None:
+        super().__init__(observation_space, action_space, config, seed)
+        c = self.config
+        torch.manual_seed(seed)
+        torch.set_num_threads(int(c["threads"]))
+        self.options = RecurrentQ(STATE_DIM, 2, c["lstm"])
+        self.planner = RecurrentQ(STATE_DIM + 2, 3, c["lstm"])
+        self.options_target = RecurrentQ(STATE_DIM, 2, c["lstm"])
+        self.planner_target = RecurrentQ(STATE_DIM + 2, 3, c["lstm"])
+        hard_update(self.options_target, self.options)
+        hard_update(self.planner_target, self.planner)
+        params = list(self.options.parameters()) + list(self.planner.parameters())
+        self.optimizer = torch.optim.Adam(params, lr=c["lr"])
+        t = c["history"]
+        self.replay = ReplayBuffer(
+            c["buffer_size"],
+            {
+                "seq": ((t, STATE_DIM), "float32"),
+                "next_seq": ((t, STATE_DIM), "float32"),
+                "option": ((), "int64"),
+                "waypoint": ((), "int64"),
+                "reward_option": ((), "float32"),
+                "reward_planner": ((), "float32"),
+                "done": ((), "float32"),
+            },
+            prioritized=False,
+            seed=seed,
+        )
+        self.epsilon = c["eps_start"]
+        self.returns = EpisodeReturns()
+        self.history: deque[np.ndarray] = deque(maxlen=t)
+        self.decisions = 0
+        self.updates = 0
+        self._last_seq: np.ndarray | None = None
+
+    # -- acting ---------------------------------------------------------------------
+    def _sequence(self, frames) -> np.ndarray:
+        seq = np.zeros((self.config["history"], STATE_DIM), np.float32)
+        frames = list(frames)
+        seq[len(seq) - len(frames) :] = frames
+        return seq
+
+    def schedule(self, episode: int, total: int) -> None:
+        """Reward-adaptive ε: shrink when the last window's mean return beats the one
+        before, grow otherwise."""
+        c, done = self.config, self.returns.finished
+        w = c["eps_window"]
+        if len(done) >= 2 * w and len(done) % w == 0:
+            recent, before = np.mean(done[-w:]), np.mean(done[-2 * w : -w])
+            factor = c["eps_factor"] if recent > before else 1.0 / c["eps_factor"]
+            self.epsilon = float(np.clip(self.epsilon * factor, c["eps_min"], c["eps_max"]))
+
+    def reset(self) -> None:
+        self.history.clear()
+
+    def _q(self, seq: np.ndarray) -> tuple[int, int]:
+        with torch.no_grad():
+            s = torch.from_numpy(seq)[None]
+            option = int(self.options(s)[0].argmax())
+            onehot = F.one_hot(torch.tensor([option]), 2).float()
+            planner_in = torch.cat([s, onehot[:, None, :].expand(-1, s.shape[1], -1)], dim=-1)
+            return option, int(self.planner(planner_in)[0].argmax())
+
+    def act(self, obs, deterministic: bool = True) -> int:
+        self.history.append(robust_state(obs))
+        seq = self._sequence(self.history)
+        self._last_seq = seq
+        if not deterministic:
+            if self.rng.random() < self.epsilon:
+                return encode(int(self.rng.integers(2)), int(self.rng.integers(3)))
+            seq = seq + self.rng.normal(0.0, self.config["input_noise"], seq.shape).astype(
+                np.float32
+            )  # training-time input noise, the paper's robustness device
+        return encode(*self._q(seq))
+
+    # -- learning -------------------------------------------------------------------
+    def hybrid_reward(self, obs: dict, next_obs: dict, reward: float) -> float:
+        """Planner reward: eq. 7 + time penalty + progress - exp(-d/d_safe) when unsafe."""
+        c = self.config
+        progress = float(next_obs["ego"][EGO["x"]] - obs["ego"][EGO["x"]])
+        v = float(next_obs["ego"][EGO["speed"]])
+        lane = int(round(float(next_obs["ego"][EGO["lane_id"]])))
+        lead, _ = lane_neighbours(next_obs, lane)
+        unsafe = 0.0
+        if lead is not None:
+            d = float(lead[0]) - 5.0
+            d_safe = max(5.0, 1.5 * max(v, speed_of(lead)))
+            if d < d_safe:
+                unsafe = float(np.exp(-max(d, 0.0) / d_safe))
+        return (
+            reward
+            - c["time_penalty"]
+            + c["progress_weight"] * progress
+            - (c["unsafe_weight"] * unsafe)
+        )
+
+    def observe(self, obs, action, reward, next_obs, terminated, truncated, info) -> dict:
+        option, waypoint = decode(action)
+        frames = (
+            [*list(self.history)[1:], robust_state(next_obs)]
+            if len(self.history) == self.config["history"]
+            else [*self.history, robust_state(next_obs)]
+        )
+        assert self._last_seq is not None, "act() before observe()"
+        self.replay.add(
+            seq=self._last_seq, next_seq=self._sequence(frames), option=option,
+            waypoint=waypoint, reward_option=reward,
+            reward_planner=self.hybrid_reward(obs, next_obs, reward), done=float(terminated),
+        )  # fmt: skip
+        self.returns.add(reward, terminated or truncated)
+        self.decisions += 1
+        c = self.config
+        if len(self.replay) >= c["learning_starts"] and self.decisions % c["train_every"] == 0:
+            return self.learn()
+        return {}
+
+    def _planner_q(self, net: nn.Module, seq: torch.Tensor, option: torch.Tensor) -> torch.Tensor:
+        onehot = F.one_hot(option, 2).float()[:, None, :].expand(-1, seq.shape[1], -1)
+        return net(torch.cat([seq, onehot], dim=-1))
+
+    def learn(self) -> dict:
+        """Double-DQN step of both networks on a uniform batch (noisy inputs)."""
+        c = self.config
+        _, _, b = self.replay.sample(c["batch_size"])
+        noise = c["input_noise"]
+        seq = torch.from_numpy(b["seq"])
+        seq = seq + noise * torch.randn_like(seq)
+        next_seq = torch.from_numpy(b["next_seq"])
+        option = torch.from_numpy(b["option"])
+        waypoint = torch.from_numpy(b["waypoint"])
+        not_done = 1.0 - torch.from_numpy(b["done"])
+        rows = torch.arange(len(option))
+
+        q_o = self.options(seq)[rows, option]
+        q_p = self._planner_q(self.planner, seq, option)[rows, waypoint]
+        with torch.no_grad():
+            o_star = self.options(next_seq).argmax(dim=1)
+            y_o = (
+                torch.from_numpy(b["reward_option"])
+                + c["gamma"] * not_done * (self.options_target(next_seq)[rows, o_star])
+            )
+            p_star = self._planner_q(self.planner, next_seq, o_star).argmax(dim=1)
+            y_p = (
+                torch.from_numpy(b["reward_planner"])
+                + c["gamma"]
+                * not_done
+                * (self._planner_q(self.planner_target, next_seq, o_star)[rows, p_star])
+            )
+        loss_o = F.smooth_l1_loss(q_o, y_o)
+        loss_p = F.smooth_l1_loss(q_p, y_p)
+        loss = loss_o + loss_p
+        if not torch.isfinite(loss):
+            raise FloatingPointError(f"{self.name}: loss is {loss.item()} at update {self.updates}")
+        self.optimizer.zero_grad()
+        loss.backward()
+        nn.utils.clip_grad_norm_(
+            list(self.options.parameters()) + list(self.planner.parameters()), c["grad_clip"]
+        )
+        self.optimizer.step()
+        self.updates += 1
+        if self.updates % c["target_update"] == 0:
+            hard_update(self.options_target, self.options)
+            hard_update(self.planner_target, self.planner)
+        return {"loss": float(loss.item()), "loss_options": float(loss_o.item()),
+                "loss_planner": float(loss_p.item())}  # fmt: skip
+
+    # -- state ----------------------------------------------------------------------
+    def save(self, path: str | Path) -> None:
+        torch.save({"method": self.name, "config": self.config,
+                    "options": self.options.state_dict(),
+                    "planner": self.planner.state_dict()}, path)  # fmt: skip
+
+    def load(self, path: str | Path) -> None:
+        blob = torch.load(path, map_location="cpu", weights_only=False)
+        self.options.load_state_dict(blob["options"])
+        self.planner.load_state_dict(blob["planner"])
+        hard_update(self.options_target, self.options)
+        hard_update(self.planner_target, self.planner)
+
+    def checkpoint_state(self) -> dict:
+        return {
+            "options": self.options.state_dict(), "planner": self.planner.state_dict(),
+            "options_target": self.options_target.state_dict(),
+            "planner_target": self.planner_target.state_dict(),
+            "optimizer": self.optimizer.state_dict(), "replay": self.replay.state(),
+            "epsilon": self.epsilon, "returns": (self.returns.current, self.returns.finished),
+            "decisions": self.decisions, "updates": self.updates,
+            "rng": self.rng.bit_generator.state, "torch_rng": torch.get_rng_state(),
+        }  # fmt: skip
+
+    def restore_checkpoint(self, state: dict) -> None:
+        self.options.load_state_dict(state["options"])
+        self.planner.load_state_dict(state["planner"])
+        self.options_target.load_state_dict(state["options_target"])
+        self.planner_target.load_state_dict(state["planner_target"])
+        self.optimizer.load_state_dict(state["optimizer"])
+        self.replay.restore(state["replay"])
+        self.epsilon = state["epsilon"]
+        self.returns.current, self.returns.finished = state["returns"][0], list(state["returns"][1])
+        self.decisions, self.updates = state["decisions"], state["updates"]
+        self.rng.bit_generator.state = state["rng"]
+        torch.set_rng_state(state["torch_rng"])

@@ -1,0 +1,130 @@
+"""Pieces every learning method shares: small networks, target updates, what the
+observation says about the lanes around the ego, and the episode bookkeeping of
+exploration schedules."""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from torch import nn
+
+from rampbench.agents.base import EGO
+
+VEHICLE_LENGTH = 5.0
+FAR = 400.0
+
+
+def mlp(
+    sizes: list[int], activation: type[nn.Module] = nn.ReLU, out_activation=None
+) -> nn.Sequential:
+    """Linear layers with ``activation`` between them (and ``out_activation`` at the end)."""
+    layers: list[nn.Module] = []
+    for i in range(len(sizes) - 1):
+        layers.append(nn.Linear(sizes[i], sizes[i + 1]))
+        if i < len(sizes) - 2:
+            layers.append(activation())
+        elif out_activation is not None:
+            layers.append(out_activation())
+    return nn.Sequential(*layers)
+
+
+def hard_update(target: nn.Module, source: nn.Module) -> None:
+    target.load_state_dict(source.state_dict())
+
+
+def soft_update(target: nn.Module, source: nn.Module, tau: float) -> None:
+    """Polyak averaging: target <- (1 - tau) target + tau source."""
+    with torch.no_grad():
+        for t, s in zip(target.parameters(), source.parameters(), strict=True):
+            t.mul_(1.0 - tau).add_(s, alpha=tau)
+
+
+def lane_neighbours(obs: dict, lane: int) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """(leader row, follower row) of the sensed vehicles in ``lane`` (ego-relative)."""
+    rows = obs["vehicles"][obs["mask"] > 0.5]
+    rows = rows[np.round(rows[:, 6]).astype(int) == lane]
+    ahead, behind = rows[rows[:, 0] > 0.0], rows[rows[:, 0] <= 0.0]
+    lead = ahead[np.argmin(ahead[:, 0])] if len(ahead) else None
+    lag = behind[np.argmax(behind[:, 0])] if len(behind) else None
+    return lead, lag
+
+
+def speed_of(row: np.ndarray | None) -> float:
+    return float(np.hypot(row[2], row[3])) if row is not None else 0.0
+
+
+def ego_lanes(obs: dict) -> tuple[float, int, int]:
+    """(ego speed, ego lane, lane one step toward the goal)."""
+    ego = obs["ego"]
+    lane = int(round(float(ego[EGO["lane_id"]])))
+    return float(ego[EGO["speed"]]), lane, lane + int(ego[EGO["goal_direction"]])
+
+
+def relation_features(obs: dict, safety_headway_s: float = 1.5) -> np.ndarray:
+    """The 3 most relevant vehicles — leader in the ego lane, leader and follower in the
+    target lane — as (speed, distance, distance / safety threshold, lane) each, scaled;
+    absent vehicles sit ``FAR`` away at the ego's speed. (12,)"""
+    v, lane, target = ego_lanes(obs)
+    out = []
+    for row, in_lane in (
+        (lane_neighbours(obs, lane)[0], lane),
+        (lane_neighbours(obs, target)[0], target),
+        (lane_neighbours(obs, target)[1], target),
+    ):
+        dist = abs(float(row[0])) - VEHICLE_LENGTH if row is not None else FAR
+        speed = speed_of(row) if row is not None else v
+        threshold = max(5.0, safety_headway_s * max(v, speed))
+        out += [speed / 30.0, min(dist, FAR) / 100.0, min(dist / threshold, 10.0), in_lane - lane]
+    return np.asarray(out, dtype=np.float32)
+
+
+def ego_features(obs: dict) -> np.ndarray:
+    """Ego speed, lanes to the goal, lane-change availability and distances to the zone
+    and to a dead end, scaled. (6,)"""
+    ego = obs["ego"]
+    return np.asarray(
+        [
+            ego[EGO["speed"]] / 30.0,
+            ego[EGO["lanes_to_goal"]],
+            ego[EGO["can_change"]],
+            np.clip(ego[EGO["to_zone_start"]] / 100.0, -5, 5),
+            np.clip(ego[EGO["to_zone_end"]] / 100.0, -5, 5),
+            np.clip(ego[EGO["to_dead_end"]] / 100.0, 0, 5),
+        ],
+        dtype=np.float32,
+    )
+
+
+def gap_is_dangerous(obs: dict, min_ttc_s: float = 3.0, min_gap_m: float = 5.0) -> bool:
+    """A lane change toward the goal would be unsafe now: not possible here, or a lead or
+    lag gap in the target lane under ``min_gap_m`` or closing with TTC under ``min_ttc_s``."""
+    ego = obs["ego"]
+    if ego[EGO["can_change"]] < 0.5:
+        return True
+    v, _, target = ego_lanes(obs)
+    lead, lag = lane_neighbours(obs, target)
+    if lead is not None:
+        gap = float(lead[0]) - VEHICLE_LENGTH
+        closing = v - speed_of(lead)
+        if gap < min_gap_m or (closing > 0 and gap / closing < min_ttc_s):
+            return True
+    if lag is not None:
+        gap = -float(lag[0]) - VEHICLE_LENGTH
+        closing = speed_of(lag) - v
+        if gap < min_gap_m or (closing > 0 and gap / closing < min_ttc_s):
+            return True
+    return False
+
+
+class EpisodeReturns:
+    """Sums rewards per episode from ``observe`` calls (for reward-driven schedules)."""
+
+    def __init__(self) -> None:
+        self.current = 0.0
+        self.finished: list[float] = []
+
+    def add(self, reward: float, done: bool) -> None:
+        self.current += float(reward)
+        if done:
+            self.finished.append(self.current)
+            self.current = 0.0

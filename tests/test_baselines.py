@@ -1,0 +1,154 @@
+"""Baselines: shapes, a learning step, target networks, shield, IDS, save / load, and a
+smoke run through the shared training loop."""
+
+import numpy as np
+import pytest
+import torch
+
+from baselines.d3qn_ddpg import CHANGE, D3QNDDPG
+from baselines.hids_drl import HIDSDRL
+from baselines.robust_hrl import STATE_DIM, RobustHRL, robust_state
+from rampbench.agents import available_methods
+from rampbench.agents.base import EGO
+from rampbench.config import EnvSettings
+from rampbench.evaluation import make_env
+from rampbench.training import train
+
+SMALL = {"learning_starts": 8, "batch_size": 8, "buffer_size": 500}
+
+
+def _make(cls, scenario="cut-in", **config):
+    env = make_env(EnvSettings(scenario=scenario), cls.action_mode)
+    return env, cls(env.observation_space, env.action_space, config={**SMALL, **config}, seed=0)
+
+
+def _collect(env, agent, steps=40):
+    """Transitions into the replay without learning (learning_starts out of reach)."""
+    agent.config["learning_starts"] = 10**9
+    obs, _ = env.reset(seed=1)
+    agent.reset()
+    for _ in range(steps):
+        a = agent.act(obs, deterministic=False)
+        nxt, r, te, tr, info = env.step(a)
+        agent.observe(obs, a, r, nxt, te, tr, info)
+        obs = nxt
+        if te or tr:
+            obs, _ = env.reset(seed=2)
+            agent.reset()
+
+
+def test_all_baselines_are_registered():
+    methods = available_methods()
+    for name in ("robust-hrl", "d3qn-ddpg", "hids-drl", "per-hrl", "rule-based", "random"):
+        assert name in methods and methods[name].description
+
+
+def test_robust_hrl_state_and_shapes():
+    env, agent = _make(RobustHRL)
+    obs, _ = env.reset(seed=0)
+    assert robust_state(obs).shape == (STATE_DIM,) == (14,)
+    assert agent.action_space.contains(agent.act(obs))
+    q = agent.options(torch.zeros(3, agent.config["history"], STATE_DIM))
+    assert q.shape == (3, 2)
+
+
+@pytest.mark.parametrize("cls", [RobustHRL, D3QNDDPG, HIDSDRL])
+def test_learning_step_lowers_loss_on_a_fixed_batch(cls):
+    env, agent = _make(cls)
+    _collect(env, agent)
+    replays = [v for k, v in vars(agent).items() if "replay" in k]
+    for replay in replays:  # freeze one batch: sample() keeps returning it
+        fixed = replay.sample(8)
+        replay.sample = lambda *a, fixed=fixed, **k: fixed
+    first = agent.learn()["loss"]
+    for _ in range(60):
+        last = agent.learn()["loss"]
+    assert last < first
+
+
+def test_target_networks_update_as_configured():
+    env, agent = _make(RobustHRL, target_update=3)
+    _collect(env, agent)
+    before = [p.clone() for p in agent.options_target.parameters()]
+    agent.learn()
+    agent.learn()
+    assert all(
+        torch.equal(a, b) for a, b in zip(before, agent.options_target.parameters(), strict=True)
+    )
+    agent.learn()  # the 3rd update syncs
+    synced = all(
+        torch.equal(a, b)
+        for a, b in zip(agent.options.parameters(), agent.options_target.parameters(), strict=True)
+    )
+    assert synced
+    env, td3 = _make(HIDSDRL, tau=0.5, policy_delay=1)
+    _collect(env, td3)
+    old = [p.clone() for p in td3.actor_target.parameters()]
+    td3.learn()
+    moved = [not torch.equal(a, b) for a, b in zip(old, td3.actor_target.parameters(), strict=True)]
+    assert any(moved)  # soft update with tau
+
+
+def test_shield_masks_an_unsafe_lane_change():
+    env, agent = _make(D3QNDDPG)
+    obs, _ = env.reset(seed=0)
+    obs["ego"][EGO["can_change"]] = 1.0
+    lane = obs["ego"][EGO["lane_id"]]
+    target = lane + obs["ego"][EGO["goal_direction"]]
+    obs["vehicles"][:] = 0.0
+    obs["mask"][:] = 0.0
+    obs["vehicles"][0] = [-3.0, 4.0, obs["ego"][EGO["speed"]] + 5, 0, 0, 0, target]  # alongside
+    obs["mask"][0] = 1.0
+    assert agent.shield(obs)[CHANGE] == 0.0
+    obs["vehicles"][0, 0] = -80.0  # far behind: safe
+    assert agent.shield(obs)[CHANGE] == 1.0
+    agent.epsilon = 1.0
+    obs["vehicles"][0, 0] = -3.0
+    for _ in range(20):  # even exploring, a masked change is never chosen
+        agent.reset()
+        assert agent.act(obs, deterministic=False)[0] == 0.0
+
+
+def test_ids_reaches_idm_desired_speed():
+    _, agent = _make(HIDSDRL, scenario="cut-out")
+    env = make_env(EnvSettings(scenario="cut-out", density="low"), "command")
+    target = 18.0
+    limit = 30.0
+    with torch.no_grad():  # make the actor output the IDS of 18 m/s everywhere
+        for p in agent.actor.parameters():
+            p.zero_()
+        a = 2 * (target - agent.config["ids_min"]) / (limit - agent.config["ids_min"]) - 1
+        agent.actor[-2].bias.fill_(float(np.arctanh(a)))
+    obs, _ = env.reset(seed=3)
+    agent.reset()
+    speeds = []
+    for _ in range(30):
+        obs, _, te, tr, _ = env.step(agent.act(obs))
+        speeds.append(obs["ego"][EGO["speed"]])
+        if te or tr:
+            break
+    assert abs(np.median(speeds[-6:]) - target) < 1.5
+
+
+@pytest.mark.parametrize("cls", [RobustHRL, D3QNDDPG, HIDSDRL])
+def test_save_load_round_trip(cls, tmp_path):
+    env, agent = _make(cls)
+    obs, _ = env.reset(seed=0)
+    agent.save(tmp_path / "policy.pt")
+    _, other = _make(cls)
+    for p in [*other.__dict__.values()]:
+        if isinstance(p, torch.nn.Module):
+            for q in p.parameters():
+                q.data.add_(1.0)
+    other.load(tmp_path / "policy.pt")
+    agent.reset()
+    other.reset()
+    np.testing.assert_array_equal(np.asarray(agent.act(obs)), np.asarray(other.act(obs)))
+
+
+@pytest.mark.parametrize("method", ["robust-hrl", "d3qn-ddpg", "hids-drl"])
+def test_smoke_run_through_the_shared_training_loop(method, tmp_path):
+    out = tmp_path / method
+    train(method, EnvSettings(scenario="cut-out"), out, episodes=2, checkpoint_every=1,
+          method_config={"learning_starts": 16, "batch_size": 8})  # fmt: skip
+    assert (out / "DONE").exists() and (out / "policy.pt").exists()
