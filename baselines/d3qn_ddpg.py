@@ -18,8 +18,6 @@ reward is eq. 7 plus speed tracking, jerk and short-headway terms. The shared pl
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import torch
 from torch import nn
@@ -27,6 +25,7 @@ from torch.nn import functional as F
 
 from rampbench.agents.base import EGO, Method
 from rampbench.agents.common import (
+    TorchStateMixin,
     ego_features,
     ego_lanes,
     gap_is_dangerous,
@@ -62,8 +61,12 @@ class DuelingQ(nn.Module):
         return self.value(h) + a - a.mean(dim=1, keepdim=True)
 
 
-class D3QNDDPG(Method):
+class D3QNDDPG(TorchStateMixin, Method):
     """Upper dueling double DQN with shield and benefit; lower DDPG acceleration."""
+
+    POLICY_MODULES = ("upper", "actor", "critic")
+    TARGETS = {"upper_target": "upper", "actor_target": "actor", "critic_target": "critic"}
+    STATE_ATTRS = ("epsilon", "updates")
 
     name = "d3qn-ddpg"
     description = "D3QN-DDPG (Peng et al. 2022): shielded dueling DDQN lane change + DDPG speed"
@@ -294,41 +297,3 @@ class D3QNDDPG(Method):
         return {"loss": float(loss_u.item() + critic_loss.item()),
                 "loss_upper": float(loss_u.item()), "critic_loss": float(critic_loss.item()),
                 "actor_loss": float(actor_loss.item())}  # fmt: skip
-
-    # -- state ----------------------------------------------------------------------
-    def _nets(self) -> dict[str, nn.Module]:
-        return {"upper": self.upper, "upper_target": self.upper_target, "actor": self.actor,
-                "actor_target": self.actor_target, "critic": self.critic,
-                "critic_target": self.critic_target}  # fmt: skip
-
-    def save(self, path: str | Path) -> None:
-        torch.save({"method": self.name, "config": self.config,
-                    "upper": self.upper.state_dict(), "actor": self.actor.state_dict(),
-                    "critic": self.critic.state_dict()}, path)  # fmt: skip
-
-    def load(self, path: str | Path) -> None:
-        blob = torch.load(path, map_location="cpu", weights_only=False)
-        for name in ("upper", "actor", "critic"):
-            getattr(self, name).load_state_dict(blob[name])
-            hard_update(getattr(self, f"{name}_target"), getattr(self, name))
-
-    def checkpoint_state(self) -> dict:
-        return {
-            **{k: v.state_dict() for k, v in self._nets().items()},
-            "upper_opt": self.upper_opt.state_dict(), "actor_opt": self.actor_opt.state_dict(),
-            "critic_opt": self.critic_opt.state_dict(),
-            "upper_replay": self.upper_replay.state(), "lower_replay": self.lower_replay.state(),
-            "epsilon": self.epsilon, "updates": self.updates,
-            "rng": self.rng.bit_generator.state, "torch_rng": torch.get_rng_state(),
-        }  # fmt: skip
-
-    def restore_checkpoint(self, state: dict) -> None:
-        for k, net in self._nets().items():
-            net.load_state_dict(state[k])
-        for k in ("upper_opt", "actor_opt", "critic_opt"):
-            getattr(self, k).load_state_dict(state[k])
-        self.upper_replay.restore(state["upper_replay"])
-        self.lower_replay.restore(state["lower_replay"])
-        self.epsilon, self.updates = state["epsilon"], state["updates"]
-        self.rng.bit_generator.state = state["rng"]
-        torch.set_rng_state(state["torch_rng"])

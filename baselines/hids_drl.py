@@ -16,8 +16,6 @@ relations and the ego features of ``rampbench.agents.common``.
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import torch
 from torch import nn
@@ -25,7 +23,14 @@ from torch.nn import functional as F
 
 from baselines.rule_based import RuleBasedMethod
 from rampbench.agents.base import EGO, Method
-from rampbench.agents.common import ego_features, hard_update, mlp, relation_features, soft_update
+from rampbench.agents.common import (
+    TorchStateMixin,
+    ego_features,
+    hard_update,
+    mlp,
+    relation_features,
+    soft_update,
+)
 from rampbench.agents.replay import ReplayBuffer
 
 STATE_DIM = 18
@@ -35,8 +40,12 @@ def hids_state(obs: dict) -> np.ndarray:
     return np.concatenate([relation_features(obs), ego_features(obs)])
 
 
-class HIDSDRL(Method):
+class HIDSDRL(TorchStateMixin, Method):
     """TD3 sets the desired speed of an IDM + three-stage lane-change driver."""
+
+    POLICY_MODULES = ("actor", "critics")
+    TARGETS = {"actor_target": "actor", "critics_target": "critics"}
+    STATE_ATTRS = ("updates",)
 
     name = "hids-drl"
     description = "HIDS-DRL (Zhang et al. 2023): TD3 sets IDM's desired speed, rule lane changes"
@@ -166,38 +175,3 @@ class HIDSDRL(Method):
             soft_update(self.critics_target, self.critics, c["tau"])
             stats["actor_loss"] = float(actor_loss.item())
         return stats
-
-    # -- state ----------------------------------------------------------------------
-    def save(self, path: str | Path) -> None:
-        torch.save({"method": self.name, "config": self.config,
-                    "actor": self.actor.state_dict(),
-                    "critics": self.critics.state_dict()}, path)  # fmt: skip
-
-    def load(self, path: str | Path) -> None:
-        blob = torch.load(path, map_location="cpu", weights_only=False)
-        self.actor.load_state_dict(blob["actor"])
-        self.critics.load_state_dict(blob["critics"])
-        hard_update(self.actor_target, self.actor)
-        hard_update(self.critics_target, self.critics)
-
-    def checkpoint_state(self) -> dict:
-        return {
-            "actor": self.actor.state_dict(), "actor_target": self.actor_target.state_dict(),
-            "critics": self.critics.state_dict(),
-            "critics_target": self.critics_target.state_dict(),
-            "actor_opt": self.actor_opt.state_dict(), "critic_opt": self.critic_opt.state_dict(),
-            "replay": self.replay.state(), "updates": self.updates,
-            "rng": self.rng.bit_generator.state, "torch_rng": torch.get_rng_state(),
-        }  # fmt: skip
-
-    def restore_checkpoint(self, state: dict) -> None:
-        self.actor.load_state_dict(state["actor"])
-        self.actor_target.load_state_dict(state["actor_target"])
-        self.critics.load_state_dict(state["critics"])
-        self.critics_target.load_state_dict(state["critics_target"])
-        self.actor_opt.load_state_dict(state["actor_opt"])
-        self.critic_opt.load_state_dict(state["critic_opt"])
-        self.replay.restore(state["replay"])
-        self.updates = state["updates"]
-        self.rng.bit_generator.state = state["rng"]
-        torch.set_rng_state(state["torch_rng"])

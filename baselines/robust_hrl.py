@@ -19,7 +19,6 @@ window before it. Reads top to bottom: networks, acting, learning, state.
 from __future__ import annotations
 
 from collections import deque
-from pathlib import Path
 
 import numpy as np
 import torch
@@ -29,6 +28,7 @@ from torch.nn import functional as F
 from rampbench.agents.base import EGO, Method
 from rampbench.agents.common import (
     EpisodeReturns,
+    TorchStateMixin,
     hard_update,
     lane_neighbours,
     mlp,
@@ -62,8 +62,12 @@ class RecurrentQ(nn.Module):
         return self.head(out[:, -1])
 
 
-class RobustHRL(Method):
+class RobustHRL(TorchStateMixin, Method):
     """Options {follow/wait, change} + planner {3 waypoints}, hierarchical DDQN."""
+
+    POLICY_MODULES = ("options", "planner")
+    TARGETS = {"options_target": "options", "planner_target": "planner"}
+    STATE_ATTRS = ("epsilon", "returns", "decisions", "updates")
 
     name = "robust-hrl"
     description = "Robust-HRL (Naveed et al. 2021): options + planner DDQN, LSTM, input noise"
@@ -260,40 +264,3 @@ class RobustHRL(Method):
             hard_update(self.planner_target, self.planner)
         return {"loss": float(loss.item()), "loss_options": float(loss_o.item()),
                 "loss_planner": float(loss_p.item())}  # fmt: skip
-
-    # -- state ----------------------------------------------------------------------
-    def save(self, path: str | Path) -> None:
-        torch.save({"method": self.name, "config": self.config,
-                    "options": self.options.state_dict(),
-                    "planner": self.planner.state_dict()}, path)  # fmt: skip
-
-    def load(self, path: str | Path) -> None:
-        blob = torch.load(path, map_location="cpu", weights_only=False)
-        self.options.load_state_dict(blob["options"])
-        self.planner.load_state_dict(blob["planner"])
-        hard_update(self.options_target, self.options)
-        hard_update(self.planner_target, self.planner)
-
-    def checkpoint_state(self) -> dict:
-        return {
-            "options": self.options.state_dict(), "planner": self.planner.state_dict(),
-            "options_target": self.options_target.state_dict(),
-            "planner_target": self.planner_target.state_dict(),
-            "optimizer": self.optimizer.state_dict(), "replay": self.replay.state(),
-            "epsilon": self.epsilon, "returns": (self.returns.current, self.returns.finished),
-            "decisions": self.decisions, "updates": self.updates,
-            "rng": self.rng.bit_generator.state, "torch_rng": torch.get_rng_state(),
-        }  # fmt: skip
-
-    def restore_checkpoint(self, state: dict) -> None:
-        self.options.load_state_dict(state["options"])
-        self.planner.load_state_dict(state["planner"])
-        self.options_target.load_state_dict(state["options_target"])
-        self.planner_target.load_state_dict(state["planner_target"])
-        self.optimizer.load_state_dict(state["optimizer"])
-        self.replay.restore(state["replay"])
-        self.epsilon = state["epsilon"]
-        self.returns.current, self.returns.finished = state["returns"][0], list(state["returns"][1])
-        self.decisions, self.updates = state["decisions"], state["updates"]
-        self.rng.bit_generator.state = state["rng"]
-        torch.set_rng_state(state["torch_rng"])

@@ -13,6 +13,8 @@ from __future__ import annotations
 import argparse
 import time
 
+from _common import emit  # benchmarks run as scripts: python benchmarks/NAME.py
+
 from rampbench.agents import get_method
 from rampbench.config import EnvSettings, EvalSettings
 from rampbench.evaluation import evaluate, make_env
@@ -67,11 +69,7 @@ def main() -> None:
             f" wall time {fast_s:.0f} s (fast) vs {slow_s:.0f} s (off)"
         )
         print("\n".join(lines[-4:]), flush=True)
-    text = "\n".join(lines + [""] + notes) + "\n"
-    print(text)
-    if args.out:
-        with open(args.out, "a", encoding="utf-8") as fh:
-            fh.write(text + "\n")
+    emit(lines + [""] + notes, args.out)
 
 
 if __name__ == "__main__":

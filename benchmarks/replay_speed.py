@@ -16,6 +16,7 @@ import statistics
 import time
 
 import numpy as np
+from _common import emit, spread  # benchmarks run as scripts: python benchmarks/NAME.py
 
 from rampbench.agents.replay import ReplayBuffer
 
@@ -125,17 +126,10 @@ def main() -> None:
         "|---|---|---|",
     ]
     for name, values in results.items():
-        med = statistics.median(values)
-        lines.append(
-            f"| {name} | {med:.0f} ({min(values):.0f}-{max(values):.0f}) | {med / base:.1f}x |"
-        )
+        lines.append(f"| {name} | {spread(values, 0)} | {statistics.median(values) / base:.1f}x |")
     if torchrl_note:
         lines += ["", torchrl_note]
-    text = "\n".join(lines) + "\n"
-    print(text)
-    if args.out:
-        with open(args.out, "a", encoding="utf-8") as fh:
-            fh.write(text + "\n")
+    emit(lines, args.out)
 
 
 if __name__ == "__main__":

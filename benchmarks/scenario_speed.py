@@ -16,13 +16,13 @@ from __future__ import annotations
 import argparse
 import os
 import platform
-import statistics
 import time
 from importlib.metadata import version
 from itertools import repeat
 
 import gymnasium as gym
 import numpy as np
+from _common import emit, spread  # benchmarks run as scripts: python benchmarks/NAME.py
 from highway_env.envs.merge_env import MergeGenericEnv
 
 from rampbench.scenarios import make
@@ -84,10 +84,6 @@ def run_rampbench(scenario: str, fast: bool, episodes: int, seed: int, density: 
     return decisions / dt, decisions * frames / dt, float(np.mean(counts))
 
 
-def summarize(values: list[float]) -> str:
-    return f"{statistics.median(values):7.1f} ({min(values):.1f}-{max(values):.1f})"
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--episodes", type=int, default=10)
@@ -127,16 +123,12 @@ def main() -> None:
             ratio_stock.append(f_dec / k_dec)
             ratio_slow.append(f_dec / s_dec)
         lines.append(
-            f"| {scenario} | {vehicles:.0f} | {summarize(stock)} | {summarize(fast)} |"
-            f" {summarize(slow)} | {summarize(ratio_stock)} | {summarize(ratio_slow)} |"
-            f" {summarize(steps)} |"
+            f"| {scenario} | {vehicles:.0f} | {spread(stock)} | {spread(fast)} |"
+            f" {spread(slow)} | {spread(ratio_stock)} | {spread(ratio_slow)} |"
+            f" {spread(steps)} |"
         )
         print(lines[-1], flush=True)
-    text = "\n".join(lines) + "\n"
-    print(text)
-    if args.out:
-        with open(args.out, "a", encoding="utf-8") as fh:
-            fh.write(text + "\n")
+    emit(lines, args.out)
 
 
 if __name__ == "__main__":

@@ -11,10 +11,10 @@ small), its documented update-to-data ratio (``train_every``) unchanged. Both in
 from __future__ import annotations
 
 import argparse
-import statistics
 import time
 
 import numpy as np
+from _common import emit, spread  # benchmarks run as scripts: python benchmarks/NAME.py
 
 from rampbench.config import EnvSettings
 from rampbench.evaluation import make_env, run_episode
@@ -69,17 +69,9 @@ def main() -> None:
             b.append(bare(scenario, args.episodes, 100 * rep))
             t.append(training(args.method, scenario, args.episodes, 100 * rep))
             r.append(t[-1] / b[-1])
-
-        def fmt(v):
-            return f"{statistics.median(v):.1f} ({min(v):.1f}-{max(v):.1f})"
-
-        lines.append(f"| {scenario} | {fmt(b)} | {fmt(t)} | {fmt(r)} |")
+        lines.append(f"| {scenario} | {spread(b)} | {spread(t)} | {spread(r, 2)} |")
         print(lines[-1], flush=True)
-    text = "\n".join(lines) + "\n"
-    print(text)
-    if args.out:
-        with open(args.out, "a", encoding="utf-8") as fh:
-            fh.write(text + "\n")
+    emit(lines, args.out)
 
 
 if __name__ == "__main__":

@@ -56,6 +56,22 @@ def _progress(label: str, total: int, enabled: bool) -> Progress:
     )
 
 
+def _evaluate_with_progress(agent, settings, label: str, out_dir: Path | None):
+    """Greedy evaluation with a progress bar (episodes, success so far, ETA) on stderr."""
+    from rampbench.evaluation import evaluate as run_evaluation
+
+    successes = 0
+    with _progress(label, settings.episodes, err.is_terminal) as bar:
+        task = bar.add_task("eval", total=settings.episodes, success=0.0)
+
+        def hook(done: int, row: dict) -> None:
+            nonlocal successes
+            successes += row["outcome"] == "success"
+            bar.update(task, completed=done, success=100.0 * successes / done)
+
+        return run_evaluation(agent, settings, out_dir=out_dir, progress=hook)
+
+
 @app.command("list")
 def list_cmd(
     what: Annotated[
@@ -124,7 +140,6 @@ def evaluate(
     """Greedy evaluation of a method (or of a trained run) on held-out seeds."""
     from rampbench.agents import get_method
     from rampbench.config import EnvSettings, EvalSettings
-    from rampbench.evaluation import evaluate as run_evaluation
 
     if run is not None:
         _evaluate_run(run, episodes, seed, as_json)
@@ -157,16 +172,7 @@ def evaluate(
 
     probe = make_env(settings.env, cls.action_mode)
     agent = cls(probe.observation_space, probe.action_space, seed=seed)
-    successes = 0
-    with _progress(f"{method} on {scenario}", episodes, err.is_terminal) as bar:
-        task = bar.add_task("eval", total=episodes, success=0.0)
-
-        def hook(done: int, row: dict) -> None:
-            nonlocal successes
-            successes += row["outcome"] == "success"
-            bar.update(task, completed=done, success=100.0 * successes / done)
-
-        _, result = run_evaluation(agent, settings, out_dir=out_dir, progress=hook)
+    _, result = _evaluate_with_progress(agent, settings, f"{method} on {scenario}", out_dir)
     if out_dir is not None:
         _write_json(out_dir / "eval_summary.json", result)
     if as_json:
@@ -216,7 +222,6 @@ def report(
 
 def _evaluate_run(run: Path, episodes: int, seed: int, as_json: bool) -> None:
     from rampbench.config import EnvSettings, EvalSettings
-    from rampbench.evaluation import evaluate as run_evaluation
     from rampbench.evaluation import summary
     from rampbench.training import load_run
 
@@ -232,17 +237,8 @@ def _evaluate_run(run: Path, episodes: int, seed: int, as_json: bool) -> None:
         )  # fmt: skip
     except (FileNotFoundError, KeyError, ValueError, json.JSONDecodeError) as exc:
         fail(f"cannot read run {run}: {exc}")
-    successes = 0
     label = f"{config['method']}{'+' + config['variant'] if config['variant'] else ''}"
-    with _progress(f"{label} on {config['scenario']}", episodes, err.is_terminal) as bar:
-        task = bar.add_task("eval", total=episodes, success=0.0)
-
-        def hook(done: int, row: dict) -> None:
-            nonlocal successes
-            successes += row["outcome"] == "success"
-            bar.update(task, completed=done, success=100.0 * successes / done)
-
-        rows, _ = run_evaluation(agent, settings, out_dir=run, progress=hook)
+    rows, _ = _evaluate_with_progress(agent, settings, f"{label} on {config['scenario']}", run)
     result = summary(config["method"], settings, rows, variant=config["variant"])
     result["train_seed"] = config["seed"]
     result["profile"] = config["profile"]

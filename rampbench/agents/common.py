@@ -128,3 +128,58 @@ class EpisodeReturns:
         if done:
             self.finished.append(self.current)
             self.current = 0.0
+
+
+class TorchStateMixin:
+    """save / load / checkpoint for methods whose state is torch modules, optimizers,
+    replay buffers and a few plain attributes.
+
+    A method lists the modules its policy needs (``POLICY_MODULES``), which target
+    networks follow which module (``TARGETS``: target -> source) and its plain state
+    (``STATE_ATTRS``: counters, ε, ...). Modules, optimizers and buffers are found among
+    its attributes; random states (numpy generator, torch) are always included.
+    """
+
+    POLICY_MODULES: tuple[str, ...] = ()
+    TARGETS: dict[str, str] = {}
+    STATE_ATTRS: tuple[str, ...] = ()
+
+    def _owned(self, kind: type) -> dict:
+        return {k: v for k, v in vars(self).items() if isinstance(v, kind)}
+
+    def save(self, path) -> None:
+        blob = {"method": self.name, "config": self.config}  # type: ignore[attr-defined]
+        blob.update({k: getattr(self, k).state_dict() for k in self.POLICY_MODULES})
+        torch.save(blob, path)
+
+    def load(self, path) -> None:
+        blob = torch.load(path, map_location="cpu", weights_only=False)
+        for k in self.POLICY_MODULES:
+            getattr(self, k).load_state_dict(blob[k])
+        for target, source in self.TARGETS.items():
+            hard_update(getattr(self, target), getattr(self, source))
+
+    def checkpoint_state(self) -> dict:
+        from rampbench.agents.replay import ReplayBuffer
+
+        state = {k: m.state_dict() for k, m in self._owned(nn.Module).items()}
+        state.update({k: o.state_dict() for k, o in self._owned(torch.optim.Optimizer).items()})
+        state.update({k: r.state() for k, r in self._owned(ReplayBuffer).items()})
+        state.update({k: getattr(self, k) for k in self.STATE_ATTRS})
+        state["rng"] = self.rng.bit_generator.state  # type: ignore[attr-defined]
+        state["torch_rng"] = torch.get_rng_state()
+        return state
+
+    def restore_checkpoint(self, state: dict) -> None:
+        from rampbench.agents.replay import ReplayBuffer
+
+        for k, m in self._owned(nn.Module).items():
+            m.load_state_dict(state[k])
+        for k, o in self._owned(torch.optim.Optimizer).items():
+            o.load_state_dict(state[k])
+        for k, r in self._owned(ReplayBuffer).items():
+            r.restore(state[k])
+        for k in self.STATE_ATTRS:
+            setattr(self, k, state[k])
+        self.rng.bit_generator.state = state["rng"]  # type: ignore[attr-defined]
+        torch.set_rng_state(state["torch_rng"])

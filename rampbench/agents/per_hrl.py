@@ -18,7 +18,6 @@ open are ours and marked so:
 from __future__ import annotations
 
 from collections import deque
-from pathlib import Path
 
 import numpy as np
 import torch
@@ -26,6 +25,7 @@ from torch import nn
 from torch.nn import functional as F
 
 from rampbench.agents.base import Method
+from rampbench.agents.common import TorchStateMixin
 from rampbench.agents.replay import ReplayBuffer
 from rampbench.control.planner import LOWER_ACTIONS, UPPER_ACTIONS, decode, encode
 from rampbench.features.encoder import Encoder
@@ -62,8 +62,12 @@ class HierarchicalQNet(nn.Module):
         return q_upper, q_lower
 
 
-class PERHRL(Method):
+class PERHRL(TorchStateMixin, Method):
     """The paper's method: GAT + safety field + LSTM features, hierarchical DDQN, PER."""
+
+    POLICY_MODULES = ("net",)
+    TARGETS = {"target": "net"}
+    STATE_ATTRS = ("epsilon", "beta", "decisions", "updates")
 
     name = "per-hrl"
     description = "PER-HRL (paper): GAT + safety field + LSTM, hierarchical DDQN, combined-TD PER"
@@ -227,36 +231,3 @@ class PERHRL(Method):
             "loss_upper": float(loss_u),
             "loss_lower": float(loss_l),
         }
-
-    # -- state ----------------------------------------------------------------------
-    def save(self, path: str | Path) -> None:
-        torch.save({"method": self.name, "config": self.config, "net": self.net.state_dict()}, path)
-
-    def load(self, path: str | Path) -> None:
-        blob = torch.load(path, map_location="cpu", weights_only=False)
-        self.net.load_state_dict(blob["net"])
-        self.target.load_state_dict(blob["net"])
-
-    def checkpoint_state(self) -> dict:
-        return {
-            "net": self.net.state_dict(),
-            "target": self.target.state_dict(),
-            "optimizer": self.optimizer.state_dict(),
-            "replay": self.replay.state(),
-            "epsilon": self.epsilon,
-            "beta": self.beta,
-            "decisions": self.decisions,
-            "updates": self.updates,
-            "rng": self.rng.bit_generator.state,
-            "torch_rng": torch.get_rng_state(),
-        }
-
-    def restore_checkpoint(self, state: dict) -> None:
-        self.net.load_state_dict(state["net"])
-        self.target.load_state_dict(state["target"])
-        self.optimizer.load_state_dict(state["optimizer"])
-        self.replay.restore(state["replay"])
-        self.epsilon, self.beta = state["epsilon"], state["beta"]
-        self.decisions, self.updates = state["decisions"], state["updates"]
-        self.rng.bit_generator.state = state["rng"]
-        torch.set_rng_state(state["torch_rng"])
