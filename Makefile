@@ -4,7 +4,6 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 PROFILE ?= paper
 WORKERS ?= 2
-EPISODES ?= 200
 
 .PHONY: setup test lint bench reproduce clean
 
@@ -30,13 +29,10 @@ bench: setup
 	nice -n 10 $(BIN)/python benchmarks/scenario_speed.py --out results/bench.md
 	nice -n 10 $(BIN)/python benchmarks/fast_path_equivalence.py --out results/bench.md
 
-# Resumable: finished evaluations are skipped. PROFILE selects the training budget once
-# learned methods exist; the reference grid does not train.
+# The whole job grid of the profile, then the report. Resumable: complete run folders
+# are skipped, unfinished ones continued. PROFILE=quick for the short one.
 reproduce: setup
-	@start=$$(date +%s); \
-	BIN=$(BIN) benchmarks/reference_grid.sh $(EPISODES) $(WORKERS) && \
-	$(BIN)/rampbench report --runs results/reference --out results && \
-	echo "make reproduce: $$(( $$(date +%s) - start )) s wall time"
+	nice -n 10 $(BIN)/rampbench reproduce --profile $(PROFILE) --workers $(WORKERS)
 
 clean:
 	rm -rf $(VENV) .pytest_cache .ruff_cache .mypy_cache

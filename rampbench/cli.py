@@ -280,12 +280,7 @@ def train(
     if profile not in PROFILES:
         fail(f"unknown profile {profile!r}; choose from {', '.join(PROFILES)}")
     prof = PROFILES[profile]
-    try:
-        seed_list = [int(s) for s in seeds.split(",") if s.strip()]
-    except ValueError:
-        fail(f"--seeds must be comma-separated integers, got {seeds!r}")
-    if not seed_list or any(s < 0 for s in seed_list):
-        fail("--seeds needs at least one non-negative integer")
+    seed_list = _seeds(seeds)
     n_episodes = prof.train_episodes if episodes is None else episodes
     if n_episodes < 1 or checkpoint_every < 1:
         fail("--episodes and --checkpoint-every must be at least 1")
@@ -327,6 +322,110 @@ def train(
         err.print(f"trained {folder}")
         if evaluate_after and not (folder / "eval_episodes.csv").exists():
             _evaluate_run(folder, prof.eval_episodes, 10_000, as_json=False)
+
+
+def _run_grid(jobs: list, root: Path, workers: int) -> list:
+    """Run jobs on the local pool with one progress line per finished job."""
+    from rampbench.jobs import run_local
+
+    if workers < 1:
+        fail("--workers must be at least 1")
+    done = 0
+    with Progress(
+        TextColumn("[bold]grid[/]"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(),
+        console=err, disable=not err.is_terminal,
+    ) as bar:  # fmt: skip
+        task = bar.add_task("grid", total=len(jobs))
+
+        def on_result(r) -> None:
+            nonlocal done
+            done += 1
+            bar.update(task, completed=done)
+            state = "skipped (complete)" if r.skipped else ("ok" if r.ok else "FAILED")
+            err.print(f"{r.job.label()}: {state} {r.seconds:.0f} s {r.message}", highlight=False)
+
+        results = run_local(jobs, root, workers=workers, on_result=on_result)
+    failed = [r for r in results if not r.ok]
+    if failed:
+        err.print(f"[bold red]{len(failed)} of {len(results)} jobs failed[/]")
+    return results
+
+
+def _seeds(text: str) -> list[int]:
+    try:
+        seeds = [int(s) for s in text.split(",") if s.strip()]
+    except ValueError:
+        fail(f"--seeds must be comma-separated integers, got {text!r}")
+    if not seeds or any(s < 0 for s in seeds):
+        fail("--seeds needs at least one non-negative integer")
+    return seeds
+
+
+@app.command()
+def ablate(
+    scenario: Annotated[str, typer.Option(help="cut-in, cut-out or all")] = "all",
+    variants: Annotated[str, typer.Option(help="comma-separated, or 'paper' / 'all'")] = "paper",
+    method: Annotated[str, typer.Option(help="the method to ablate")] = "per-hrl",
+    seeds: Annotated[str, typer.Option(help="comma-separated run seeds (default: profile's)")] = "",
+    profile: Annotated[str, typer.Option(help="smoke, quick or paper")] = "paper",
+    workers: Annotated[int, typer.Option(help="local worker processes")] = 2,
+    out_dir: Annotated[Path, typer.Option("--out", help="results root")] = Path("results"),
+) -> None:
+    """Train and evaluate the full method and its ablation variants."""
+    from rampbench.config import PROFILES
+    from rampbench.jobs import training_grid
+    from rampbench.scenarios import SCENARIOS
+    from rampbench.variants import PAPER_ABLATIONS, VARIANTS
+
+    if profile not in PROFILES:
+        fail(f"unknown profile {profile!r}; choose from {', '.join(PROFILES)}")
+    names = {"paper": list(PAPER_ABLATIONS), "all": list(VARIANTS)}.get(
+        variants, [v.strip() for v in variants.split(",") if v.strip()]
+    )
+    unknown = [v for v in names if v not in VARIANTS]
+    if unknown:
+        fail(f"unknown variant {unknown[0]!r}; choose from {', '.join(VARIANTS)}")
+    scenarios = list(SCENARIOS) if scenario == "all" else [scenario]
+    if any(s not in SCENARIOS for s in scenarios):
+        fail(f"unknown scenario {scenario!r}; choose from {', '.join(SCENARIOS)}, all")
+    seed_list = _seeds(seeds) if seeds else list(PROFILES[profile].seeds)
+    jobs = training_grid(scenarios, [method], ["", *names], seed_list, profile)
+    _run_grid(jobs, out_dir, workers)
+
+
+@app.command()
+def reproduce(
+    profile: Annotated[str, typer.Option(help="smoke, quick or paper")] = "paper",
+    workers: Annotated[int, typer.Option(help="local worker processes")] = 2,
+    out_dir: Annotated[Path, typer.Option("--out", help="results root")] = Path("results"),
+    reference_episodes: Annotated[int, typer.Option(help="episodes per reference run")] = 200,
+) -> None:
+    """Everything: reference evaluations, every learning method and the paper's
+    ablations on both scenarios over the profile's seeds, then the report."""
+    import time as _time
+
+    from rampbench.agents import available_methods
+    from rampbench.config import PROFILES
+    from rampbench.jobs import reference_grid, training_grid
+    from rampbench.report import write_reference_report
+    from rampbench.scenarios import SCENARIOS
+    from rampbench.variants import PAPER_ABLATIONS
+
+    if profile not in PROFILES:
+        fail(f"unknown profile {profile!r}; choose from {', '.join(PROFILES)}")
+    start = _time.perf_counter()
+    methods = available_methods()
+    learners = [m for m, cls in methods.items() if cls.trainable]
+    references = [m for m, cls in methods.items() if not cls.trainable]
+    prof = PROFILES[profile]
+    jobs: list = reference_grid(SCENARIOS, references, reference_episodes)
+    jobs += training_grid(SCENARIOS, learners, [""], prof.seeds, profile)
+    jobs += training_grid(SCENARIOS, ["per-hrl"], list(PAPER_ABLATIONS), prof.seeds, profile)
+    _run_grid(jobs, out_dir, workers)
+    write_reference_report(out_dir / "reference", out_dir, {"md", "csv"})
+    report(runs=out_dir / "reference", out_dir=out_dir, formats="md,csv",
+           trained=out_dir / "runs")  # fmt: skip
+    err.print(f"rampbench reproduce ({profile}): {_time.perf_counter() - start:.0f} s wall time")
 
 
 def _jsonable(d: dict) -> dict:

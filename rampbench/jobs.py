@@ -1,0 +1,207 @@
+"""The job grid: (scenario x method x variant x seed) runs, on a local process pool.
+
+Two kinds of job:
+
+* :class:`TrainJob` trains a learning method into its run folder and evaluates it;
+* :class:`EvalJob` evaluates a method that does not learn (the references) under one
+  condition (density or obstacle) into ``results/reference/<scenario>/<method>/<cond>``.
+
+A job whose folder is complete is skipped, an unfinished one resumed; a failing job is
+reported and the others go on. Workers are separate processes (``spawn``), each
+running one job at a time with one torch thread.
+"""
+
+from __future__ import annotations
+
+import time
+import traceback
+from collections.abc import Callable, Iterable
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import asdict, dataclass
+from multiprocessing import get_context
+from pathlib import Path
+
+from rampbench.config import EVAL_SEED_START, PROFILES, EnvSettings, EvalSettings
+
+REFERENCE_CONDITIONS = ("medium", "obstacle", "low", "high")
+
+
+@dataclass(frozen=True)
+class TrainJob:
+    scenario: str
+    method: str
+    variant: str
+    seed: int
+    episodes: int
+    eval_episodes: int
+    profile: str
+
+    def folder(self, root: Path) -> Path:
+        from rampbench.training import run_dir
+
+        return run_dir(root / "runs", self.scenario, self.method, self.variant or None, self.seed)
+
+    def complete(self, root: Path) -> bool:
+        f = self.folder(root)
+        return (f / "DONE").exists() and (f / "eval_summary.json").exists()
+
+    def label(self) -> str:
+        name = f"{self.method}+{self.variant}" if self.variant else self.method
+        return f"train {self.scenario} {name} seed{self.seed}"
+
+
+@dataclass(frozen=True)
+class EvalJob:
+    scenario: str
+    method: str
+    condition: str
+    episodes: int
+
+    def folder(self, root: Path) -> Path:
+        return root / "reference" / self.scenario / self.method / self.condition
+
+    def complete(self, root: Path) -> bool:
+        return (self.folder(root) / "eval_summary.json").exists()
+
+    def label(self) -> str:
+        return f"evaluate {self.scenario} {self.method} {self.condition}"
+
+
+Job = TrainJob | EvalJob
+
+
+@dataclass(frozen=True)
+class JobResult:
+    job: Job
+    ok: bool
+    skipped: bool
+    seconds: float
+    message: str = ""
+
+
+def training_grid(
+    scenarios: Iterable[str],
+    methods: Iterable[str],
+    variants: Iterable[str],
+    seeds: Iterable[int],
+    profile: str,
+) -> list[TrainJob]:
+    """Every (scenario, method, variant, seed) training job ('' = the full method)."""
+    p = PROFILES[profile]
+    return [
+        TrainJob(s, m, v, seed, p.train_episodes, p.eval_episodes, profile)
+        for s in scenarios
+        for m in methods
+        for v in variants
+        for seed in seeds
+    ]
+
+
+def reference_grid(
+    scenarios: Iterable[str], methods: Iterable[str], episodes: int
+) -> list[EvalJob]:
+    return [
+        EvalJob(s, m, c, episodes) for s in scenarios for m in methods for c in REFERENCE_CONDITIONS
+    ]
+
+
+def run_job(job: Job, root: str) -> JobResult:
+    """Run one job in this process (the pool's unit of work)."""
+    import shutil
+
+    base = Path(root)
+    t0 = time.perf_counter()
+    if job.complete(base):
+        return JobResult(job, True, True, 0.0)
+    try:
+        if isinstance(job, TrainJob):
+            from rampbench.evaluation import evaluate, summary
+            from rampbench.training import load_run, train
+
+            folder = job.folder(base)
+            train(job.method, EnvSettings(scenario=job.scenario), folder, seed=job.seed,
+                  episodes=job.episodes, variant=job.variant or None, profile=job.profile,
+                  resume=True)  # fmt: skip
+            agent, config = load_run(folder)
+            settings = EvalSettings(method=job.method, env=EnvSettings(**config["env_settings"]),
+                                    episodes=job.eval_episodes, seed=EVAL_SEED_START)  # fmt: skip
+            for stale in ("eval_episodes.csv", "eval_summary.json"):
+                (folder / stale).unlink(missing_ok=True)  # an interrupted evaluation restarts
+            shutil.rmtree(folder / "traces", ignore_errors=True)
+            rows, started = evaluate(agent, settings, out_dir=folder)
+            result = summary(job.method, settings, rows, variant=job.variant)
+            result.update(git_commit=started["git_commit"], train_seed=job.seed,
+                          profile=job.profile)  # fmt: skip
+            _write_json(folder / "eval_summary.json", result)
+        else:
+            from rampbench.agents import get_method
+            from rampbench.evaluation import evaluate, make_env
+
+            folder = job.folder(base)
+            shutil.rmtree(folder, ignore_errors=True)  # an unfinished evaluation restarts
+            env_settings = EnvSettings(
+                scenario=job.scenario,
+                density="medium" if job.condition == "obstacle" else job.condition,
+                obstacle=job.condition == "obstacle",
+            )
+            settings = EvalSettings(method=job.method, env=env_settings, episodes=job.episodes)
+            cls = get_method(job.method)
+            env = make_env(env_settings, cls.action_mode)
+            agent = cls(env.observation_space, env.action_space, seed=EVAL_SEED_START)
+            _, result = evaluate(agent, settings, out_dir=folder)
+            _write_json(folder / "eval_summary.json", result)
+        return JobResult(job, True, False, time.perf_counter() - t0)
+    except Exception as exc:  # noqa: BLE001 - one failing job must not stop the grid
+        detail = "".join(traceback.format_exception_only(type(exc), exc)).strip()
+        return JobResult(job, False, False, time.perf_counter() - t0, detail)
+
+
+def _write_json(path: Path, data: dict) -> None:
+    import json
+    import math
+
+    clean = {k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in data.items()}
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(clean, indent=2) + "\n", encoding="utf-8")
+    tmp.replace(path)
+
+
+def run_local(
+    jobs: list[Job],
+    root: Path,
+    workers: int = 2,
+    on_result: Callable[[JobResult], None] | None = None,
+) -> list[JobResult]:
+    """Run jobs on a local pool of ``workers`` processes; results in completion order."""
+    results: list[JobResult] = []
+    pending = [j for j in jobs if not j.complete(root)]
+    for j in jobs:
+        if j not in pending:
+            r = JobResult(j, True, True, 0.0)
+            results.append(r)
+            if on_result:
+                on_result(r)
+    if not pending:
+        return results
+    if workers <= 1:
+        for j in pending:
+            r = run_job(j, str(root))
+            results.append(r)
+            if on_result:
+                on_result(r)
+        return results
+    with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
+        futures = {pool.submit(run_job, j, str(root)): j for j in pending}
+        for fut in as_completed(futures):
+            try:
+                r = fut.result()
+            except Exception as exc:  # noqa: BLE001 - a crashed worker is one failed job
+                r = JobResult(futures[fut], False, False, 0.0, f"worker died: {exc}")
+            results.append(r)
+            if on_result:
+                on_result(r)
+    return results
+
+
+def describe(job: Job) -> dict:
+    return {"kind": type(job).__name__, **asdict(job)}
