@@ -204,13 +204,26 @@ def report(
     try:
         written = write_reference_report(runs, out_dir, wanted)
         if trained is not None and trained.is_dir():
-            from rampbench.report import learning_curves_figure, load_runs, runs_markdown
+            from rampbench.report import (
+                learning_curves_figure,
+                load_evaluations,
+                load_runs,
+                runs_markdown,
+                tables_csv,
+                tables_markdown,
+            )
 
             found = load_runs(trained)
             if found:
-                target = out_dir / "runs.md"
-                target.write_text(runs_markdown(found, trained), encoding="utf-8")
-                written.append(target)
+                references = load_evaluations(runs)
+                for name, text in (
+                    ("runs.md", runs_markdown(found, trained)),
+                    ("tables.md", tables_markdown(found, references, trained)),
+                    ("tables.csv", tables_csv(found, references)),
+                ):
+                    target = out_dir / name
+                    target.write_text(text, encoding="utf-8")
+                    written.append(target)
                 written.append(
                     learning_curves_figure(found, out_dir / "figures" / "learning_curves.png")
                 )
