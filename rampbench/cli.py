@@ -224,9 +224,20 @@ def report(
                     target = out_dir / name
                     target.write_text(text, encoding="utf-8")
                     written.append(target)
+                from rampbench.report import fig5_cut_in, outcome_bars, tables_rows
+
+                figures = out_dir / "figures"
+                written.append(learning_curves_figure(found, figures / "learning_curves.png"))
                 written.append(
-                    learning_curves_figure(found, out_dir / "figures" / "learning_curves.png")
+                    outcome_bars(tables_rows(found, references), figures / "outcomes.png")
                 )
+                traces = trained / "cut-in" / "per-hrl" / "seed0" / "traces"
+                fig5 = fig5_cut_in(traces, figures / "fig5_cut_in.png")
+                if fig5 is not None:
+                    written.append(fig5)
+        from rampbench.report import fig2_safety_field
+
+        written.append(fig2_safety_field(out_dir / "figures" / "fig2_safety_field.png"))
     except (FileNotFoundError, ValueError, KeyError, json.JSONDecodeError) as exc:
         fail(str(exc))
     for path in written:

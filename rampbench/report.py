@@ -419,3 +419,127 @@ def tables_csv(runs: list[dict], references: list[Evaluation]) -> str:
             "paper_success": r["paper_success"], "paper_dv": r["paper_dv"],
         })  # fmt: skip
     return buf.getvalue()
+
+
+# -- figures --------------------------------------------------------------------------
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def fig2_safety_field(path: Path, seed: int = 10_000) -> Path:
+    """The paper's Fig. 2: the safety field E around the ego on a cut-in scene with the
+    parked obstacle, at the moment the ego reaches the acceleration lane."""
+    from rampbench.features.safety_field import field_grid
+    from rampbench.scenarios import make
+
+    env = make("cut-in", {"obstacle": True, "action_mode": "command"})
+    obs, _ = env.reset(seed=seed)
+    while obs["ego"][0] < env.layout.zone[0] + 10:  # drive along the ramp
+        obs, _, term, trunc, _ = env.step(np.array([0.0, 30.0, 20.0], np.float32))
+        if term or trunc:
+            break
+    xs, ys = np.linspace(-60, 80, 281), np.linspace(-12, 6, 91)
+    grid = field_grid(obs, xs, ys)
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(9, 3.2))
+    im = ax.pcolormesh(xs, ys, np.log1p(grid), shading="auto", cmap="magma")
+    veh = obs["vehicles"][obs["mask"] > 0]
+    ax.scatter(veh[:, 0], veh[:, 1], s=12, c="cyan", label="sensed vehicles")
+    st = obs["statics"][obs["statics_mask"] > 0]
+    ax.scatter(st[:, 0], st[:, 1], marker="s", s=20, c="lime", label="static objects")
+    ax.scatter([0], [0], marker="*", s=80, c="white", label="ego")
+    ax.set_xlim(xs[0], xs[-1])
+    ax.set_ylim(ys[-1], ys[0])  # highway-env's y grows to the right of the road
+    ax.set_xlabel("longitudinal offset from the ego [m]")
+    ax.set_ylabel("lateral offset [m]")
+    ax.set_title("Driving-safety field log(1 + E), E = E_l + E_s + E_k (eqs. 1-4)")
+    fig.colorbar(im, ax=ax)
+    ax.legend(fontsize=7, loc="upper right")
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110, metadata={"Software": None})
+    plt.close(fig)
+    return path
+
+
+def fig5_cut_in(trace_dir: Path, path: Path) -> Path | None:
+    """The paper's Fig. 5: speed of the ego and of the rear vehicle in the target lane
+    during a cut-in, and both trajectories — from the first evaluation trace of a run
+    with a completed merge."""
+    for ego_csv in sorted(trace_dir.glob("seed*_ego.csv")):
+        with open(ego_csv, newline="", encoding="utf-8") as fh:
+            ego_rows = [{k: float(v) for k, v in r.items()} for r in csv.DictReader(fh)]
+        lane = np.array([r["lane_id"] for r in ego_rows])
+        target = np.array([r["target_lane_id"] for r in ego_rows])
+        lat = np.array([r["lat_to_target"] for r in ego_rows])
+        events = metrics.lane_change_events(lane, target, lat)
+        if not events:
+            continue
+        ev = events[0]
+        others_csv = ego_csv.with_name(ego_csv.name.replace("_ego", "_others"))
+        with open(others_csv, newline="", encoding="utf-8") as fh:
+            others = [{k: float(v) for k, v in r.items()} for r in csv.DictReader(fh)]
+        t_end, x_end = ego_rows[ev.end]["t"], ego_rows[ev.end]["x"]
+        behind = [o for o in others if o["t"] == t_end and o["lane_id"] == ev.to_lane
+                  and o["x"] < x_end]  # fmt: skip
+        if not behind:
+            continue
+        rear = max(behind, key=lambda o: o["x"])["vid"]
+        rear_rows = sorted((o for o in others if o["vid"] == rear), key=lambda o: o["t"])
+        plt = _plt()
+        fig, (a, b) = plt.subplots(1, 2, figsize=(11, 3.6))
+        a.plot([r["t"] for r in ego_rows], [r["speed"] * 3.6 for r in ego_rows], label="ego")
+        a.plot([r["t"] for r in rear_rows], [r["speed"] * 3.6 for r in rear_rows],
+               label="rear vehicle in the target lane")  # fmt: skip
+        for k in (ev.start, ev.end):
+            a.axvline(ego_rows[k]["t"], color="grey", ls=":")
+        a.set_xlabel("t [s]")
+        a.set_ylabel("speed [km/h]")
+        a.set_title("(a) speeds (dotted: lane change start / end)")
+        a.legend(fontsize=8)
+        b.plot([r["x"] for r in ego_rows], [r["y"] for r in ego_rows], label="ego")
+        b.plot([r["x"] for r in rear_rows], [r["y"] for r in rear_rows], label="rear vehicle")
+        b.invert_yaxis()
+        b.set_xlabel("x [m]")
+        b.set_ylabel("y [m]")
+        b.set_title("(b) trajectories")
+        b.legend(fontsize=8)
+        fig.suptitle(f"cut-in, {ego_csv.parent.parent.parent.name} ({ego_csv.stem[:-4]})")
+        fig.tight_layout()
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fig.savefig(path, dpi=110, metadata={"Software": None})
+        plt.close(fig)
+        return path
+    return None
+
+
+def outcome_bars(rows: list[dict], path: Path) -> Path:
+    """Outcome rates (mean over seeds) per method, one panel per table."""
+    plt = _plt()
+    tables = list(TABLES)
+    fig, axes = plt.subplots(1, len(tables), figsize=(4.2 * len(tables), 3.6), squeeze=False)
+    colours = {"success": "tab:green", "collision": "tab:red", "timeout": "tab:orange"}
+    for ax, table in zip(axes[0], tables, strict=True):
+        sel = [r for r in rows if r["table"] == table]
+        names = [r["method"] for r in sel]
+        bottom = np.zeros(len(sel))
+        for key in ("success", "collision", "timeout"):
+            vals = np.array([metrics.nanmean(r[key]) for r in sel])
+            vals = np.nan_to_num(vals)
+            ax.bar(names, vals, bottom=bottom, color=colours[key], label=key)
+            bottom += vals
+        ax.set_title(f"Table {table}: {TABLES[table][0]} {TABLES[table][1]}")
+        ax.set_ylim(0, 100)
+        ax.set_ylabel("% of evaluation episodes")
+        ax.tick_params(axis="x", rotation=60, labelsize=7)
+    axes[0][0].legend(fontsize=7)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110, metadata={"Software": None})
+    plt.close(fig)
+    return path
