@@ -14,7 +14,8 @@ Definitions (DESIGN.md):
   ``LANE_CHANGE_TOLERANCE_M`` of its centre line; aborted when the command changes first);
 * ``mean_speed_kmh``, ``time_to_goal_s`` (NaN unless success), ``min_ttc_s`` (time to
   collision with the leader in the ego's lane, bumper to bumper, capped at
-  ``TTC_CAP_S`` — no closing leader counts as the cap), ``max_abs_jerk`` [m/s^3].
+  ``TTC_CAP_S`` — no closing leader counts as the cap), ``max_abs_jerk`` [m/s^3];
+  diagnostics ``end_x_m`` and ``end_lane_id``: where the episode ended.
 """
 
 from __future__ import annotations
@@ -157,6 +158,9 @@ def episode_metrics(
             "duration_s": duration,
             "min_ttc_s": min_ttc(ego["speed"], ego["lead_gap"], ego["lead_speed"]),
             "max_abs_jerk": max_abs_jerk(ego["t"], ego["accel"]),
+            # where the episode ended: locates collisions and missed merges
+            "end_x_m": float(ego["x"][-1]) if len(ego["x"]) else math.nan,
+            "end_lane_id": float(ego["lane_id"][-1]) if len(ego["lane_id"]) else math.nan,
         }
     )
     return row

@@ -92,6 +92,7 @@ def test_outcome_flags_and_time_to_goal():
     assert math.isnan(row["time_to_goal_s"])
     assert m.episode_metrics(ego, others, "success")["time_to_goal_s"] == 10.0
     assert row["mean_speed_kmh"] == pytest.approx(72.0)
+    assert row["end_x_m"] == 100.0 and row["end_lane_id"] == 1
     with pytest.raises(ValueError):
         m.episode_metrics(ego, others, "crashed")
 
