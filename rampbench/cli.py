@@ -422,7 +422,9 @@ def reproduce(
     profile: Annotated[str, typer.Option(help="smoke, quick or paper")] = "paper",
     workers: Annotated[int, typer.Option(help="local worker processes")] = 2,
     out_dir: Annotated[Path, typer.Option("--out", help="results root")] = Path("results"),
-    reference_episodes: Annotated[int, typer.Option(help="episodes per reference run")] = 200,
+    reference_episodes: Annotated[
+        int | None, typer.Option(help="episodes per reference run (default: the profile's)")
+    ] = None,
 ) -> None:
     """Everything: reference evaluations, every learning method and the paper's
     ablations on both scenarios over the profile's seeds, then the report."""
@@ -442,7 +444,8 @@ def reproduce(
     learners = [m for m, cls in methods.items() if cls.trainable]
     references = [m for m, cls in methods.items() if not cls.trainable]
     prof = PROFILES[profile]
-    jobs: list = reference_grid(SCENARIOS, references, reference_episodes)
+    n_reference = prof.eval_episodes if reference_episodes is None else reference_episodes
+    jobs: list = reference_grid(SCENARIOS, references, n_reference)
     jobs += training_grid(SCENARIOS, learners, [""], prof.seeds, profile)
     jobs += training_grid(SCENARIOS, ["per-hrl"], list(PAPER_ABLATIONS), prof.seeds, profile)
     _run_grid(jobs, out_dir, workers)

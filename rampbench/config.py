@@ -83,8 +83,9 @@ PROFILES = {
         description="seconds; for tests",
     ),
     "quick": Profile(
-        name="quick", train_episodes=150, eval_episodes=50, seeds=(0, 1, 2),
-        description="a complete table set in under 30 minutes on 2 cores",
+        name="quick", train_episodes=30, eval_episodes=30, seeds=(0, 1, 2),
+        description="the whole grid end to end in about 30 minutes on 2 cores; "
+        "too short to learn: a pipeline check, not a result",
     ),
     "paper": Profile(
         name="paper", train_episodes=1500, eval_episodes=200, seeds=(0, 1, 2),
