@@ -293,8 +293,12 @@ def train(
     evaluate_after: Annotated[
         bool, typer.Option("--evaluate/--no-evaluate", help="greedy evaluation when done")
     ] = True,
+    workers: Annotated[int, typer.Option(help=">1: seeds in parallel on the job grid")] = 1,
+    backend: Annotated[str, typer.Option(help="local or ray (job grid)")] = "local",
+    address: Annotated[str | None, typer.Option(help="Ray cluster address")] = None,
 ) -> None:
-    """Train a method; one run folder per seed, resumable."""
+    """Train a method; one run folder per seed, resumable. With --workers > 1 or
+    --backend ray the seeds run as jobs of the grid (results root: the parent of --out)."""
     from rampbench.agents import get_method
     from rampbench.config import PROFILES, EnvSettings
     from rampbench.training import TrainingError, run_dir
@@ -318,6 +322,17 @@ def train(
         fail(_validation_message(exc))
     if not cls.trainable:
         fail(f"method {method!r} does not learn; use rampbench evaluate")
+    if workers > 1 or backend != "local":
+        from rampbench.jobs import TrainJob
+
+        if obstacle or density != "medium":
+            fail("the job grid trains at medium density without obstacle")
+        jobs = [
+            TrainJob(scenario, method, variant, seed, n_episodes, prof.eval_episodes, profile)
+            for seed in seed_list
+        ]
+        _run_grid(jobs, out_dir.parent, workers, backend, address)
+        return
     for seed in seed_list:
         folder = run_dir(out_dir, scenario, method, variant or None, seed)
         label = f"{folder.parent.name} seed {seed} on {scenario}"
@@ -348,12 +363,21 @@ def train(
             _evaluate_run(folder, prof.eval_episodes, 10_000, as_json=False)
 
 
-def _run_grid(jobs: list, root: Path, workers: int) -> list:
-    """Run jobs on the local pool with one progress line per finished job."""
-    from rampbench.jobs import run_local
+def _run_grid(
+    jobs: list, root: Path, workers: int, backend: str = "local", address: str | None = None
+) -> list:
+    """Run jobs on the local pool or Ray, with one line per finished job."""
+    from rampbench.jobs import RAY_HINT, run_local, run_ray
 
     if workers < 1:
         fail("--workers must be at least 1")
+    if backend not in ("local", "ray"):
+        fail(f"unknown backend {backend!r}; choose from local, ray")
+    if backend == "ray":
+        try:
+            import ray  # noqa: F401
+        except ImportError:
+            fail(RAY_HINT)
     done = 0
     with Progress(
         TextColumn("[bold]grid[/]"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(),
@@ -368,7 +392,10 @@ def _run_grid(jobs: list, root: Path, workers: int) -> list:
             state = "skipped (complete)" if r.skipped else ("ok" if r.ok else "FAILED")
             err.print(f"{r.job.label()}: {state} {r.seconds:.0f} s {r.message}", highlight=False)
 
-        results = run_local(jobs, root, workers=workers, on_result=on_result)
+        if backend == "ray":
+            results = run_ray(jobs, root, address=address, on_result=on_result)
+        else:
+            results = run_local(jobs, root, workers=workers, on_result=on_result)
     failed = [r for r in results if not r.ok]
     if failed:
         err.print(f"[bold red]{len(failed)} of {len(results)} jobs failed[/]")
@@ -393,6 +420,8 @@ def ablate(
     seeds: Annotated[str, typer.Option(help="comma-separated run seeds (default: profile's)")] = "",
     profile: Annotated[str, typer.Option(help="smoke, quick or paper")] = "paper",
     workers: Annotated[int, typer.Option(help="local worker processes")] = 2,
+    backend: Annotated[str, typer.Option(help="local or ray")] = "local",
+    address: Annotated[str | None, typer.Option(help="Ray cluster address")] = None,
     out_dir: Annotated[Path, typer.Option("--out", help="results root")] = Path("results"),
 ) -> None:
     """Train and evaluate the full method and its ablation variants."""
@@ -414,13 +443,15 @@ def ablate(
         fail(f"unknown scenario {scenario!r}; choose from {', '.join(SCENARIOS)}, all")
     seed_list = _seeds(seeds) if seeds else list(PROFILES[profile].seeds)
     jobs = training_grid(scenarios, [method], ["", *names], seed_list, profile)
-    _run_grid(jobs, out_dir, workers)
+    _run_grid(jobs, out_dir, workers, backend, address)
 
 
 @app.command()
 def reproduce(
     profile: Annotated[str, typer.Option(help="smoke, quick or paper")] = "paper",
     workers: Annotated[int, typer.Option(help="local worker processes")] = 2,
+    backend: Annotated[str, typer.Option(help="local or ray")] = "local",
+    address: Annotated[str | None, typer.Option(help="Ray cluster address")] = None,
     out_dir: Annotated[Path, typer.Option("--out", help="results root")] = Path("results"),
     reference_episodes: Annotated[
         int | None, typer.Option(help="episodes per reference run (default: the profile's)")
@@ -448,7 +479,7 @@ def reproduce(
     jobs: list = reference_grid(SCENARIOS, references, n_reference)
     jobs += training_grid(SCENARIOS, learners, [""], prof.seeds, profile)
     jobs += training_grid(SCENARIOS, ["per-hrl"], list(PAPER_ABLATIONS), prof.seeds, profile)
-    _run_grid(jobs, out_dir, workers)
+    _run_grid(jobs, out_dir, workers, backend, address)
     write_reference_report(out_dir / "reference", out_dir, {"md", "csv"})
     report(runs=out_dir / "reference", out_dir=out_dir, formats="md,csv",
            trained=out_dir / "runs")  # fmt: skip

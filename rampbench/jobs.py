@@ -205,3 +205,92 @@ def run_local(
 
 def describe(job: Job) -> dict:
     return {"kind": type(job).__name__, **asdict(job)}
+
+
+# -- Ray backend --------------------------------------------------------------------------
+RAY_HINT = "the Ray backend needs Ray: pip install 'rampbench[ray]'"
+
+
+def _pack(folder: Path, skip: tuple[str, ...] = ()) -> bytes:
+    """A folder as tar.gz bytes (``skip``: file names to leave out)."""
+    import io
+    import tarfile
+
+    buf = io.BytesIO()
+    with tarfile.open(fileobj=buf, mode="w:gz") as tar:
+        if folder.exists():
+            for path in sorted(folder.rglob("*")):
+                if path.is_file() and path.name not in skip and not path.name.endswith(".tmp"):
+                    tar.add(path, arcname=path.relative_to(folder).as_posix())
+    return buf.getvalue()
+
+
+def _unpack(data: bytes, folder: Path) -> None:
+    import io
+    import tarfile
+
+    folder.mkdir(parents=True, exist_ok=True)
+    with tarfile.open(fileobj=io.BytesIO(data), mode="r:gz") as tar:
+        tar.extractall(folder, filter="data")
+
+
+def _relative_folder(job: Job) -> Path:
+    return job.folder(Path("."))
+
+
+def ray_task(job: Job, state: bytes) -> tuple[JobResult, bytes]:
+    """One job on a Ray worker: in a scratch folder seeded with the job folder's state
+    (so an unfinished run resumes), returning the finished folder (no checkpoint)."""
+    import tempfile
+
+    with tempfile.TemporaryDirectory(prefix="rampbench-") as scratch:
+        root = Path(scratch)
+        folder = root / _relative_folder(job)
+        if state:
+            _unpack(state, folder)
+        result = run_job(job, str(root))
+        if not result.ok:
+            raise RuntimeError(f"{job.label()}: {result.message}")  # Ray retries, then reports
+        return result, _pack(folder, skip=("checkpoint.pt",))
+
+
+def run_ray(
+    jobs: list[Job],
+    root: Path,
+    address: str | None = None,
+    max_retries: int = 2,
+    on_result: Callable[[JobResult], None] | None = None,
+) -> list[JobResult]:
+    """Run jobs as Ray tasks (a local Ray, or the cluster at ``address``) and collect
+    their folders into ``root``; failed tasks are retried ``max_retries`` times, then
+    reported. Results in completion order."""
+    try:
+        import ray
+    except ImportError as exc:
+        raise RuntimeError(RAY_HINT) from exc
+    if not ray.is_initialized():
+        ray.init(address=address, include_dashboard=False, log_to_driver=False)
+    task = ray.remote(num_cpus=1, max_retries=max_retries, retry_exceptions=True)(ray_task)
+    results: list[JobResult] = []
+    refs = {}
+    for job in jobs:
+        if job.complete(root):
+            r = JobResult(job, True, True, 0.0)
+            results.append(r)
+            if on_result:
+                on_result(r)
+            continue
+        refs[task.remote(job, _pack(job.folder(root)))] = job
+    while refs:
+        ready, _ = ray.wait(list(refs), num_returns=1)
+        job = refs.pop(ready[0])
+        try:
+            result, folder = ray.get(ready[0])
+            _unpack(folder, job.folder(root))
+        except Exception as exc:  # noqa: BLE001 - reported, never dropped
+            message = str(exc).strip().splitlines()[-1] if str(exc).strip() else repr(exc)
+            result = JobResult(job, False, False, 0.0, message)
+        results.append(result)
+        if on_result:
+            on_result(result)
+    return results
