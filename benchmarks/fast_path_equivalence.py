@@ -38,6 +38,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--episodes", type=int, default=200)
     parser.add_argument("--out", default=None)
+    parser.add_argument("--scenario", action="append", choices=["cut-in", "cut-out"],
+                        help="only these scenarios (default: both)")  # fmt: skip
     args = parser.parse_args()
     n = args.episodes
     lines = [
@@ -49,7 +51,7 @@ def main() -> None:
         "|---|---|---|---|---|",
     ]
     notes = []
-    for scenario in ("cut-in", "cut-out"):
+    for scenario in args.scenario or ("cut-in", "cut-out"):
         fast_rows, fast_s = run(scenario, True, n)
         slow_rows, slow_s = run(scenario, False, n)
         for outcome in OUTCOMES:
