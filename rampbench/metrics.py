@@ -217,7 +217,8 @@ def proportion_ci(successes: float, n: float, level: float = 0.95) -> tuple[floa
     p = successes / n
     centre = (p + z * z / (2 * n)) / (1 + z * z / n)
     half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
-    return 100.0 * (centre - half), 100.0 * (centre + half)
+    # clamped: at 0 or n successes rounding would put the bound just inside (0, 100)
+    return max(0.0, 100.0 * (centre - half)), min(100.0, 100.0 * (centre + half))
 
 
 def iqm(values) -> float:

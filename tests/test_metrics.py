@@ -113,3 +113,4 @@ def test_aggregates():
     assert lo < 2.5 < hi and (lo, hi) == m.bootstrap_ci([1.0, 2.0, 3.0, 4.0])
     lo, hi = m.proportion_ci(50, 100)
     assert 40 < lo < 50 < hi < 60
+    assert m.proportion_ci(0, 200)[0] == 0.0 and m.proportion_ci(200, 200)[1] == 100.0
