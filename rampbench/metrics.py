@@ -217,8 +217,10 @@ def proportion_ci(successes: float, n: float, level: float = 0.95) -> tuple[floa
     p = successes / n
     centre = (p + z * z / (2 * n)) / (1 + z * z / n)
     half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
-    # clamped: at 0 or n successes rounding would put the bound just inside (0, 100)
-    return max(0.0, 100.0 * (centre - half)), min(100.0, 100.0 * (centre + half))
+    # exact at 0 and n successes (rounding would put the bound just inside (0, 100))
+    lo = 0.0 if successes <= 0 else max(0.0, 100.0 * (centre - half))
+    hi = 100.0 if successes >= n else min(100.0, 100.0 * (centre + half))
+    return lo, hi
 
 
 def iqm(values) -> float:
