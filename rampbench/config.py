@@ -22,25 +22,12 @@ class EnvSettings(BaseModel):
     obstacle: bool = False
     sensing: str = "kalman"
 
-    @field_validator("scenario")
+    @field_validator("scenario", "density", "sensing")
     @classmethod
-    def _scenario(cls, v: str) -> str:
-        if v not in SCENARIOS:
-            raise ValueError(f"unknown scenario {v!r}; choose from {', '.join(SCENARIOS)}")
-        return v
-
-    @field_validator("density")
-    @classmethod
-    def _density(cls, v: str) -> str:
-        if v not in DENSITIES:
-            raise ValueError(f"unknown density {v!r}; choose from {', '.join(DENSITIES)}")
-        return v
-
-    @field_validator("sensing")
-    @classmethod
-    def _sensing(cls, v: str) -> str:
-        if v not in MODES:
-            raise ValueError(f"unknown sensing mode {v!r}; choose from {', '.join(MODES)}")
+    def _known(cls, v: str, info) -> str:
+        choices = {"scenario": SCENARIOS, "density": DENSITIES, "sensing": MODES}[info.field_name]
+        if v not in choices:
+            raise ValueError(f"unknown {info.field_name} {v!r}; choose from {', '.join(choices)}")
         return v
 
     def env_config(self, action_mode: str) -> dict:
