@@ -33,6 +33,7 @@ from rampbench.agents.common import (
     lane_neighbours,
     mlp,
     relation_features,
+    seed_torch,
     soft_update,
     speed_of,
 )
@@ -107,8 +108,7 @@ class D3QNDDPG(TorchStateMixin, Method):
     def __init__(self, observation_space, action_space, config=None, seed: int = 0) -> None:
         super().__init__(observation_space, action_space, config, seed)
         c = self.config
-        torch.manual_seed(seed)
-        torch.set_num_threads(int(c["threads"]))
+        seed_torch(seed, c["threads"])
         h = c["hidden"]
         self.upper = DuelingQ(STATE_DIM, 2, h)
         self.upper_target = DuelingQ(STATE_DIM, 2, h)

@@ -29,6 +29,7 @@ from rampbench.agents.common import (
     hard_update,
     mlp,
     relation_features,
+    seed_torch,
     soft_update,
 )
 from rampbench.agents.replay import ReplayBuffer
@@ -75,8 +76,7 @@ class HIDSDRL(TorchStateMixin, Method):
     def __init__(self, observation_space, action_space, config=None, seed: int = 0) -> None:
         super().__init__(observation_space, action_space, config, seed)
         c = self.config
-        torch.manual_seed(seed)
-        torch.set_num_threads(int(c["threads"]))
+        seed_torch(seed, c["threads"])
         h = c["hidden"]
         self.actor = mlp([STATE_DIM, h, h, 1], out_activation=nn.Tanh)
         self.actor_target = mlp([STATE_DIM, h, h, 1], out_activation=nn.Tanh)

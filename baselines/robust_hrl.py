@@ -33,6 +33,7 @@ from rampbench.agents.common import (
     lane_neighbours,
     mlp,
     relation_features,
+    seed_torch,
     speed_of,
 )
 from rampbench.agents.replay import ReplayBuffer
@@ -102,8 +103,7 @@ class RobustHRL(TorchStateMixin, Method):
     def __init__(self, observation_space, action_space, config=None, seed: int = 0) -> None:
         super().__init__(observation_space, action_space, config, seed)
         c = self.config
-        torch.manual_seed(seed)
-        torch.set_num_threads(int(c["threads"]))
+        seed_torch(seed, c["threads"])
         self.options = RecurrentQ(STATE_DIM, 2, c["lstm"])
         self.planner = RecurrentQ(STATE_DIM + 2, 3, c["lstm"])
         self.options_target = RecurrentQ(STATE_DIM, 2, c["lstm"])

@@ -28,6 +28,12 @@ def mlp(
     return nn.Sequential(*layers)
 
 
+def seed_torch(seed: int, threads: int) -> None:
+    """Seed torch and fix its thread count (one thread keeps runs reproducible)."""
+    torch.manual_seed(seed)
+    torch.set_num_threads(int(threads))
+
+
 def hard_update(target: nn.Module, source: nn.Module) -> None:
     target.load_state_dict(source.state_dict())
 

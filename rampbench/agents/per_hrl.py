@@ -25,7 +25,7 @@ from torch import nn
 from torch.nn import functional as F
 
 from rampbench.agents.base import Method
-from rampbench.agents.common import TorchStateMixin
+from rampbench.agents.common import TorchStateMixin, seed_torch
 from rampbench.agents.replay import ReplayBuffer
 from rampbench.control.planner import LOWER_ACTIONS, UPPER_ACTIONS, decode, encode
 from rampbench.features.encoder import Encoder
@@ -104,8 +104,7 @@ class PERHRL(TorchStateMixin, Method):
     def __init__(self, observation_space, action_space, config=None, seed: int = 0) -> None:
         super().__init__(observation_space, action_space, config, seed)
         c = self.config
-        torch.manual_seed(seed)
-        torch.set_num_threads(int(c["threads"]))
+        seed_torch(seed, c["threads"])
         self.n_neighbours = observation_space["mask"].shape[0]
         self.feature_dim = feature_dim(self.n_neighbours)
         self.net = HierarchicalQNet(self.n_neighbours, c)
