@@ -290,6 +290,13 @@ def train(
     ),
     resume: Annotated[bool, typer.Option("--resume", help="continue unfinished runs")] = False,
     checkpoint_every: Annotated[int, typer.Option(help="episodes between checkpoints")] = 50,
+    validate_every: Annotated[
+        int | None,
+        typer.Option(help="episodes between greedy validations, 0: none (default: profile's)"),
+    ] = None,
+    validate_episodes: Annotated[
+        int | None, typer.Option(help="episodes per validation (default: the profile's)")
+    ] = None,
     evaluate_after: Annotated[
         bool, typer.Option("--evaluate/--no-evaluate", help="greedy evaluation when done")
     ] = True,
@@ -312,6 +319,12 @@ def train(
     n_episodes = prof.train_episodes if episodes is None else episodes
     if n_episodes < 1 or checkpoint_every < 1:
         fail("--episodes and --checkpoint-every must be at least 1")
+    n_validate = prof.validate_every if validate_every is None else validate_every
+    n_validation_episodes = (
+        prof.validate_episodes if validate_episodes is None else validate_episodes
+    )
+    if n_validate < 0 or (n_validate and n_validation_episodes < 1):
+        fail("--validate-every must be >= 0, and --validate-episodes >= 1 when validating")
     try:
         cls = get_method(method)
         resolve(variant)
@@ -355,6 +368,7 @@ def train(
                     method, env_settings, folder, seed=seed, episodes=n_episodes,
                     variant=variant or None, profile=profile, resume=resume,
                     checkpoint_every=checkpoint_every, progress=hook,
+                    validate_every=n_validate, validate_episodes=n_validation_episodes,
                 )  # fmt: skip
             except TrainingError as exc:
                 fail(str(exc))
@@ -452,7 +466,9 @@ def reproduce(
     workers: Annotated[int, typer.Option(help="local worker processes")] = 2,
     backend: Annotated[str, typer.Option(help="local or ray")] = "local",
     address: Annotated[str | None, typer.Option(help="Ray cluster address")] = None,
-    out_dir: Annotated[Path, typer.Option("--out", help="results root")] = Path("results"),
+    out_dir: Annotated[
+        Path | None, typer.Option("--out", help="results root (default: results/<profile>)")
+    ] = None,
     reference_episodes: Annotated[
         int | None, typer.Option(help="episodes per reference run (default: the profile's)")
     ] = None,
@@ -471,6 +487,7 @@ def reproduce(
     if profile not in PROFILES:
         fail(f"unknown profile {profile!r}; choose from {', '.join(PROFILES)}")
     start = _time.perf_counter()
+    out_dir = Path("results") / profile if out_dir is None else out_dir  # profiles never mix
     methods = available_methods()
     learners = [m for m, cls in methods.items() if cls.trainable]
     references = [m for m, cls in methods.items() if not cls.trainable]

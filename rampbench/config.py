@@ -10,6 +10,7 @@ from rampbench.scenarios import DENSITIES, SCENARIOS
 from rampbench.sensing import MODES
 
 EVAL_SEED_START = 10_000  # evaluation seeds start here; training seeds stay below
+VALIDATION_SEED_START = 50_000  # policy-selection episodes: neither training nor evaluation
 
 
 class EnvSettings(BaseModel):
@@ -62,6 +63,8 @@ class Profile(BaseModel):
     eval_episodes: int
     seeds: tuple[int, ...]
     description: str
+    validate_every: int = 0  # training episodes between greedy validations (0: none)
+    validate_episodes: int = 0
 
 
 PROFILES = {
@@ -71,11 +74,13 @@ PROFILES = {
     ),
     "quick": Profile(
         name="quick", train_episodes=30, eval_episodes=30, seeds=(0, 1, 2),
+        validate_every=15, validate_episodes=5,
         description="the whole grid end to end in about 30 minutes on 2 cores; "
         "too short to learn: a pipeline check, not a result",
     ),
     "paper": Profile(
         name="paper", train_episodes=1500, eval_episodes=200, seeds=(0, 1, 2),
+        validate_every=100, validate_episodes=20,
         description="the paper's budget: 1 500 training episodes per run, 3 seeds",
     ),
 }  # fmt: skip

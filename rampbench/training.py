@@ -4,7 +4,20 @@ Run folder (DESIGN.md): ``config.json`` (resolved config, versions, commit),
 ``train_episodes.csv`` (a row per finished episode, flushed at once),
 ``checkpoint.pt`` (everything to resume: method state with replay and random states,
 the episode count; written atomically every ``checkpoint_every`` episodes and at the
-end), ``policy.pt`` (final weights), ``DONE`` (written last).
+end), ``validation.csv`` (greedy validation every ``validate_every`` episodes),
+``policy.pt`` (the selected weights, see below), ``last_policy.pt`` (the weights at the
+end of training), ``DONE`` (written last).
+
+Policy selection (ours; the paper does not say which weights it evaluates): every
+``validate_every`` training episodes the greedy policy plays the same
+``validate_episodes`` validation episodes (seeds from ``VALIDATION_SEED_START``,
+disjoint from the training seeds and from the evaluation seeds); the weights with the
+best validation success rate (ties: higher mean return, then the earlier episode) are
+``policy.pt``. Value-based learners on this task can collapse late in training (our
+first PER-HRL paper run fell from 66 % to 1 % training success between episodes 900
+and 1 500); selecting on held-out validation episodes is the usual guard (SB3's
+``EvalCallback`` best model) and is applied to every method alike. Without validation
+(``validate_every=0``) ``policy.pt`` is the last weights.
 
 Resuming loads the checkpoint, cuts ``train_episodes.csv`` back to the episodes it
 covers and carries on; because every episode's traffic comes from its seed and every
@@ -19,6 +32,7 @@ import json
 import math
 import os
 import platform
+import shutil
 import time
 from collections.abc import Callable
 from importlib.metadata import version
@@ -27,7 +41,7 @@ from pathlib import Path
 import torch
 
 from rampbench.agents.base import Method, get_method
-from rampbench.config import EVAL_SEED_START, EnvSettings
+from rampbench.config import EVAL_SEED_START, VALIDATION_SEED_START, EnvSettings
 from rampbench.evaluation import git_commit, make_env, run_episode
 from rampbench.scenarios import ENV_IDS
 from rampbench.variants import resolve
@@ -80,14 +94,15 @@ def build_method(
 
 
 class _Rows:
-    """train_episodes.csv, appended and flushed per episode."""
+    """A CSV of rows appended and flushed one by one; on resume, cut back to the rows
+    that ``keep`` accepts (those the checkpoint covers)."""
 
-    def __init__(self, path: Path, keep: int) -> None:
+    def __init__(self, path: Path, keep: Callable[[dict], bool]) -> None:
         self.path = path
         rows: list[dict] = []
-        if path.exists() and keep > 0:
+        if path.exists():
             with open(path, newline="", encoding="utf-8") as fh:
-                rows = list(csv.DictReader(fh))[:keep]
+                rows = [r for r in csv.DictReader(fh) if keep(r)]
         self.fields = list(rows[0]) if rows else None
         tmp = path.with_name(path.name + ".tmp")
         with open(tmp, "w", newline="", encoding="utf-8") as fh:
@@ -126,8 +141,13 @@ def train(
     checkpoint_every: int = 50,
     method_config: dict | None = None,
     progress: ProgressHook | None = None,
+    validate_every: int = 0,
+    validate_episodes: int = 20,
 ) -> Path:
-    """Train one (scenario, method, variant, seed) run into ``out``; returns the folder."""
+    """Train one (scenario, method, variant, seed) run into ``out``; returns the folder.
+
+    With ``validate_every`` > 0 the greedy policy is validated every that many episodes
+    (and at the end) and the best validated weights become ``policy.pt``."""
     out.mkdir(parents=True, exist_ok=True)
     if (out / "DONE").exists():
         return out
@@ -151,6 +171,12 @@ def train(
         "env_config": env.config,
         "env_id": ENV_IDS[env_settings.scenario],
         "checkpoint_every": checkpoint_every,
+        "validation": {
+            "every": validate_every,
+            "episodes": validate_episodes if validate_every else 0,
+            "seed_start": VALIDATION_SEED_START,
+            "selection": "best validation success, then return" if validate_every else "last",
+        },
         "versions": {
             "rampbench": version("rampbench"),
             "highway-env": version("highway-env"),
@@ -160,13 +186,16 @@ def train(
         "git_commit": git_commit(),
     }
     start = 0
+    best: dict | None = None  # the selected policy's validation row
     if checkpoint_path.exists():
         state = torch.load(checkpoint_path, map_location="cpu", weights_only=False)
         agent.restore_checkpoint(state["method"])
         start = int(state["episodes_done"])
+        best = state.get("best_validation")
     if not (out / "config.json").exists():
         _atomic_json(out / "config.json", json.loads(json.dumps(config, default=str)))
-    rows = _Rows(out / "train_episodes.csv", keep=start)
+    rows = _Rows(out / "train_episodes.csv", keep=lambda r: int(r["episode"]) < start)
+    validation = _Rows(out / "validation.csv", keep=lambda r: int(r["episode"]) <= start)
     t0 = time.perf_counter()
     try:
         for episode in range(start, episodes):
@@ -193,10 +222,20 @@ def train(
             }
             rows.write(row)
             done = episode + 1
+            if validate_every and (done % validate_every == 0 or done == episodes):
+                result = validate(agent, env, validate_episodes)
+                result = {"episode": done, **result}
+                validation.write(result)
+                if best is None or _better(result, best):
+                    best = result
+                    agent.save(out / "best_policy.pt.tmp")
+                    os.replace(out / "best_policy.pt.tmp", out / "best_policy.pt")
             if done % checkpoint_every == 0 or done == episodes:
                 _atomic_torch(
-                    checkpoint_path, {"method": agent.checkpoint_state(), "episodes_done": done}
-                )
+                    checkpoint_path,
+                    {"method": agent.checkpoint_state(), "episodes_done": done,
+                     "best_validation": best},
+                )  # fmt: skip
             if progress is not None:
                 progress(done, episodes, row)
     except FloatingPointError as exc:
@@ -205,10 +244,45 @@ def train(
         ) from exc
     finally:
         rows.close()
-    agent.save(out / "policy.pt.tmp")
+        validation.close()
+    agent.save(out / "last_policy.pt.tmp")
+    os.replace(out / "last_policy.pt.tmp", out / "last_policy.pt")
+    selected = out / ("best_policy.pt" if best is not None else "last_policy.pt")
+    shutil.copyfile(selected, out / "policy.pt.tmp")
     os.replace(out / "policy.pt.tmp", out / "policy.pt")
+    (out / "best_policy.pt").unlink(missing_ok=True)
+    _atomic_json(
+        out / "selection.json",
+        {"policy": "best validation" if best is not None else "last",
+         "episode": best["episode"] if best is not None else episodes,
+         "validation": best},
+    )  # fmt: skip
     (out / "DONE").write_text("done\n", encoding="utf-8")
     return out
+
+
+def validate(agent: Method, env, episodes: int) -> dict:
+    """Greedy play of the fixed validation episodes: success rate and mean return."""
+    outcomes, returns = [], []
+    for k in range(episodes):
+        row, _ = run_episode(env, agent, VALIDATION_SEED_START + k, deterministic=True)
+        outcomes.append(row["outcome"])
+        returns.append(row["reward"])
+    n = max(1, episodes)
+    return {
+        "success_rate": 100.0 * outcomes.count("success") / n,
+        "collision_rate": 100.0 * outcomes.count("collision") / n,
+        "timeout_rate": 100.0 * outcomes.count("timeout") / n,
+        "mean_return": sum(returns) / n,
+    }
+
+
+def _better(a: dict, b: dict) -> bool:
+    """Validation row ``a`` beats ``b``: more successes, then a higher mean return
+    (rows read back from CSV on resume hold strings, hence the floats)."""
+    ka = (float(a["success_rate"]), float(a["mean_return"]))
+    kb = (float(b["success_rate"]), float(b["mean_return"]))
+    return ka > kb
 
 
 def load_run(path: Path) -> tuple[Method, dict]:

@@ -70,6 +70,9 @@ def test_gat_masks_padded_nodes():
     x2[0, 3:] = 100.0  # changing padded nodes changes nothing for the valid ones
     out2, _ = layer(x2, mask)
     torch.testing.assert_close(out[0, :3], out2[0, :3])
+    ego_only, ego_attn = layer(x, mask, queries=1)  # the encoder's shortcut: same ego row
+    torch.testing.assert_close(ego_only[:, 0], out[:, 0])
+    torch.testing.assert_close(ego_attn[:, :, 0], attn[:, :, 0])
 
 
 @pytest.mark.parametrize("switch", ["use_gat", "use_safety_field", "use_lstm"])

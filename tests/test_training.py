@@ -9,6 +9,7 @@ import sys
 import time
 
 import pytest
+import torch
 
 from rampbench.config import EnvSettings
 from rampbench.training import WALL_COLUMNS, TrainingError, load_run, train
@@ -24,7 +25,8 @@ def _train_script(out):
         "from rampbench.config import EnvSettings\n"
         "from rampbench.training import train\n"
         f"train('per-hrl', EnvSettings(scenario='cut-in'), Path({str(out)!r}), seed=3,"
-        f" episodes={EPISODES}, checkpoint_every=2, method_config={TINY!r}, resume=True)\n"
+        f" episodes={EPISODES}, checkpoint_every=2, method_config={TINY!r}, resume=True,"
+        " validate_every=3, validate_episodes=1)\n"
     )
 
 
@@ -37,7 +39,15 @@ def test_run_folder_contract(tmp_path):
     out = tmp_path / "run"
     train("per-hrl", EnvSettings(scenario="cut-in"), out, seed=1, episodes=2,
           checkpoint_every=1, method_config=TINY)  # fmt: skip
-    for name in ("config.json", "train_episodes.csv", "checkpoint.pt", "policy.pt", "DONE"):
+    for name in (
+        "config.json",
+        "train_episodes.csv",
+        "checkpoint.pt",
+        "policy.pt",
+        "last_policy.pt",
+        "selection.json",
+        "DONE",
+    ):
         assert (out / name).exists(), name
     config = json.loads((out / "config.json").read_text())
     assert config["versions"]["highway-env"] == "1.12.1"
@@ -56,7 +66,8 @@ def test_run_folder_contract(tmp_path):
 def test_sigkill_then_resume_equals_uninterrupted(tmp_path):
     reference = tmp_path / "reference"
     train("per-hrl", EnvSettings(scenario="cut-in"), reference, seed=3, episodes=EPISODES,
-          checkpoint_every=2, method_config=TINY)  # fmt: skip
+          checkpoint_every=2, method_config=TINY, validate_every=3,
+          validate_episodes=1)  # fmt: skip
 
     killed = tmp_path / "killed"
     proc = subprocess.Popen([sys.executable, "-c", _train_script(killed)])
@@ -72,3 +83,27 @@ def test_sigkill_then_resume_equals_uninterrupted(tmp_path):
     subprocess.run([sys.executable, "-c", _train_script(killed)], check=True, timeout=300)
     assert (killed / "DONE").exists()
     assert _rows(csv_path) == _rows(reference / "train_episodes.csv")
+    assert _rows(killed / "validation.csv") == _rows(reference / "validation.csv")
+    assert [r["episode"] for r in _rows(killed / "validation.csv")] == ["3", "6"]
+    assert (killed / "selection.json").read_text() == (reference / "selection.json").read_text()
+    for name in ("policy.pt", "last_policy.pt"):
+        a, b = torch.load(killed / name), torch.load(reference / name)
+        for key in a["net"]:
+            torch.testing.assert_close(a["net"][key], b["net"][key])
+
+
+def test_policy_is_the_best_validated(tmp_path):
+    out = tmp_path / "run"
+    train("per-hrl", EnvSettings(scenario="cut-in"), out, seed=2, episodes=4,
+          checkpoint_every=2, method_config=TINY, validate_every=2,
+          validate_episodes=2)  # fmt: skip
+    with open(out / "validation.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    assert [r["episode"] for r in rows] == ["2", "4"]
+    selection = json.loads((out / "selection.json").read_text())
+    key = [(float(r["success_rate"]), float(r["mean_return"])) for r in rows]
+    assert selection["episode"] == int(rows[key.index(max(key))]["episode"])
+    assert not (out / "best_policy.pt").exists()  # folded into policy.pt
+    if selection["episode"] == 4:  # selected the last: policy.pt is the last weights
+        a, b = torch.load(out / "policy.pt"), torch.load(out / "last_policy.pt")
+        assert all(torch.equal(a["net"][k], b["net"][k]) for k in a["net"])

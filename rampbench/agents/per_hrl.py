@@ -86,7 +86,7 @@ class PERHRL(TorchStateMixin, Method):
             "gat_dim": 32,
             "hidden": 64,
             "gamma": 0.99,  # 60 decisions per episode: 0.99^50 = 0.6 keeps the goal in view
-            "lr": 5e-4,
+            "lr": 2.5e-4,  # 5e-4 in our first paper runs, which collapsed late (ours)
             "batch_size": 64,
             "buffer_size": 50_000,
             "learning_starts": 500,  # decisions before the first update
@@ -227,6 +227,6 @@ class PERHRL(TorchStateMixin, Method):
         self.replay.update_td(index, td_u, td_l)
         return {
             "loss": float(loss.item()),
-            "loss_upper": float(loss_u),
-            "loss_lower": float(loss_l),
+            "loss_upper": float(loss_u.item()),
+            "loss_lower": float(loss_l.item()),
         }

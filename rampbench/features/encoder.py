@@ -53,7 +53,7 @@ class Encoder(nn.Module):
         p = self.parts
         nodes = flat[:, p["nodes"]].reshape(-1, self.m, NODE_DIM)
         if self.use_gat:
-            out, attn = self.gat(nodes, flat[:, p["mask"]])
+            out, attn = self.gat(nodes, flat[:, p["mask"]], queries=1)
             spatial = out[:, 0]  # the ego node's aggregate
             self.last_attention = attn.detach()
         else:

@@ -24,17 +24,25 @@ class GraphAttention(nn.Module):
         nn.init.xavier_uniform_(self.a_dst)
         self.slope = slope
 
-    def forward(self, x: torch.Tensor, mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """x (B, M, in_dim), mask (B, M) -> (out (B, M, heads*out_dim), attn (B, heads, M, M))."""
+    def forward(
+        self, x: torch.Tensor, mask: torch.Tensor, queries: int | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """x (B, M, in_dim), mask (B, M) -> (out (B, Q, heads*out_dim), attn (B, heads, Q, M)).
+
+        ``queries``: compute the outputs of the first Q nodes only (all M by default). The
+        encoder reads the ego node alone, so it asks for Q = 1: the same ego output for
+        1/M of the attention work.
+        """
         b, m, _ = x.shape
+        q = m if queries is None else queries
         h = self.proj(x).view(b, m, self.heads, self.out_dim)
-        src = (h * self.a_src).sum(-1)  # (B, M, H)
-        dst = (h * self.a_dst).sum(-1)
+        src = (h[:, :q] * self.a_src).sum(-1)  # (B, Q, H)
+        dst = (h * self.a_dst).sum(-1)  # (B, M, H)
         e = F.leaky_relu(src.permute(0, 2, 1)[..., :, None] + dst.permute(0, 2, 1)[..., None, :],
                          self.slope)  # fmt: skip
         valid = mask[:, None, None, :] > 0.5  # (B, 1, 1, M): attend to valid nodes only
         e = e.masked_fill(~valid, float("-inf"))
         attn = torch.softmax(e, dim=-1)
         attn = torch.nan_to_num(attn, nan=0.0)  # rows of padded nodes: nothing to attend to
-        out = torch.einsum("bhij,bjhd->bihd", attn, h).reshape(b, m, self.heads * self.out_dim)
+        out = torch.einsum("bhij,bjhd->bihd", attn, h).reshape(b, q, self.heads * self.out_dim)
         return F.elu(out), attn
