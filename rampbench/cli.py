@@ -183,61 +183,28 @@ def evaluate(
 
 @app.command()
 def report(
-    runs: Annotated[Path, typer.Option(help="folder holding evaluation folders")] = Path(
-        "results/reference"
+    root: Annotated[Path, typer.Option(help="results root holding reference/ and runs/")] = Path(
+        "results/paper"
     ),
-    out_dir: Annotated[Path, typer.Option("--out", help="where the tables go")] = Path("results"),
-    formats: Annotated[str, typer.Option("--format", help="comma-separated: md,csv")] = "md,csv",
-    trained: Annotated[
-        Path | None, typer.Option(help="root of trained run folders (results/runs)")
-    ] = Path("results/runs"),
+    out_dir: Annotated[
+        Path | None, typer.Option("--out", help="where the tables go (default: the root)")
+    ] = None,
+    formats: Annotated[
+        str, typer.Option("--format", help="comma-separated: md,csv,tex")
+    ] = "md,csv,tex",
 ) -> None:
-    """Tables recomputed from the episode rows of evaluation and run folders."""
-    from rampbench.report import write_reference_report
+    """Tables and figures recomputed from the episode rows of the evaluation and run
+    folders under the root (nothing else is read)."""
+    from rampbench.report import write_report
 
     wanted = {f.strip() for f in formats.split(",") if f.strip()}
-    unknown = wanted - {"md", "csv"}
+    unknown = wanted - {"md", "csv", "tex"}
     if unknown or not wanted:
-        fail(f"unknown format {', '.join(sorted(unknown)) or '(none)'}; choose from md, csv")
-    if not runs.is_dir():
-        fail(f"{runs} is not a folder")
+        fail(f"unknown format {', '.join(sorted(unknown)) or '(none)'}; choose from md, csv, tex")
+    if not root.is_dir():
+        fail(f"{root} is not a folder")
     try:
-        written = write_reference_report(runs, out_dir, wanted)
-        if trained is not None and trained.is_dir():
-            from rampbench.report import (
-                learning_curves_figure,
-                load_evaluations,
-                load_runs,
-                runs_markdown,
-                tables_csv,
-                tables_markdown,
-            )
-
-            found = load_runs(trained)
-            if found:
-                references = load_evaluations(runs)
-                for name, text in (
-                    ("runs.md", runs_markdown(found, trained)),
-                    ("tables.md", tables_markdown(found, references, trained)),
-                    ("tables.csv", tables_csv(found, references)),
-                ):
-                    target = out_dir / name
-                    target.write_text(text, encoding="utf-8")
-                    written.append(target)
-                from rampbench.report import fig5_cut_in, outcome_bars, tables_rows
-
-                figures = out_dir / "figures"
-                written.append(learning_curves_figure(found, figures / "learning_curves.png"))
-                written.append(
-                    outcome_bars(tables_rows(found, references), figures / "outcomes.png")
-                )
-                traces = trained / "cut-in" / "per-hrl" / "seed0" / "traces"
-                fig5 = fig5_cut_in(traces, figures / "fig5_cut_in.png")
-                if fig5 is not None:
-                    written.append(fig5)
-        from rampbench.report import fig2_safety_field
-
-        written.append(fig2_safety_field(out_dir / "figures" / "fig2_safety_field.png"))
+        written = write_report(root, root if out_dir is None else out_dir, wanted)
     except (FileNotFoundError, ValueError, KeyError, json.JSONDecodeError) as exc:
         fail(str(exc))
     for path in written:
@@ -285,9 +252,10 @@ def train(
     profile: Annotated[str, typer.Option(help="smoke, quick or paper")] = "paper",
     density: Annotated[str, typer.Option(help="low, medium or high")] = "medium",
     obstacle: Annotated[bool, typer.Option("--obstacle")] = False,
-    out_dir: Annotated[Path, typer.Option("--out", help="root of the run folders")] = Path(
-        "results/runs"
-    ),
+    out_dir: Annotated[
+        Path | None,
+        typer.Option("--out", help="root of the run folders (default: results/<profile>/runs)"),
+    ] = None,
     resume: Annotated[bool, typer.Option("--resume", help="continue unfinished runs")] = False,
     checkpoint_every: Annotated[int, typer.Option(help="episodes between checkpoints")] = 50,
     validate_every: Annotated[
@@ -315,6 +283,7 @@ def train(
     if profile not in PROFILES:
         fail(f"unknown profile {profile!r}; choose from {', '.join(PROFILES)}")
     prof = PROFILES[profile]
+    out_dir = Path("results") / profile / "runs" if out_dir is None else out_dir
     seed_list = _seeds(seeds)
     n_episodes = prof.train_episodes if episodes is None else episodes
     if n_episodes < 1 or checkpoint_every < 1:
@@ -436,7 +405,9 @@ def ablate(
     workers: Annotated[int, typer.Option(help="local worker processes")] = 2,
     backend: Annotated[str, typer.Option(help="local or ray")] = "local",
     address: Annotated[str | None, typer.Option(help="Ray cluster address")] = None,
-    out_dir: Annotated[Path, typer.Option("--out", help="results root")] = Path("results"),
+    out_dir: Annotated[
+        Path | None, typer.Option("--out", help="results root (default: results/<profile>)")
+    ] = None,
 ) -> None:
     """Train and evaluate the full method and its ablation variants."""
     from rampbench.config import PROFILES
@@ -457,7 +428,8 @@ def ablate(
         fail(f"unknown scenario {scenario!r}; choose from {', '.join(SCENARIOS)}, all")
     seed_list = _seeds(seeds) if seeds else list(PROFILES[profile].seeds)
     jobs = training_grid(scenarios, [method], ["", *names], seed_list, profile)
-    _run_grid(jobs, out_dir, workers, backend, address)
+    _run_grid(jobs, Path("results") / profile if out_dir is None else out_dir, workers,
+              backend, address)  # fmt: skip
 
 
 @app.command()
@@ -477,29 +449,16 @@ def reproduce(
     ablations on both scenarios over the profile's seeds, then the report."""
     import time as _time
 
-    from rampbench.agents import available_methods
     from rampbench.config import PROFILES
-    from rampbench.jobs import reference_grid, training_grid
-    from rampbench.report import write_reference_report
-    from rampbench.scenarios import SCENARIOS
-    from rampbench.variants import PAPER_ABLATIONS
+    from rampbench.jobs import reproduce_grid
 
     if profile not in PROFILES:
         fail(f"unknown profile {profile!r}; choose from {', '.join(PROFILES)}")
     start = _time.perf_counter()
     out_dir = Path("results") / profile if out_dir is None else out_dir  # profiles never mix
-    methods = available_methods()
-    learners = [m for m, cls in methods.items() if cls.trainable]
-    references = [m for m, cls in methods.items() if not cls.trainable]
-    prof = PROFILES[profile]
-    n_reference = prof.eval_episodes if reference_episodes is None else reference_episodes
-    jobs: list = reference_grid(SCENARIOS, references, n_reference)
-    jobs += training_grid(SCENARIOS, learners, [""], prof.seeds, profile)
-    jobs += training_grid(SCENARIOS, ["per-hrl"], list(PAPER_ABLATIONS), prof.seeds, profile)
+    jobs = reproduce_grid(profile, reference_episodes)
     _run_grid(jobs, out_dir, workers, backend, address)
-    write_reference_report(out_dir / "reference", out_dir, {"md", "csv"})
-    report(runs=out_dir / "reference", out_dir=out_dir, formats="md,csv",
-           trained=out_dir / "runs")  # fmt: skip
+    report(root=out_dir, out_dir=out_dir, formats="md,csv,tex")
     err.print(f"rampbench reproduce ({profile}): {_time.perf_counter() - start:.0f} s wall time")
 
 

@@ -105,6 +105,34 @@ def reference_grid(
     ]
 
 
+def reproduce_grid(profile: str, reference_episodes: int | None = None) -> list[Job]:
+    """What ``rampbench reproduce`` runs for a profile: the reference evaluations, then
+    every learning method and PER-HRL's paper ablations on both scenarios, seed by seed
+    (so a grid stopped part-way has whole tables for its first seeds)."""
+    from rampbench.agents import available_methods
+    from rampbench.scenarios import SCENARIOS
+    from rampbench.variants import PAPER_ABLATIONS
+
+    p = PROFILES[profile]
+    methods = available_methods()
+    learners = [m for m, cls in methods.items() if cls.trainable]
+    references = [m for m, cls in methods.items() if not cls.trainable]
+    n_reference = p.eval_episodes if reference_episodes is None else reference_episodes
+    jobs: list[Job] = list(reference_grid(SCENARIOS, references, n_reference))
+    configurations = [(m, "") for m in learners] + [("per-hrl", v) for v in PAPER_ABLATIONS]
+    for seed in p.seeds:
+        for scenario in SCENARIOS:
+            for method, variant in configurations:
+                jobs.append(TrainJob(scenario, method, variant, seed, p.train_episodes,
+                                     p.eval_episodes, profile))  # fmt: skip
+    return jobs
+
+
+def expected_runs(profile: str) -> int:
+    """How many training runs the profile's reproduce grid holds."""
+    return sum(isinstance(j, TrainJob) for j in reproduce_grid(profile))
+
+
 def run_job(job: Job, root: str) -> JobResult:
     """Run one job in this process (the pool's unit of work)."""
     import shutil
