@@ -107,8 +107,9 @@ def reference_grid(
 
 def reproduce_grid(profile: str, reference_episodes: int | None = None) -> list[Job]:
     """What ``rampbench reproduce`` runs for a profile: the reference evaluations, then
-    every learning method and PER-HRL's paper ablations on both scenarios, seed by seed
-    (so a grid stopped part-way has whole tables for its first seeds)."""
+    every learning method (PER-HRL first) and PER-HRL's paper ablations on both
+    scenarios, seed by seed (so a grid stopped part-way has whole tables for its first
+    seeds)."""
     from rampbench.agents import available_methods
     from rampbench.scenarios import SCENARIOS
     from rampbench.variants import PAPER_ABLATIONS
@@ -119,10 +120,11 @@ def reproduce_grid(profile: str, reference_episodes: int | None = None) -> list[
     references = [m for m, cls in methods.items() if not cls.trainable]
     n_reference = p.eval_episodes if reference_episodes is None else reference_episodes
     jobs: list[Job] = list(reference_grid(SCENARIOS, references, n_reference))
+    learners.sort(key=lambda m: (m != "per-hrl", m))
     configurations = [(m, "") for m in learners] + [("per-hrl", v) for v in PAPER_ABLATIONS]
     for seed in p.seeds:
-        for scenario in SCENARIOS:
-            for method, variant in configurations:
+        for method, variant in configurations:
+            for scenario in SCENARIOS:
                 jobs.append(TrainJob(scenario, method, variant, seed, p.train_episodes,
                                      p.eval_episodes, profile))  # fmt: skip
     return jobs

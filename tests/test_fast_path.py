@@ -52,3 +52,32 @@ def test_collision_prefilter_matches_stock():
             twin.step(0.1)
             assert [v.crashed for v in road.vehicles] == [v.crashed for v in twin.vehicles]
             assert any(v.crashed for v in road.vehicles)
+
+
+@pytest.mark.parametrize("scenario", ["cut-in", "cut-out"])
+def test_fast_idm_vehicles_drive_exactly_like_stock(scenario, monkeypatch):
+    """FastIDMVehicle / FastMergingVehicle: bit-identical trajectories to highway-env's
+    IDMVehicle and our MergingVehicle on it, same road, seeds and ego commands."""
+    from highway_env.vehicle.behavior import IDMVehicle
+
+    from rampbench.scenarios import traffic
+
+    def states():
+        env = make(scenario, {"density": "high"})
+        rng = np.random.default_rng(5)
+        out, classes = [], set()
+        for seed in (3, 4):
+            env.reset(seed=seed)
+            for _ in range(12):
+                env.step(int(rng.integers(6)))
+                out.append([(v.vid, *v.position, v.heading, v.speed) for v in env.road.vehicles])
+                classes |= {type(v) for v in env.road.vehicles}
+        return out, classes
+
+    fast, fast_classes = states()
+    monkeypatch.setattr(traffic, "FastIDMVehicle", IDMVehicle)
+    monkeypatch.setattr(traffic, "FastMergingVehicle", traffic.MergingVehicle)
+    stock, stock_classes = states()
+    assert traffic.FastIDMVehicle is IDMVehicle and IDMVehicle in stock_classes
+    assert IDMVehicle not in fast_classes
+    assert fast == stock

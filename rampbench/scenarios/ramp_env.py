@@ -31,7 +31,7 @@ from rampbench.control.vehicle import default_config as pid_config
 from rampbench.metrics import OUTCOMES
 from rampbench.scenarios.geometry import BUILDERS, Layout
 from rampbench.scenarios.trace import Trace
-from rampbench.scenarios.traffic import MergingVehicle, StationaryVehicle, Traffic
+from rampbench.scenarios.traffic import StationaryVehicle, Traffic
 from rampbench.sensing import N_STATE, Sensor, TruthFrame
 from rampbench.sensing import default_config as sensing_config
 
@@ -242,7 +242,11 @@ class RampEnv(AbstractEnv):
             if rng.random() < cfg["traffic"]["ramp_vehicle_prob"]:
                 s = lay.ego_s + rng.uniform(30.0, 80.0)
                 self.traffic.spawn_idm(
-                    ("j", "k", 0), s, cfg["main_speed_limit"] * 0.9, 20.0, MergingVehicle
+                    ("j", "k", 0),
+                    s,
+                    cfg["main_speed_limit"] * 0.9,
+                    20.0,
+                    self.traffic.merging_class,
                 )
             where = lay.main_lane_at(lay.n_main - 1, 0.5 * (x0 + x1))
             assert where is not None

@@ -9,6 +9,7 @@ at its upstream edge, so the density the ego meets stays what was asked for.
 from __future__ import annotations
 
 import numpy as np
+from highway_env import utils
 from highway_env.vehicle.behavior import IDMVehicle
 from highway_env.vehicle.kinematics import Vehicle
 
@@ -25,6 +26,80 @@ class StationaryVehicle(Vehicle):
 
     def step(self, dt: float) -> None:
         pass
+
+
+def _clip(x, lo, hi):
+    """``np.clip`` of one scalar: the same value, without numpy's per-call dispatch
+    (np.clip on scalars was the largest single cost of an IDM step)."""
+    return lo if x < lo else hi if x > hi else x
+
+
+class FastIDMVehicle(IDMVehicle):
+    """highway-env's IDM/MOBIL vehicle with its scalar ``np.clip`` calls replaced by
+    :func:`_clip`; every other operation is the stock one, in the same order, so the
+    trajectories are bit for bit those of ``IDMVehicle`` (numpy's transcendental
+    functions are kept: ``math``'s differ from them in the last bits)."""
+
+    def act(self, action=None) -> None:
+        if self.crashed:
+            return
+        action = {}
+        self.follow_road()
+        if self.enable_lane_change:
+            self.change_lane_policy()
+        action["steering"] = _clip(
+            self.steering_control(self.target_lane_index),
+            -self.MAX_STEERING_ANGLE, self.MAX_STEERING_ANGLE,
+        )  # fmt: skip
+        front_vehicle, rear_vehicle = self.road.neighbour_vehicles(self, self.lane_index)
+        action["acceleration"] = self.acceleration(
+            ego_vehicle=self, front_vehicle=front_vehicle, rear_vehicle=rear_vehicle
+        )
+        if self.lane_index != self.target_lane_index:
+            front_vehicle, rear_vehicle = self.road.neighbour_vehicles(self, self.target_lane_index)
+            target_idm_acceleration = self.acceleration(
+                ego_vehicle=self, front_vehicle=front_vehicle, rear_vehicle=rear_vehicle
+            )
+            action["acceleration"] = min(action["acceleration"], target_idm_acceleration)
+        action["acceleration"] = _clip(action["acceleration"], -self.ACC_MAX, self.ACC_MAX)
+        Vehicle.act(self, action)
+
+    def acceleration(self, ego_vehicle, front_vehicle=None, rear_vehicle=None) -> float:
+        if not ego_vehicle or not isinstance(ego_vehicle, Vehicle):
+            return 0
+        ego_target_speed = getattr(ego_vehicle, "target_speed", 0)
+        if ego_vehicle.lane and ego_vehicle.lane.speed_limit is not None:
+            ego_target_speed = _clip(ego_target_speed, 0, ego_vehicle.lane.speed_limit)
+        acceleration = self.COMFORT_ACC_MAX * (
+            1
+            - np.power(
+                max(ego_vehicle.speed, 0) / abs(utils.not_zero(ego_target_speed)), self.DELTA
+            )
+        )
+        if front_vehicle:
+            d = ego_vehicle.lane_distance_to(front_vehicle)
+            acceleration -= self.COMFORT_ACC_MAX * np.power(
+                self.desired_gap(ego_vehicle, front_vehicle) / utils.not_zero(d), 2
+            )
+        return acceleration
+
+    def steering_control(self, target_lane_index) -> float:
+        target_lane = self.road.network.get_lane(target_lane_index)
+        lane_coords = target_lane.local_coordinates(self.position)
+        lane_next_coords = lane_coords[0] + self.speed * self.TAU_PURSUIT
+        lane_future_heading = target_lane.heading_at(lane_next_coords)
+        lateral_speed_command = -self.KP_LATERAL * lane_coords[1]
+        heading_command = np.arcsin(
+            _clip(lateral_speed_command / utils.not_zero(self.speed), -1, 1)
+        )
+        heading_ref = lane_future_heading + _clip(heading_command, -np.pi / 4, np.pi / 4)
+        heading_rate_command = self.KP_HEADING * utils.wrap_to_pi(heading_ref - self.heading)
+        slip_angle = np.arcsin(
+            _clip(self.LENGTH / 2 / utils.not_zero(self.speed) * heading_rate_command, -1, 1)
+        )
+        steering_angle = np.arctan(2 * np.tan(slip_angle))
+        steering_angle = _clip(steering_angle, -self.MAX_STEERING_ANGLE, self.MAX_STEERING_ANGLE)
+        return float(steering_angle)
 
 
 class MergingVehicle(IDMVehicle):
@@ -52,10 +127,17 @@ class MergingVehicle(IDMVehicle):
         return None
 
 
+class FastMergingVehicle(MergingVehicle, FastIDMVehicle):
+    """:class:`MergingVehicle` on :class:`FastIDMVehicle`'s arithmetic."""
+
+
 class Traffic:
     """Spawns, removes and numbers the non-ego vehicles of one episode."""
 
     def __init__(self, road, layout: Layout, rng: np.random.Generator, config: dict) -> None:
+        fast = bool(config.get("fast", True))
+        self.idm_class: type[IDMVehicle] = FastIDMVehicle if fast else IDMVehicle
+        self.merging_class: type[IDMVehicle] = FastMergingVehicle if fast else MergingVehicle
         self.road = road
         self.layout = layout
         self.rng = rng
@@ -81,8 +163,9 @@ class Traffic:
         return vehicle
 
     def spawn_idm(
-        self, lane_index, s: float, desired: float, speed: float, cls: type = IDMVehicle
+        self, lane_index, s: float, desired: float, speed: float, cls: type | None = None
     ) -> IDMVehicle:
+        cls = self.idm_class if cls is None else cls
         lane = self.road.network.get_lane(lane_index)
         v = cls(self.road, lane.position(s, 0.0), lane.heading_at(s), speed, target_speed=desired)
         v.target_lane_index = lane_index
