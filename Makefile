@@ -32,6 +32,8 @@ bench: setup
 	nice -n 10 $(BIN)/python benchmarks/scenario_speed.py --out results/bench.md.new
 	nice -n 10 $(BIN)/python benchmarks/training_speed.py --out results/bench.md.new
 	nice -n 10 $(BIN)/python benchmarks/replay_speed.py --out results/bench.md.new
+	nice -n 10 $(BIN)/python benchmarks/scaling.py --out results/bench.md.new
+	nice -n 10 $(BIN)/python benchmarks/grid_workers.py --out results/bench.md.new
 	nice -n 10 $(BIN)/python benchmarks/fast_path_equivalence.py --out results/bench.md.new
 	mv results/bench.md.new results/bench.md
 

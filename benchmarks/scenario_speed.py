@@ -88,7 +88,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--episodes", type=int, default=10)
     parser.add_argument("--repeats", type=int, default=3)
-    parser.add_argument("--density", default="medium")
+    parser.add_argument("--densities", default="low,medium,high",
+                        help="comma-separated density levels")  # fmt: skip
     parser.add_argument("--sensing", default="kalman")
     parser.add_argument("--out", default=None, help="append a Markdown section to this file")
     args = parser.parse_args()
@@ -99,21 +100,22 @@ def main() -> None:
         f" python {platform.python_version()}, highway-env {version('highway-env')},"
         f" gymnasium {gym.__version__}; sim 10 Hz / decisions 2 Hz; random policy;"
         f" {args.episodes} episodes x {args.repeats} repeats, median (min-max);"
-        f" density {args.density}, rampbench sensing {args.sensing}",
+        f" rampbench sensing {args.sensing}",
         "",
-        "| scenario | vehicles | stock dec/s | rampbench fast dec/s | rampbench slow dec/s |"
-        " fast/stock | fast/slow | fast sim steps/s |",
-        "|---|---|---|---|---|---|---|---|",
+        "| scenario | density | vehicles | stock dec/s | rampbench fast dec/s |"
+        " rampbench slow dec/s | fast/stock | fast/slow | fast sim steps/s |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
-    for scenario in ("cut-in", "cut-out"):
+    cases = [(s, d) for s in ("cut-in", "cut-out") for d in args.densities.split(",")]
+    for scenario, density in cases:
         fast, slow, stock, ratio_stock, ratio_slow, steps = [], [], [], [], [], []
         vehicles = 0.0
         for r in range(args.repeats):
             f_dec, f_steps, vehicles = run_rampbench(
-                scenario, True, args.episodes, 1000 * r, args.density, args.sensing
+                scenario, True, args.episodes, 1000 * r, density, args.sensing
             )
             s_dec, _, _ = run_rampbench(
-                scenario, False, args.episodes, 1000 * r, args.density, args.sensing
+                scenario, False, args.episodes, 1000 * r, density, args.sensing
             )
             k_dec, _, _ = run_stock(round(vehicles), args.episodes, 1000 * r, 10, 2)
             fast.append(f_dec)
@@ -123,7 +125,7 @@ def main() -> None:
             ratio_stock.append(f_dec / k_dec)
             ratio_slow.append(f_dec / s_dec)
         lines.append(
-            f"| {scenario} | {vehicles:.0f} | {spread(stock)} | {spread(fast)} |"
+            f"| {scenario} | {density} | {vehicles:.0f} | {spread(stock)} | {spread(fast)} |"
             f" {spread(slow)} | {spread(ratio_stock)} | {spread(ratio_slow)} |"
             f" {spread(steps)} |"
         )

@@ -5,7 +5,8 @@ Bare: a random policy stepping the environment (nothing else). Training: a metho
 small), its documented update-to-data ratio (``train_every``) unchanged. Both interleaved
 ``--repeats`` times; median, spread and the ratio.
 
-    python benchmarks/training_speed.py [--method per-hrl] [--episodes 6] [--out results/bench.md]
+    python benchmarks/training_speed.py [--methods per-hrl,robust-hrl,d3qn-ddpg,hids-drl]
+        [--episodes 6] [--out results/bench.md]
 """
 
 from __future__ import annotations
@@ -49,28 +50,31 @@ def training(method: str, scenario: str, episodes: int, seed: int) -> float:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--method", default="per-hrl")
+    parser.add_argument("--methods", default="per-hrl,robust-hrl,d3qn-ddpg,hids-drl")
     parser.add_argument("--episodes", type=int, default=6)
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--out", default=None)
     args = parser.parse_args()
+    methods = args.methods.split(",")
     lines = [
         "## Training loop vs bare stepping (`benchmarks/training_speed.py`)",
         "",
-        f"{args.method}, {args.episodes} episodes x {args.repeats} repeats, medium density;"
-        " decisions/s, median (min-max)",
+        f"{args.episodes} episodes x {args.repeats} repeats per method, medium density,"
+        " learning from the first decisions on at each method's documented update-to-data"
+        " ratio; decisions/s, median (min-max)",
         "",
-        "| scenario | bare stepping | training loop | ratio |",
-        "|---|---|---|---|",
+        "| method | scenario | bare stepping | training loop | ratio |",
+        "|---|---|---|---|---|",
     ]
-    for scenario in ("cut-in", "cut-out"):
-        b, t, r = [], [], []
-        for rep in range(args.repeats):
-            b.append(bare(scenario, args.episodes, 100 * rep))
-            t.append(training(args.method, scenario, args.episodes, 100 * rep))
-            r.append(t[-1] / b[-1])
-        lines.append(f"| {scenario} | {spread(b)} | {spread(t)} | {spread(r, 2)} |")
-        print(lines[-1], flush=True)
+    for method in methods:
+        for scenario in ("cut-in", "cut-out"):
+            b, t, r = [], [], []
+            for rep in range(args.repeats):
+                b.append(bare(scenario, args.episodes, 100 * rep))
+                t.append(training(method, scenario, args.episodes, 100 * rep))
+                r.append(t[-1] / b[-1])
+            lines.append(f"| {method} | {scenario} | {spread(b)} | {spread(t)} | {spread(r, 2)} |")
+            print(lines[-1], flush=True)
     emit(lines, args.out)
 
 

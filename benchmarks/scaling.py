@@ -1,0 +1,104 @@
+"""How the cost grows: per-decision time vs number of vehicles, replay time vs size.
+
+Vehicles: rampbench's cut-in and cut-out with the traffic density raised from 5 to 45
+vehicles per km per lane (mean vehicle count reported), random policy, fast path on and
+off; ms per decision, Kalman sensing included. Replay: sample + combined-TD priority
+update of a batch of 64 in a prioritized buffer of 10 k ... 1 M transitions.
+
+    python benchmarks/scaling.py [--episodes 4] [--repeats 3] [--out results/bench.md]
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+from _common import emit, spread  # benchmarks run as scripts: python benchmarks/NAME.py
+
+from rampbench.agents.replay import ReplayBuffer
+from rampbench.scenarios import make
+
+DENSITIES = (5.0, 10.0, 20.0, 30.0, 45.0)  # veh/km/lane
+REPLAY_SIZES = (10_000, 100_000, 1_000_000)
+
+
+def ms_per_decision(scenario: str, density: float, fast: bool, episodes: int, seed: int):
+    env = make(scenario, {"density": density, "fast": fast})
+    rng = np.random.default_rng(seed)
+    n, counts, t0 = 0, [], time.perf_counter()
+    for ep in range(episodes):
+        env.reset(seed=seed + ep)
+        done = False
+        while not done:
+            _, _, term, trunc, _ = env.step(int(rng.integers(6)))
+            counts.append(len(env.road.vehicles))
+            n += 1
+            done = term or trunc
+    return 1e3 * (time.perf_counter() - t0) / n, float(np.mean(counts))
+
+
+def replay_us(size: int, repeats: int, inner: int = 200) -> list[float]:
+    rng = np.random.default_rng(0)
+    buf = ReplayBuffer(size, {"x": ((4,), "float32")}, prioritized=True, seed=0)
+    buf.data["x"][:] = 0.0
+    buf.size, buf.pos = size, 0  # filled: priorities set below, contents irrelevant
+    buf.update_priorities(np.arange(size), rng.random(size))
+    out = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        for _ in range(inner):
+            index, _, _ = buf.sample(64, 0.4)
+            buf.update_td(index, rng.random(64), rng.random(64))
+        out.append((time.perf_counter() - t0) / inner * 1e6)
+    return out
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--episodes", type=int, default=4)
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--out", default=None)
+    args = parser.parse_args()
+    lines = [
+        "## Cost vs number of vehicles (`benchmarks/scaling.py`)",
+        "",
+        f"random policy, {args.episodes} episodes x {args.repeats} repeats; ms per decision"
+        " (5 simulation steps + sensing), median (min-max)",
+        "",
+        "| scenario | density veh/km/lane | mean vehicles | fast ms/decision |"
+        " fast off ms/decision | off/fast |",
+        "|---|---|---|---|---|---|",
+    ]
+    for scenario in ("cut-in", "cut-out"):
+        for density in DENSITIES:
+            fast, slow, ratio, count = [], [], [], 0.0
+            for r in range(args.repeats):
+                f, count = ms_per_decision(scenario, density, True, args.episodes, 100 * r)
+                s, _ = ms_per_decision(scenario, density, False, args.episodes, 100 * r)
+                fast.append(f)
+                slow.append(s)
+                ratio.append(s / f)
+            lines.append(
+                f"| {scenario} | {density:.0f} | {count:.0f} | {spread(fast)} | {spread(slow)} |"
+                f" {spread(ratio)} |"
+            )
+            print(lines[-1], flush=True)
+    lines += [
+        "",
+        "## Replay cost vs size (`benchmarks/scaling.py`)",
+        "",
+        f"sample + combined-TD update, batch 64; µs per call, median (min-max) of"
+        f" {args.repeats} repeats",
+        "",
+        "| transitions | µs per sample+update |",
+        "|---|---|",
+    ]
+    for size in REPLAY_SIZES:
+        lines.append(f"| {size} | {spread(replay_us(size, args.repeats), 0)} |")
+        print(lines[-1], flush=True)
+    emit(lines, args.out)
+
+
+if __name__ == "__main__":
+    main()
