@@ -160,10 +160,12 @@ def run_job(job: Job, root: str) -> JobResult:
             for stale in ("eval_episodes.csv", "eval_summary.json"):
                 (folder / stale).unlink(missing_ok=True)  # an interrupted evaluation restarts
             shutil.rmtree(folder / "traces", ignore_errors=True)
+            t_eval = time.perf_counter()
             rows, started = evaluate(agent, settings, out_dir=folder)
             result = summary(job.method, settings, rows, variant=job.variant)
             result.update(git_commit=started["git_commit"], train_seed=job.seed,
-                          profile=job.profile)  # fmt: skip
+                          profile=job.profile,
+                          wall_time_s=round(time.perf_counter() - t_eval, 1))  # fmt: skip
             _write_json(folder / "eval_summary.json", result)
         else:
             from rampbench.agents import get_method
@@ -180,7 +182,9 @@ def run_job(job: Job, root: str) -> JobResult:
             cls = get_method(job.method)
             env = make_env(env_settings, cls.action_mode)
             agent = cls(env.observation_space, env.action_space, seed=EVAL_SEED_START)
+            t_eval = time.perf_counter()
             _, result = evaluate(agent, settings, out_dir=folder)
+            result["wall_time_s"] = round(time.perf_counter() - t_eval, 1)
             _write_json(folder / "eval_summary.json", result)
         return JobResult(job, True, False, time.perf_counter() - t0)
     except Exception as exc:  # noqa: BLE001 - one failing job must not stop the grid

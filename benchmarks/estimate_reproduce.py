@@ -1,0 +1,123 @@
+"""Wall time of ``make reproduce`` for a profile, estimated from timed runs.
+
+Reads the finished run and reference folders under the given results roots and, for
+every job of the target profile's grid, takes
+
+* its measured wall time, if that job (same scenario, method, variant, profile) is
+  among the finished runs;
+* otherwise the same configuration's measured seconds per training episode (episodes
+  with learning under way, i.e. after ``learning_starts``) times the target's training
+  episodes, plus its seconds per greedy episode (evaluation) times the target's
+  evaluation and validation episodes.
+
+Jobs are then packed onto ``--workers`` workers longest first (the local pool takes the
+next job when a worker frees up) and the makespan reported. Times were measured on the
+machine that ran them, under whatever else shared its cores.
+
+    python benchmarks/estimate_reproduce.py --profile paper results/quick results/paper
+"""
+
+from __future__ import annotations
+
+import argparse
+import heapq
+import json
+import statistics
+from pathlib import Path
+
+from _common import emit  # benchmarks run as scripts: python benchmarks/NAME.py
+
+from rampbench.config import PROFILES
+from rampbench.jobs import EvalJob, TrainJob, reproduce_grid
+from rampbench.report import load_evaluations, load_runs
+
+
+def _per_episode(roots: list[Path]):
+    """(scenario, label) -> training s/episode, greedy s/episode, measured jobs."""
+    train: dict[tuple, list[float]] = {}
+    greedy: dict[tuple, list[float]] = {}
+    measured: dict[tuple, float] = {}
+    for root in roots:
+        for run in load_runs(root / "runs"):
+            if not run.done or not (run.path / "eval_summary.json").exists():
+                continue
+            key = (run.scenario, run.label)
+            learning = [float(r["episode_time_s"]) for r in run.train if float(r["updates"]) > 0]
+            train.setdefault(key, []).append(statistics.mean(learning or [float("nan")]))
+            summary = json.loads((run.path / "eval_summary.json").read_text(encoding="utf-8"))
+            if summary.get("wall_time_s") and run.eval:
+                greedy.setdefault(key, []).append(summary["wall_time_s"] / len(run.eval))
+                total = float(run.train[-1]["wall_time_s"]) + summary["wall_time_s"]
+                measured[(*key, run.config.get("profile"), run.seed)] = total
+            else:  # evaluations without a wall time: the acting-only training episodes
+                acting = [float(r["episode_time_s"]) for r in run.train
+                          if float(r["updates"]) == 0]  # fmt: skip
+                if acting:
+                    greedy.setdefault(key, []).append(statistics.mean(acting))
+                    greedy.setdefault((run.scenario, "*"), []).append(statistics.mean(acting))
+        for ev in load_evaluations(root / "reference"):
+            if ev.settings.get("wall_time_s"):
+                key = (ev.settings["scenario"], ev.settings["method"], ev.condition)
+                greedy.setdefault(key, []).append(ev.settings["wall_time_s"] / len(ev.rows))
+    return train, greedy, measured
+
+
+def estimate(profile: str, roots: list[Path], workers: int) -> tuple[float, list[str]]:
+    train, greedy, measured = _per_episode(roots)
+    p = PROFILES[profile]
+    seconds, notes = [], []
+    for job in reproduce_grid(profile):
+        if isinstance(job, EvalJob):
+            key = (job.scenario, job.method, job.condition)
+            per = (greedy.get(key) or greedy.get((job.scenario, job.method, "medium"))
+                   or greedy.get((job.scenario, "*")))  # fmt: skip
+            if not per:
+                notes.append(f"no timing for {job.label()}")
+                continue
+            seconds.append(statistics.median(per) * job.episodes)
+            continue
+        assert isinstance(job, TrainJob)
+        label = f"{job.method}+{job.variant}" if job.variant else job.method
+        done = measured.get((job.scenario, label, profile, job.seed))
+        if done is not None:
+            seconds.append(done)
+            continue
+        key = (job.scenario, label)
+        if key not in train or key not in greedy:
+            notes.append(f"no timing for {job.label()}")
+            continue
+        greedy_episodes = job.eval_episodes
+        if p.validate_every:
+            greedy_episodes += -(-job.episodes // p.validate_every) * p.validate_episodes
+        seconds.append(statistics.median(train[key]) * job.episodes
+                       + statistics.median(greedy[key]) * greedy_episodes)  # fmt: skip
+    finish = [0.0] * workers
+    heapq.heapify(finish)
+    for s in sorted(seconds, reverse=True):
+        heapq.heappush(finish, heapq.heappop(finish) + s)
+    return max(finish), notes + [f"{len(seconds)} jobs, {sum(seconds) / 3600:.1f} CPU-hours"]
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("roots", nargs="+", type=Path, help="results roots with timed runs")
+    parser.add_argument("--profile", default="paper")
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--out", default=None)
+    args = parser.parse_args()
+    wall, notes = estimate(args.profile, args.roots, args.workers)
+    lines = [
+        f"## Estimated `make reproduce PROFILE={args.profile}`"
+        " (`benchmarks/estimate_reproduce.py`)",
+        "",
+        f"from the timed runs under {', '.join(f'`{r.as_posix()}`' for r in args.roots)};"
+        f" {args.workers} workers, longest job first",
+        "",
+        f"- estimated wall time: **{wall / 3600:.1f} h**",
+        *[f"- {n}" for n in notes],
+    ]
+    emit(lines, args.out)
+
+
+if __name__ == "__main__":
+    main()
