@@ -183,9 +183,9 @@ def evaluate(
 
 @app.command()
 def report(
-    root: Annotated[Path, typer.Option(help="results root holding reference/ and runs/")] = Path(
-        "results/paper"
-    ),
+    root: Annotated[
+        Path, typer.Option("--root", "--runs", help="results root holding reference/ and runs/")
+    ] = Path("results/paper"),
     out_dir: Annotated[
         Path | None, typer.Option("--out", help="where the tables go (default: the root)")
     ] = None,
@@ -450,14 +450,14 @@ def reproduce(
     import time as _time
 
     from rampbench.config import PROFILES
-    from rampbench.jobs import reproduce_grid
+    from rampbench.jobs import phases, reproduce_grid
 
     if profile not in PROFILES:
         fail(f"unknown profile {profile!r}; choose from {', '.join(PROFILES)}")
     start = _time.perf_counter()
     out_dir = Path("results") / profile if out_dir is None else out_dir  # profiles never mix
-    jobs = reproduce_grid(profile, reference_episodes)
-    _run_grid(jobs, out_dir, workers, backend, address)
+    for part in phases(reproduce_grid(profile, reference_episodes)):
+        _run_grid(part, out_dir, workers, backend, address)
     report(root=out_dir, out_dir=out_dir, formats="md,csv,tex")
     err.print(f"rampbench reproduce ({profile}): {_time.perf_counter() - start:.0f} s wall time")
 

@@ -65,6 +65,7 @@ class Profile(BaseModel):
     description: str
     validate_every: int = 0  # training episodes between greedy validations (0: none)
     validate_episodes: int = 0
+    condition_episodes: int = 0  # per trained run: obstacle, low and high density (0: none)
 
 
 PROFILES = {
@@ -74,13 +75,13 @@ PROFILES = {
     ),
     "quick": Profile(
         name="quick", train_episodes=30, eval_episodes=30, seeds=(0, 1, 2),
-        validate_every=15, validate_episodes=5,
+        validate_every=15, validate_episodes=5, condition_episodes=5,
         description="the whole grid end to end in about 30 minutes on 2 cores; "
         "too short to learn: a pipeline check, not a result",
     ),
     "paper": Profile(
         name="paper", train_episodes=1500, eval_episodes=200, seeds=(0, 1, 2),
-        validate_every=100, validate_episodes=20,
+        validate_every=100, validate_episodes=20, condition_episodes=100,
         description="the paper's budget: 1 500 training episodes per run, 3 seeds",
     ),
 }  # fmt: skip

@@ -67,7 +67,45 @@ class EvalJob:
         return f"evaluate {self.scenario} {self.method} {self.condition}"
 
 
-Job = TrainJob | EvalJob
+@dataclass(frozen=True)
+class ConditionJob:
+    """Evaluate a finished training run under another condition (the obstacle variant
+    or a density level) into ``<run>/conditions/<condition>/``."""
+
+    scenario: str
+    method: str
+    variant: str
+    seed: int
+    condition: str
+    episodes: int
+
+    def run_folder(self, root: Path) -> Path:
+        from rampbench.training import run_dir
+
+        return run_dir(root / "runs", self.scenario, self.method, self.variant or None, self.seed)
+
+    def folder(self, root: Path) -> Path:
+        return self.run_folder(root) / "conditions" / self.condition
+
+    def complete(self, root: Path) -> bool:
+        return (self.folder(root) / "eval_summary.json").exists()
+
+    def label(self) -> str:
+        name = f"{self.method}+{self.variant}" if self.variant else self.method
+        return f"evaluate {self.scenario} {name} seed{self.seed} {self.condition}"
+
+
+Job = TrainJob | EvalJob | ConditionJob
+
+
+def condition_settings(scenario: str, condition: str, sensing: str = "kalman") -> EnvSettings:
+    """The scenario settings a condition name stands for."""
+    return EnvSettings(
+        scenario=scenario,
+        density="medium" if condition == "obstacle" else condition,
+        obstacle=condition == "obstacle",
+        sensing=sensing,
+    )
 
 
 @dataclass(frozen=True)
@@ -109,7 +147,9 @@ def reproduce_grid(profile: str, reference_episodes: int | None = None) -> list[
     """What ``rampbench reproduce`` runs for a profile: the reference evaluations, then
     every learning method (PER-HRL first) and PER-HRL's paper ablations on both
     scenarios, seed by seed (so a grid stopped part-way has whole tables for its first
-    seeds)."""
+    seeds), then every trained run evaluated under the obstacle variant and the low and
+    high densities. Condition jobs need their run finished: run them as a second phase
+    (:func:`phases`)."""
     from rampbench.agents import available_methods
     from rampbench.scenarios import SCENARIOS
     from rampbench.variants import PAPER_ABLATIONS
@@ -122,12 +162,28 @@ def reproduce_grid(profile: str, reference_episodes: int | None = None) -> list[
     jobs: list[Job] = list(reference_grid(SCENARIOS, references, n_reference))
     learners.sort(key=lambda m: (m != "per-hrl", m))
     configurations = [(m, "") for m in learners] + [("per-hrl", v) for v in PAPER_ABLATIONS]
+    trained = []
     for seed in p.seeds:
         for method, variant in configurations:
             for scenario in SCENARIOS:
-                jobs.append(TrainJob(scenario, method, variant, seed, p.train_episodes,
-                                     p.eval_episodes, profile))  # fmt: skip
+                trained.append(TrainJob(scenario, method, variant, seed, p.train_episodes,
+                                        p.eval_episodes, profile))  # fmt: skip
+    jobs += trained
+    if p.condition_episodes:
+        jobs += [
+            ConditionJob(j.scenario, j.method, j.variant, j.seed, c, p.condition_episodes)
+            for j in trained
+            for c in REFERENCE_CONDITIONS[1:]
+        ]
     return jobs
+
+
+def phases(jobs: list[Job]) -> list[list[Job]]:
+    """The jobs in the order they can run: everything else, then the condition
+    evaluations of finished runs."""
+    first: list[Job] = [j for j in jobs if not isinstance(j, ConditionJob)]
+    second: list[Job] = [j for j in jobs if isinstance(j, ConditionJob)]
+    return [part for part in (first, second) if part]
 
 
 def expected_runs(profile: str) -> int:
@@ -167,17 +223,34 @@ def run_job(job: Job, root: str) -> JobResult:
                           profile=job.profile,
                           wall_time_s=round(time.perf_counter() - t_eval, 1))  # fmt: skip
             _write_json(folder / "eval_summary.json", result)
+        elif isinstance(job, ConditionJob):
+            from rampbench.evaluation import evaluate, summary
+            from rampbench.training import load_run
+
+            run = job.run_folder(base)
+            if not (run / "DONE").exists():
+                raise FileNotFoundError(f"{run} is not a finished run")
+            agent, config = load_run(run)
+            folder = job.folder(base)
+            shutil.rmtree(folder, ignore_errors=True)  # an unfinished evaluation restarts
+            env_settings = condition_settings(
+                job.scenario, job.condition, config["env_settings"]["sensing"]
+            )
+            settings = EvalSettings(method=job.method, env=env_settings, episodes=job.episodes,
+                                    seed=EVAL_SEED_START, traces=1)  # fmt: skip
+            t_eval = time.perf_counter()
+            rows, started = evaluate(agent, settings, out_dir=folder)
+            result = summary(job.method, settings, rows, variant=job.variant)
+            result.update(git_commit=started["git_commit"], train_seed=job.seed,
+                          wall_time_s=round(time.perf_counter() - t_eval, 1))  # fmt: skip
+            _write_json(folder / "eval_summary.json", result)
         else:
             from rampbench.agents import get_method
             from rampbench.evaluation import evaluate, make_env
 
             folder = job.folder(base)
             shutil.rmtree(folder, ignore_errors=True)  # an unfinished evaluation restarts
-            env_settings = EnvSettings(
-                scenario=job.scenario,
-                density="medium" if job.condition == "obstacle" else job.condition,
-                obstacle=job.condition == "obstacle",
-            )
+            env_settings = condition_settings(job.scenario, job.condition)
             settings = EvalSettings(method=job.method, env=env_settings, episodes=job.episodes)
             cls = get_method(job.method)
             env = make_env(env_settings, cls.action_mode)
@@ -270,8 +343,9 @@ def _unpack(data: bytes, folder: Path) -> None:
         tar.extractall(folder, filter="data")
 
 
-def _relative_folder(job: Job) -> Path:
-    return job.folder(Path("."))
+def _state_folder(job: Job, root: Path) -> Path:
+    """What a job needs to start from: its own folder, or the run it evaluates."""
+    return job.run_folder(root) if isinstance(job, ConditionJob) else job.folder(root)
 
 
 def ray_task(job: Job, state: bytes) -> tuple[JobResult, bytes]:
@@ -281,13 +355,12 @@ def ray_task(job: Job, state: bytes) -> tuple[JobResult, bytes]:
 
     with tempfile.TemporaryDirectory(prefix="rampbench-") as scratch:
         root = Path(scratch)
-        folder = root / _relative_folder(job)
         if state:
-            _unpack(state, folder)
+            _unpack(state, _state_folder(job, root))
         result = run_job(job, str(root))
         if not result.ok:
             raise RuntimeError(f"{job.label()}: {result.message}")  # Ray retries, then reports
-        return result, _pack(folder, skip=("checkpoint.pt",))
+        return result, _pack(job.folder(root), skip=("checkpoint.pt",))
 
 
 def run_ray(
@@ -316,7 +389,8 @@ def run_ray(
             if on_result:
                 on_result(r)
             continue
-        refs[task.remote(job, _pack(job.folder(root)))] = job
+        skip = ("checkpoint.pt",) if isinstance(job, ConditionJob) else ()
+        refs[task.remote(job, _pack(_state_folder(job, root), skip=skip))] = job
     while refs:
         ready, _ = ray.wait(list(refs), num_returns=1)
         job = refs.pop(ready[0])

@@ -13,7 +13,7 @@ import csv
 import io
 import json
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -198,6 +198,7 @@ class Run:
     eval: list[dict]
     validation: list[dict]
     done: bool
+    conditions: dict[str, list[dict]] = field(default_factory=dict)  # obstacle, low, high
 
     @property
     def scenario(self) -> str:
@@ -237,7 +238,13 @@ def load_runs(root: Path) -> list[Run]:
                 eval=_read_rows(folder / "eval_episodes.csv") if done else [],
                 validation=_read_rows(folder / "validation.csv"),
                 done=done,
-            )
+                conditions={
+                    c.parent.name: _read_rows(c.with_name("eval_episodes.csv"))
+                    for c in sorted((folder / "conditions").glob("*/eval_summary.json"))
+                }
+                if done
+                else {},
+            )  # fmt: skip
         )
     return runs
 
@@ -536,38 +543,65 @@ def tables_markdown(runs: list[Run], references: list[Evaluation], root: Path) -
                 f" {_cell(r, 'time_to_goal')} | {_cell(r, 'min_ttc', 2)} |"
                 f" {_cell(r, 'max_jerk')} | {_fmt(r['p_full_better'], 2)} |"
             )
-    lines += ["", *conditions_markdown(references)]
+    lines += ["", *conditions_markdown(runs, references)]
     return "\n".join(lines) + "\n"
 
 
-def conditions_markdown(references: list[Evaluation]) -> list[str]:
+def condition_rows(runs: list[Run], references: list[Evaluation]) -> list[dict]:
+    """(scenario, condition, method) rows: trained runs per seed (their medium-density
+    evaluation and their ``conditions/`` evaluations), references as evaluated."""
+    out: dict[tuple[str, str, str], dict] = {}
+    for r in sorted(runs, key=lambda r: r.seed):
+        for condition, rows in (("medium", r.eval), *sorted(r.conditions.items())):
+            if not rows:
+                continue
+            agg = metrics.summarize(rows)
+            row = out.setdefault(
+                (r.scenario, condition, r.label),
+                {"kind": "trained", "seeds": [], "episodes": 0, **{k: [] for k in STATS}},
+            )
+            row["seeds"].append(r.seed)
+            row["episodes"] += len(rows)
+            for k, key in STATS.items():
+                row[k].append(agg.get(key, math.nan))
+    for ev in references:
+        if ev.settings.get("sensing", "kalman") != "kalman":
+            continue
+        agg = metrics.summarize(ev.rows)
+        out[(ev.settings["scenario"], ev.condition, ev.settings["method"])] = {
+            "kind": "reference", "seeds": [], "episodes": len(ev.rows),
+            **{k: [agg.get(key, math.nan)] for k, key in STATS.items()},
+        }  # fmt: skip
+    return [{"scenario": k[0], "condition": k[1], "method": k[2], **v} for k, v in out.items()]
+
+
+def conditions_markdown(runs: list[Run], references: list[Evaluation]) -> list[str]:
     """The obstacle variant and the density levels, each as its own table."""
-    rows = reference_rows(references)
+    rows = condition_rows(runs, references)
     out: list[str] = []
     for title, conditions in (
         ("Obstacle variant (stationary vehicle in the target lane), medium density",
          ("medium", "obstacle")),
         ("Density levels (10 / 20 / 30 veh/km/lane)", ("low", "medium", "high")),
     ):  # fmt: skip
-        sel = [r for r in rows if r["condition"] in conditions and r["sensing"] == "kalman"]
+        sel = [r for r in rows if r["condition"] in conditions]
         out += [
             f"## {title}",
             "",
-            "References only: the trained policies are evaluated at medium density "
-            "without the obstacle.",
+            "Trained methods: mean over seeds [95 % bootstrap CI] of each run's greedy "
+            "evaluation under the condition (medium: the run's own evaluation); "
+            "references (ref): one evaluation.",
             "",
-            "| scenario | condition | method | episodes | success % [95 % CI] | collision % |"
-            " timeout % | ΔV km/h (n) |",
-            "|---|---|---|---|---|---|---|---|",
+            "| scenario | condition | method | n | episodes | success % | collision % |"
+            " timeout % | ΔV km/h |",
+            "|---|---|---|---|---|---|---|---|---|",
         ]
-        for r in sorted(sel, key=lambda r: (r["scenario"], conditions.index(r["condition"]),
-                                            METHOD_ORDER.get(r["method"], 1))):  # fmt: skip
+        for r in sorted(sel, key=lambda r: (r["scenario"], _label_order(r["method"]),
+                                            conditions.index(r["condition"]))):  # fmt: skip
             out.append(
-                f"| {r['scenario']} | {r['condition']} | {r['method']} | {r['episodes']} |"
-                f" {_fmt(r['success_pct'])} [{_fmt(r['success_ci95_lo'])}, "
-                f"{_fmt(r['success_ci95_hi'])}] | {_fmt(r['collision_pct'])} |"
-                f" {_fmt(r['timeout_pct'])} | {_fmt(r['speed_impact_kmh'])}"
-                f" ({r['episodes_with_dv']}) |"
+                f"| {r['scenario']} | {r['condition']} | {r['method']} | {_n(r)} |"
+                f" {r['episodes']} | {_cell(r, 'success')} | {_cell(r, 'collision')} |"
+                f" {_cell(r, 'timeout')} | {_cell(r, 'dv')} |"
             )
         out.append("")
     return out[:-1]

@@ -72,3 +72,18 @@ def test_list_shows_methods_with_descriptions():
     assert r.returncode == 0
     for name in ("random", "rule-based", "cut-in", "cut-out", "kalman", "onboard", "paper"):
         assert name in r.stdout
+
+
+def test_report_writes_tables_and_figures(tmp_path):
+    from pathlib import Path
+
+    fixtures = Path(__file__).parent / "fixtures"
+    out = tmp_path / "out"
+    r = run("report", "--runs", "report", "--out", str(out), cwd=fixtures)
+    assert r.returncode == 0, r.stderr
+    for name in ("tables.md", "tables.csv", "tables.tex", "runs.md", "reference.md"):
+        assert (out / name).read_bytes() == (fixtures / "report" / name).read_bytes(), name
+    for name in ("learning_curves.png", "outcomes.png", "fig2_safety_field.png"):
+        assert (out / "figures" / name).stat().st_size > 1000
+    bad = run("report", "--root", "report", "--format", "pdf", "--out", str(out), cwd=fixtures)
+    assert bad.returncode == 2 and "unknown format pdf" in bad.stderr

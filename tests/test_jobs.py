@@ -22,3 +22,27 @@ def test_grid_runs_skips_and_reports_failures(tmp_path):
     ).exists()
     again = run_local(jobs[:2], tmp_path, workers=1)
     assert all(r.skipped for r in again)
+
+
+def test_condition_jobs_evaluate_finished_runs_and_feed_the_report(tmp_path):
+    import json
+
+    from rampbench.jobs import ConditionJob, phases, reproduce_grid
+    from rampbench.report import condition_rows, load_evaluations, load_runs
+
+    early = ConditionJob("cut-in", "per-hrl", "", 0, "obstacle", 1)
+    assert not run_local([early], tmp_path, workers=1)[0].ok  # no finished run yet
+    run_local(training_grid(["cut-in"], ["per-hrl"], [""], [0], "smoke"), tmp_path, workers=1)
+    result = run_local([early], tmp_path, workers=1)[0]
+    assert result.ok, result.message
+    summary = json.loads((early.folder(tmp_path) / "eval_summary.json").read_text())
+    assert summary["obstacle"] is True and summary["episodes"] == 1
+    rows = condition_rows(load_runs(tmp_path / "runs"), load_evaluations(tmp_path))
+    assert {(r["condition"], r["method"]) for r in rows} == {
+        ("medium", "per-hrl"), ("obstacle", "per-hrl")}  # fmt: skip
+    # the reproduce grid evaluates every trained run under each condition, after training
+    grid = reproduce_grid("quick")
+    first, second = phases(grid)
+    assert all(isinstance(j, ConditionJob) for j in second)
+    assert not any(isinstance(j, ConditionJob) for j in first)
+    assert len(second) == 3 * sum(isinstance(j, TrainJob) for j in first)
