@@ -4,7 +4,7 @@ import csv
 
 import pytest
 
-from rampbench.jobs import EvalJob, TrainJob, run_local, run_ray, training_grid
+from rampbench.jobs import ConditionJob, EvalJob, TrainJob, run_local, run_ray, training_grid
 from rampbench.training import WALL_COLUMNS
 
 ray = pytest.importorskip("ray")
@@ -41,3 +41,9 @@ def test_ray_smoke_grid_equals_local(local_ray, tmp_path):
     assert not (tmp_path / "ray" / run / "checkpoint.pt").exists()  # stays on the worker
     ref = "reference/cut-in/random/high/eval_episodes.csv"
     assert _rows(tmp_path / "ray" / ref) == _rows(tmp_path / "local" / ref)
+    # a condition job ships its finished run to the worker and brings back its evaluation
+    condition = ConditionJob("cut-out", "per-hrl", "", 1, "low", 1)
+    [result] = run_ray([condition], tmp_path / "ray", max_retries=0)
+    assert result.ok, result.message
+    assert (condition.folder(tmp_path / "ray") / "eval_episodes.csv").exists()
+    assert not (tmp_path / "ray" / run / "checkpoint.pt").exists()
