@@ -85,7 +85,7 @@ class D3QNDDPG(TorchStateMixin, Method):
             "tau": 0.005,
             "batch_size": 64,
             "buffer_size": 50_000,
-            "learning_starts": 300,
+            "learning_starts": 500,  # decisions (lower-level transitions), as for PER-HRL
             "target_update": 500,
             "eps_start": 1.0,
             "eps_end": 0.05,
@@ -244,7 +244,10 @@ class D3QNDDPG(TorchStateMixin, Method):
                 discount=0.0 if terminated else c["gamma"] ** seg["k"],
             )  # fmt: skip
             self._segment = None
-        if min(len(self.upper_replay), len(self.lower_replay)) >= c["learning_starts"]:
+        # learning starts after the same number of decisions as the other methods (the
+        # upper buffer holds one segment per `upper_every` decisions: one batch suffices)
+        if (len(self.lower_replay) >= c["learning_starts"]
+                and len(self.upper_replay) >= c["batch_size"]):  # fmt: skip
             return self.learn()
         return {}
 

@@ -64,7 +64,7 @@ class HIDSDRL(TorchStateMixin, Method):
             "tau": 0.005,
             "batch_size": 64,
             "buffer_size": 50_000,
-            "learning_starts": 300,
+            "learning_starts": 250,  # IDS segments: 500 decisions, as for the other methods
             "exploration_noise": 0.2,  # in the [-1, 1] action scale
             "policy_noise": 0.2,
             "noise_clip": 0.5,

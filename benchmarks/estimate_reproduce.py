@@ -28,7 +28,7 @@ from pathlib import Path
 from _common import emit  # benchmarks run as scripts: python benchmarks/NAME.py
 
 from rampbench.config import PROFILES
-from rampbench.jobs import EvalJob, TrainJob, reproduce_grid
+from rampbench.jobs import ConditionJob, EvalJob, reproduce_grid
 from rampbench.report import load_evaluations, load_runs
 
 
@@ -76,8 +76,14 @@ def estimate(profile: str, roots: list[Path], workers: int) -> tuple[float, list
                 continue
             seconds.append(statistics.median(per) * job.episodes)
             continue
-        assert isinstance(job, TrainJob)
         label = f"{job.method}+{job.variant}" if job.variant else job.method
+        if isinstance(job, ConditionJob):
+            per = greedy.get((job.scenario, label)) or greedy.get((job.scenario, "*"))
+            if not per:
+                notes.append(f"no timing for {job.label()}")
+                continue
+            seconds.append(statistics.median(per) * job.episodes)
+            continue
         done = measured.get((job.scenario, label, profile, job.seed))
         if done is not None:
             seconds.append(done)
