@@ -43,7 +43,9 @@ def _per_episode(roots: list[Path]):
                 continue
             key = (run.scenario, run.label)
             learning = [float(r["episode_time_s"]) for r in run.train if float(r["updates"]) > 0]
-            train.setdefault(key, []).append(statistics.mean(learning or [float("nan")]))
+            if learning:  # runs too short to start learning say nothing about its cost
+                train.setdefault(key, []).append(statistics.mean(learning))
+                train.setdefault((run.scenario, "*"), []).append(statistics.mean(learning))
             summary = json.loads((run.path / "eval_summary.json").read_text(encoding="utf-8"))
             if summary.get("wall_time_s") and run.eval:
                 greedy.setdefault(key, []).append(summary["wall_time_s"] / len(run.eval))
@@ -89,13 +91,23 @@ def estimate(profile: str, roots: list[Path], workers: int) -> tuple[float, list
             seconds.append(done)
             continue
         key = (job.scenario, label)
-        if key not in train or key not in greedy:
+        if key not in greedy:
             notes.append(f"no timing for {job.label()}")
             continue
+        if key not in train:
+            if (job.scenario, "*") not in train:
+                notes.append(f"no timing for {job.label()}")
+                continue
+            note = f"{label} on {job.scenario}: no learning episode timed; the scenario's median"
+            if note not in notes:
+                notes.append(note)
+            key_train = (job.scenario, "*")
+        else:
+            key_train = key
         greedy_episodes = job.eval_episodes
         if p.validate_every:
             greedy_episodes += -(-job.episodes // p.validate_every) * p.validate_episodes
-        seconds.append(statistics.median(train[key]) * job.episodes
+        seconds.append(statistics.median(train[key_train]) * job.episodes
                        + statistics.median(greedy[key]) * greedy_episodes)  # fmt: skip
     finish = [0.0] * workers
     heapq.heapify(finish)
