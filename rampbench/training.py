@@ -250,7 +250,6 @@ def train(
     selected = out / ("best_policy.pt" if best is not None else "last_policy.pt")
     shutil.copyfile(selected, out / "policy.pt.tmp")
     os.replace(out / "policy.pt.tmp", out / "policy.pt")
-    (out / "best_policy.pt").unlink(missing_ok=True)
     _atomic_json(
         out / "selection.json",
         {"policy": "best validation" if best is not None else "last",
@@ -258,6 +257,7 @@ def train(
          "validation": best},
     )  # fmt: skip
     (out / "DONE").write_text("done\n", encoding="utf-8")
+    (out / "best_policy.pt").unlink(missing_ok=True)  # after DONE: a resume may still need it
     return out
 
 
