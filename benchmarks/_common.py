@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import statistics
+import time
+from collections.abc import Callable
 
 
 def spread(values: list[float], digits: int = 1) -> str:
@@ -18,3 +20,14 @@ def emit(lines: list[str], out: str | None) -> None:
     if out:
         with open(out, "a", encoding="utf-8") as fh:
             fh.write(text + "\n")
+
+
+def time_it(fn: Callable[[], object], repeats: int, inner: int) -> list[float]:
+    """µs per call of ``fn``: ``repeats`` timings of ``inner`` calls each."""
+    out = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        for _ in range(inner):
+            fn()
+        out.append((time.perf_counter() - t0) / inner * 1e6)
+    return out

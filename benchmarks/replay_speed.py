@@ -13,10 +13,9 @@ from __future__ import annotations
 
 import argparse
 import statistics
-import time
 
 import numpy as np
-from _common import emit, spread  # benchmarks run as scripts: python benchmarks/NAME.py
+from _common import emit, spread, time_it  # benchmarks run as scripts: python benchmarks/NAME.py
 
 from rampbench.agents.replay import ReplayBuffer
 
@@ -51,16 +50,6 @@ class LoopSumTree:
     def sample(self, batch: int, rng: np.random.Generator) -> list[int]:
         segment = self.tree[0] / batch
         return [self.get(rng.uniform(segment * i, segment * (i + 1))) for i in range(batch)]
-
-
-def time_it(fn, repeats: int, inner: int) -> list[float]:
-    out = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        for _ in range(inner):
-            fn()
-        out.append((time.perf_counter() - t0) / inner * 1e6)
-    return out
 
 
 def main() -> None:

@@ -14,7 +14,7 @@ import argparse
 import time
 
 import numpy as np
-from _common import emit, spread  # benchmarks run as scripts: python benchmarks/NAME.py
+from _common import emit, spread, time_it  # benchmarks run as scripts: python benchmarks/NAME.py
 
 from rampbench.agents.replay import ReplayBuffer
 from rampbench.scenarios import make
@@ -44,14 +44,12 @@ def replay_us(size: int, repeats: int, inner: int = 200) -> list[float]:
     buf.data["x"][:] = 0.0
     buf.size, buf.pos = size, 0  # filled: priorities set below, contents irrelevant
     buf.update_priorities(np.arange(size), rng.random(size))
-    out = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        for _ in range(inner):
-            index, _, _ = buf.sample(64, 0.4)
-            buf.update_td(index, rng.random(64), rng.random(64))
-        out.append((time.perf_counter() - t0) / inner * 1e6)
-    return out
+
+    def step() -> None:
+        index, _, _ = buf.sample(64, 0.4)
+        buf.update_td(index, rng.random(64), rng.random(64))
+
+    return time_it(step, repeats, inner)
 
 
 def main() -> None:

@@ -26,6 +26,12 @@ from rampbench.config import EVAL_SEED_START, PROFILES, EnvSettings, EvalSetting
 REFERENCE_CONDITIONS = ("medium", "obstacle", "low", "high")
 
 
+def _run_folder(root: Path, scenario: str, method: str, variant: str, seed: int) -> Path:
+    from rampbench.training import run_dir
+
+    return run_dir(root / "runs", scenario, method, variant or None, seed)
+
+
 @dataclass(frozen=True)
 class TrainJob:
     scenario: str
@@ -37,9 +43,7 @@ class TrainJob:
     profile: str
 
     def folder(self, root: Path) -> Path:
-        from rampbench.training import run_dir
-
-        return run_dir(root / "runs", self.scenario, self.method, self.variant or None, self.seed)
+        return _run_folder(root, self.scenario, self.method, self.variant, self.seed)
 
     def complete(self, root: Path) -> bool:
         f = self.folder(root)
@@ -80,9 +84,7 @@ class ConditionJob:
     episodes: int
 
     def run_folder(self, root: Path) -> Path:
-        from rampbench.training import run_dir
-
-        return run_dir(root / "runs", self.scenario, self.method, self.variant or None, self.seed)
+        return _run_folder(root, self.scenario, self.method, self.variant, self.seed)
 
     def folder(self, root: Path) -> Path:
         return self.run_folder(root) / "conditions" / self.condition

@@ -351,34 +351,11 @@ def paper_values() -> dict[tuple[str, str], tuple[float, float]]:
 
 
 def method_rows(runs: list[Run], references: list[Evaluation]) -> dict[tuple[str, str], dict]:
-    """(scenario, method label) -> its statistics: one value per seed for trained
-    methods, the one evaluation of a reference (medium density), and the pooled episode
+    """(scenario, method label) -> its statistics at medium density: one value per seed
+    for trained methods, the one evaluation of a reference, and the pooled episode
     successes (for the probability of improvement)."""
-    out: dict[tuple[str, str], dict] = {}
-    for r in sorted(runs, key=lambda r: r.seed):
-        if not r.eval:
-            continue
-        agg = metrics.summarize(r.eval)
-        row = out.setdefault(
-            (r.scenario, r.label),
-            {"kind": "trained", "seeds": [], "episodes": 0, "pooled": [],
-             **{k: [] for k in STATS}},
-        )  # fmt: skip
-        row["seeds"].append(r.seed)
-        row["episodes"] += len(r.eval)
-        row["pooled"] += [float(x["outcome"] == "success") for x in r.eval]
-        for k, key in STATS.items():
-            row[k].append(agg.get(key, math.nan))
-    for ev in references:
-        if ev.condition != "medium" or ev.settings.get("sensing", "kalman") != "kalman":
-            continue
-        agg = metrics.summarize(ev.rows)
-        out[(ev.settings["scenario"], ev.settings["method"])] = {
-            "kind": "reference", "seeds": [], "episodes": len(ev.rows),
-            "pooled": [float(x["outcome"] == "success") for x in ev.rows],
-            **{k: [agg.get(key, math.nan)] for k, key in STATS.items()},
-        }  # fmt: skip
-    return out
+    return {(r["scenario"], r["method"]): r for r in condition_rows(runs, references)
+            if r["condition"] == "medium"}  # fmt: skip
 
 
 def tables_rows(runs: list[Run], references: list[Evaluation]) -> list[dict]:
@@ -423,21 +400,28 @@ def extended_rows(runs: list[Run], references: list[Evaluation]) -> list[dict]:
     return rows
 
 
-def _cell(row: dict, key: str, digits: int = 1) -> str:
-    """Trained: mean over seeds [95 % bootstrap CI over seeds]; a reference: its value,
-    with the Wilson interval for the success rate."""
+def _interval(row: dict, key: str) -> tuple[float, float, float]:
+    """(mean, lo, hi) of a statistic: trained, the mean over seeds with its 95 % bootstrap
+    CI over seeds (two seeds or more); a reference, its value, with the Wilson interval
+    for the success rate. NaN where there is no value or no interval."""
     vals = [v for v in row[key] if not math.isnan(v)]
     if not vals:
-        return "–"
+        return math.nan, math.nan, math.nan
     mean = float(np.mean(vals))
-    if row["kind"] == "reference":
-        if key == "success":
-            lo, hi = metrics.proportion_ci(mean * row["episodes"] / 100.0, row["episodes"])
-            return f"{mean:.{digits}f} [{lo:.{digits}f}, {hi:.{digits}f}]"
+    if row["kind"] == "reference" and key == "success":
+        return (mean, *metrics.proportion_ci(mean * row["episodes"] / 100.0, row["episodes"]))
+    if row["kind"] == "trained" and len(vals) > 1:
+        return (mean, *metrics.bootstrap_ci(vals))
+    return mean, math.nan, math.nan
+
+
+def _cell(row: dict, key: str, digits: int = 1) -> str:
+    """A statistic as ``mean [lo, hi]`` (see :func:`_interval`)."""
+    mean, lo, hi = _interval(row, key)
+    if math.isnan(mean):
+        return "–"
+    if math.isnan(lo):
         return f"{mean:.{digits}f}"
-    if len(vals) == 1:
-        return f"{mean:.{digits}f}"
-    lo, hi = metrics.bootstrap_ci(vals)
     return f"{mean:.{digits}f} [{lo:.{digits}f}, {hi:.{digits}f}]"
 
 
@@ -569,10 +553,12 @@ def condition_rows(runs: list[Run], references: list[Evaluation]) -> list[dict]:
             agg = metrics.summarize(rows)
             row = out.setdefault(
                 (r.scenario, condition, r.label),
-                {"kind": "trained", "seeds": [], "episodes": 0, **{k: [] for k in STATS}},
-            )
+                {"kind": "trained", "seeds": [], "episodes": 0, "pooled": [],
+                 **{k: [] for k in STATS}},
+            )  # fmt: skip
             row["seeds"].append(r.seed)
             row["episodes"] += len(rows)
+            row["pooled"] += [float(x["outcome"] == "success") for x in rows]
             for k, key in STATS.items():
                 row[k].append(agg.get(key, math.nan))
     for ev in references:
@@ -581,6 +567,7 @@ def condition_rows(runs: list[Run], references: list[Evaluation]) -> list[dict]:
         agg = metrics.summarize(ev.rows)
         out[(ev.settings["scenario"], ev.condition, ev.settings["method"])] = {
             "kind": "reference", "seeds": [], "episodes": len(ev.rows),
+            "pooled": [float(x["outcome"] == "success") for x in ev.rows],
             **{k: [agg.get(key, math.nan)] for k, key in STATS.items()},
         }  # fmt: skip
     return [{"scenario": k[0], "condition": k[1], "method": k[2], **v} for k, v in out.items()]
@@ -636,14 +623,7 @@ def tables_csv(runs: list[Run], references: list[Evaluation]) -> str:
                "kind": r["kind"], "seeds": " ".join(map(str, r["seeds"])),
                "episodes": r["episodes"]}  # fmt: skip
         for k in STATS:
-            vals = [v for v in r[k] if not math.isnan(v)]
-            mean = float(np.mean(vals)) if vals else math.nan
-            if r["kind"] == "reference" and k == "success" and vals:
-                lo, hi = metrics.proportion_ci(mean * r["episodes"] / 100.0, r["episodes"])
-            elif r["kind"] == "trained" and len(vals) > 1:
-                lo, hi = metrics.bootstrap_ci(vals)
-            else:
-                lo = hi = math.nan
+            mean, lo, hi = _interval(r, k)
             out.update({f"{k}_mean": mean, f"{k}_ci95_lo": lo, f"{k}_ci95_hi": hi})
         e = ext.get((r["scenario"], r["method"]))
         out["iqm_success"] = e["iqm_success"] if e else math.nan
