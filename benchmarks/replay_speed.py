@@ -3,8 +3,11 @@
 rampbench's vectorized numpy sum tree against (a) a classic per-sample-loop sum tree
 (the design of the experimental PER buffer in Stable-Baselines3's repository: one
 Python descent per sample, one Python propagation per update) and (b) TorchRL's
-``PrioritizedReplayBuffer`` (C++ segment tree) when it can be imported. Median and
-spread of repeated timings, side by side in one run.
+``PrioritizedReplayBuffer`` (C++ segment tree) when it can be imported. Both
+rampbench and the loop buffer do the same work per call: stratified sampling,
+importance weights, gathering the batch (16 floats, an action, a reward) and setting
+(|δ| + ε)^α. A third row adds PER-HRL's combined two-level TD error (eqs. 5-6). Median
+and spread of repeated timings, side by side in one run.
 
     python benchmarks/replay_speed.py [--size 100000] [--batch 64] [--out results/bench.md]
 """
@@ -21,35 +24,63 @@ from rampbench.agents.replay import ReplayBuffer
 
 
 class LoopSumTree:
-    """Per-sample Python sum tree (the reference design)."""
+    """Per-sample Python sum tree: one descent per sample, one propagation per update."""
 
     def __init__(self, capacity: int) -> None:
         self.capacity = capacity
-        self.tree = np.zeros(2 * capacity - 1)
+        self.nodes = np.zeros(2 * capacity - 1)
 
-    def update(self, idx: int, priority: float) -> None:
-        node = idx + self.capacity - 1
-        change = priority - self.tree[node]
-        self.tree[node] = priority
-        while node != 0:
-            node = (node - 1) // 2
-            self.tree[node] += change
+    @property
+    def total(self) -> float:
+        return self.nodes[0].item()
 
-    def get(self, s: float) -> int:
+    def update(self, leaf: int, value: float) -> None:
+        node = leaf + self.capacity - 1
+        change = value - self.nodes[node]
+        self.nodes[node] = value
+        parent = (node - 1) // 2
+        while parent >= 0:
+            self.nodes[parent] += change
+            parent = (parent - 1) // 2
+
+    def get(self, mass: float) -> tuple[int, float]:
         node = 0
-        while True:
+        while 2 * node + 1 < len(self.nodes):
             left = 2 * node + 1
-            if left >= len(self.tree):
-                return node - self.capacity + 1
-            if s <= self.tree[left]:
+            if mass <= self.nodes[left]:
                 node = left
             else:
-                s -= self.tree[left]
+                mass -= self.nodes[left]
                 node = left + 1
+        return node - self.capacity + 1, self.nodes[node].item()
 
-    def sample(self, batch: int, rng: np.random.Generator) -> list[int]:
-        segment = self.tree[0] / batch
-        return [self.get(rng.uniform(segment * i, segment * (i + 1))) for i in range(batch)]
+
+class LoopPrioritizedReplay:
+    """The experimental PER buffer of Stable-Baselines3's repository, reduced to the
+    replay work: stratified sampling with one tree descent per sample, vectorized
+    importance weights and batch gather, then one Python priority update per sample."""
+
+    def __init__(self, data: dict[str, np.ndarray], alpha: float = 0.6) -> None:
+        self.data = data
+        self.size = len(next(iter(data.values())))
+        self.tree = LoopSumTree(self.size)
+        self.alpha, self.epsilon, self.max_priority = alpha, 1e-3, 1.0
+
+    def sample(self, batch: int, beta: float, rng: np.random.Generator):
+        index = np.zeros(batch, dtype=np.int64)
+        priorities = np.zeros(batch)
+        segment = self.tree.total / batch
+        for i in range(batch):
+            index[i], priorities[i] = self.tree.get(rng.uniform(segment * i, segment * (i + 1)))
+        weights = (self.size * priorities / self.tree.total) ** -beta
+        weights = weights / weights.max()
+        return index, weights, {k: v[index] for k, v in self.data.items()}
+
+    def update_priorities(self, index: np.ndarray, td: np.ndarray) -> None:
+        for i, delta in zip(index, td, strict=True):
+            priority = (abs(delta) + self.epsilon) ** self.alpha
+            self.tree.update(int(i), priority)
+            self.max_priority = max(self.max_priority, priority)
 
 
 def main() -> None:
@@ -63,27 +94,35 @@ def main() -> None:
     n, b = args.size, args.batch
     rng = np.random.default_rng(0)
 
-    ours = ReplayBuffer(n, {"x": ((4,), "float32")}, prioritized=True, seed=0)
-    for _ in range(n):
-        ours.add(x=np.zeros(4, np.float32))
+    fields = {"obs": ((16,), "float32"), "action": ((), "int64"), "reward": ((), "float32")}
+    ours = ReplayBuffer(n, fields, prioritized=True, seed=0)
+    for name, (shape, dtype) in fields.items():
+        ours.data[name][:] = rng.random((n, *shape)).astype(dtype)
+    ours.size = n
     ours.update_priorities(np.arange(n), rng.random(n))
 
     def ours_step():
         index, _, _ = ours.sample(b, 0.4)
+        ours.update_priorities(index, rng.random(b))
+
+    def ours_two_level_step():
+        index, _, _ = ours.sample(b, 0.4)
         ours.update_td(index, rng.random(b), rng.random(b))
 
-    loop = LoopSumTree(n)
+    loop = LoopPrioritizedReplay({k: v.copy() for k, v in ours.data.items()})
     for i, p in enumerate(rng.random(n)):
-        loop.update(i, p)
+        loop.tree.update(i, p)
 
     def loop_step():
-        index = loop.sample(b, rng)
-        for i, p in zip(index, rng.random(b), strict=True):
-            loop.update(i, p)
+        index, _, _ = loop.sample(b, 0.4, rng)
+        loop.update_priorities(index, rng.random(b))
 
     results = {
         "rampbench (numpy, vectorized)": time_it(ours_step, args.repeats, args.inner),
         "per-sample loop sum tree": time_it(loop_step, args.repeats, args.inner // 4),
+        "rampbench, two-level TD (eqs. 5-6)": time_it(
+            ours_two_level_step, args.repeats, args.inner
+        ),
     }
     torchrl_note = ""
     try:
@@ -104,18 +143,19 @@ def main() -> None:
     except Exception as exc:  # noqa: BLE001 - any import or runtime failure is reported
         torchrl_note = f"TorchRL not measured: {type(exc).__name__}: {str(exc)[:120]}"
 
-    base = statistics.median(results["rampbench (numpy, vectorized)"])
+    loop_median = statistics.median(results["per-sample loop sum tree"])
     lines = [
         "## Prioritized replay (`benchmarks/replay_speed.py`)",
         "",
         f"sample + priority update of a batch of {b}, {n} transitions; µs per call,"
         f" median (min-max) of {args.repeats} repeats",
         "",
-        "| buffer | µs per sample+update | rampbench speed-up |",
+        "| buffer | µs per sample+update | loop tree time / this time |",
         "|---|---|---|",
     ]
     for name, values in results.items():
-        lines.append(f"| {name} | {spread(values, 0)} | {statistics.median(values) / base:.1f}x |")
+        speedup = loop_median / statistics.median(values)
+        lines.append(f"| {name} | {spread(values, 0)} | {speedup:.1f}x |")
     if torchrl_note:
         lines += ["", torchrl_note]
     emit(lines, args.out)

@@ -40,6 +40,13 @@ class SumTree:
         self.blocks = np.zeros(self.n_blocks)
         self.leaf = np.zeros(self.size)
         self._grid = self.leaf.reshape(self.n_blocks, self.k)  # row b = leaves of block b
+        # Running sums inside a block come from one small matrix product (BLAS), which is
+        # several times cheaper than numpy's cumsum along short rows; the last running
+        # sum is the block total and is never compared, so it is left out.
+        self._upper = np.triu(np.ones((self.k, self.k)))[:, :-1].copy()
+        self._ones = np.ones(self.k)
+        self._ones_cut = np.ones(self.k - 1)
+        self._slices = np.zeros(0)  # 0 .. batch-1, kept between calls
 
     @property
     def total(self) -> float:
@@ -50,7 +57,7 @@ class SumTree:
         index = np.asarray(index, dtype=np.int64)
         self.leaf[index] = value
         block = index // self.k  # duplicates only rewrite the same sum
-        self.blocks[block] = self._grid[block].sum(axis=1)
+        self.blocks[block] = self._grid.take(block, axis=0) @ self._ones
 
     def find(self, mass: np.ndarray, running: np.ndarray | None = None) -> np.ndarray:
         """Leaf index holding each cumulative ``mass`` (all samples at once);
@@ -61,16 +68,17 @@ class SumTree:
         block = np.searchsorted(running, mass, side="left")
         np.minimum(block, self.n_blocks - 1, out=block)
         within = mass - running[block] + self.blocks[block]
-        cum = np.cumsum(self._grid[block], axis=1)
-        j = (cum < within[:, None]).sum(axis=1)
-        np.minimum(j, self.k - 1, out=j)
-        return block * self.k + j
+        cum = self._grid.take(block, axis=0) @ self._upper  # running sums of leaves 0..k-2
+        j = (cum < within[:, None]) @ self._ones_cut  # leaves passed before the mass is reached
+        return block * self.k + j.astype(np.int64)
 
     def stratified(self, batch: int, rng: np.random.Generator) -> tuple[np.ndarray, float]:
         """One leaf from each of ``batch`` equal slices of the total mass, and the total."""
         running = np.cumsum(self.blocks)
         total = float(running[-1])
-        mass = (np.arange(batch) + rng.random(batch)) * (total / batch)
+        if len(self._slices) != batch:
+            self._slices = np.arange(batch, dtype=float)
+        mass = (self._slices + rng.random(batch)) * (total / batch)
         return self.find(mass, running), total
 
     def leaves(self, index: np.ndarray) -> np.ndarray:
@@ -146,20 +154,26 @@ class ReplayBuffer:
         td_upper: np.ndarray, td_lower: np.ndarray, prev_upper: np.ndarray, prev_lower: np.ndarray
     ) -> np.ndarray:
         """Eqs. 5-6 on TD errors and the previous absolute values."""
-        au, al = np.abs(td_upper), np.abs(td_lower)
-        du, dl = np.abs(au - prev_upper), np.abs(al - prev_lower)
-        denom = du + dl
-        lam = np.divide(du, denom, out=np.full_like(denom, 0.5, dtype=float), where=denom > 0)
-        return al + lam * (au - al)
+        current = np.abs(np.column_stack([td_upper, td_lower]))
+        return ReplayBuffer._combine(current, np.column_stack([prev_upper, prev_lower]))
+
+    @staticmethod
+    def _combine(current: np.ndarray, previous: np.ndarray) -> np.ndarray:
+        """Eqs. 5-6 on (batch, 2) arrays of |δ_upper|, |δ_lower| now and before."""
+        change = np.abs(current - previous)
+        denom = change @ np.ones(2)
+        lam = np.divide(change[:, 0], denom, out=np.full(len(denom), 0.5), where=denom > 0)
+        upper, lower = current[:, 0], current[:, 1]
+        return lower + lam * (upper - lower)
 
     def update_td(
         self, index: np.ndarray, td_upper: np.ndarray, td_lower: np.ndarray
     ) -> np.ndarray:
         """Combine the two levels' TD errors (eqs. 5-6), set priorities, remember |δ|."""
-        prev = self.prev_td[index]
-        combined = self.combined_td(td_upper, td_lower, prev[:, 0], prev[:, 1])
+        current = np.abs(np.column_stack([td_upper, td_lower]))
+        combined = self._combine(current, self.prev_td[index])
         self.update_priorities(index, combined)
-        self.prev_td[index] = np.abs(np.column_stack([td_upper, td_lower]))
+        self.prev_td[index] = current
         return combined
 
     # -- checkpoints --------------------------------------------------------------
