@@ -124,31 +124,40 @@ def main() -> None:
             ours_two_level_step, args.repeats, args.inner
         ),
     }
-    torchrl_note = ""
+    torchrl_note, versions = "", f"numpy {np.__version__}"
     try:
         import torch
+        import torchrl
         from tensordict import TensorDict
         from torchrl.data import LazyTensorStorage, PrioritizedReplayBuffer
 
+        torch.set_num_threads(1)  # as in rampbench's training processes
         trl = PrioritizedReplayBuffer(
-            alpha=0.6, beta=0.4, storage=LazyTensorStorage(n), batch_size=b
+            alpha=0.6, beta=0.4, eps=1e-3, storage=LazyTensorStorage(n), batch_size=b
         )
-        trl.extend(TensorDict({"x": torch.zeros(n, 4)}, batch_size=[n]))
+        trl.extend(TensorDict({k: torch.from_numpy(v) for k, v in ours.data.items()},
+                              batch_size=[n]))  # fmt: skip
+        trl.update_priority(torch.arange(n), torch.rand(n))
 
         def trl_step():
             _, info = trl.sample(return_info=True)
             trl.update_priority(info["index"], torch.rand(b))
 
         results["TorchRL PrioritizedReplayBuffer"] = time_it(trl_step, args.repeats, args.inner)
+        versions += f", torch {torch.__version__}, torchrl {torchrl.__version__}"
     except Exception as exc:  # noqa: BLE001 - any import or runtime failure is reported
-        torchrl_note = f"TorchRL not measured: {type(exc).__name__}: {str(exc)[:120]}"
+        torchrl_note = (
+            f"TorchRL not measured ({type(exc).__name__}: {str(exc)[:120]}). TorchRL's C++"
+            " extension does not load against the pinned torch 2.13.0: `make bench-env`"
+            " builds a bench-only environment (.venv-bench) with the torch it was built for."
+        )
 
     loop_median = statistics.median(results["per-sample loop sum tree"])
     lines = [
         "## Prioritized replay (`benchmarks/replay_speed.py`)",
         "",
         f"sample + priority update of a batch of {b}, {n} transitions; µs per call,"
-        f" median (min-max) of {args.repeats} repeats",
+        f" median (min-max) of {args.repeats} repeats; {versions}, one process",
         "",
         "| buffer | µs per sample+update | loop tree time / this time |",
         "|---|---|---|",

@@ -57,11 +57,22 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=4)
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--out", default=None)
+    parser.add_argument("--parts", default="vehicles,replay", help="comma-separated")
     args = parser.parse_args()
+    parts = set(args.parts.split(","))
+    lines: list[str] = []
+    if "vehicles" in parts:
+        lines += vehicle_section(args.episodes, args.repeats)
+    if "replay" in parts:
+        lines += replay_section(args.repeats)
+    emit(lines, args.out)
+
+
+def vehicle_section(episodes: int, repeats: int) -> list[str]:
     lines = [
         "## Cost vs number of vehicles (`benchmarks/scaling.py`)",
         "",
-        f"random policy, {args.episodes} episodes x {args.repeats} repeats; ms per decision"
+        f"random policy, {episodes} episodes x {repeats} repeats; ms per decision"
         " (5 simulation steps + sensing), median (min-max)",
         "",
         "| scenario | density veh/km/lane | mean vehicles | fast ms/decision |"
@@ -71,9 +82,9 @@ def main() -> None:
     for scenario in ("cut-in", "cut-out"):
         for density in DENSITIES:
             fast, slow, ratio, count = [], [], [], 0.0
-            for r in range(args.repeats):
-                f, count = ms_per_decision(scenario, density, True, args.episodes, 100 * r)
-                s, _ = ms_per_decision(scenario, density, False, args.episodes, 100 * r)
+            for r in range(repeats):
+                f, count = ms_per_decision(scenario, density, True, episodes, 100 * r)
+                s, _ = ms_per_decision(scenario, density, False, episodes, 100 * r)
                 fast.append(f)
                 slow.append(s)
                 ratio.append(s / f)
@@ -82,20 +93,23 @@ def main() -> None:
                 f" {spread(ratio)} |"
             )
             print(lines[-1], flush=True)
-    lines += [
-        "",
+    return lines + [""]
+
+
+def replay_section(repeats: int) -> list[str]:
+    lines = [
         "## Replay cost vs size (`benchmarks/scaling.py`)",
         "",
         f"sample + combined-TD update, batch 64; µs per call, median (min-max) of"
-        f" {args.repeats} repeats",
+        f" {repeats} repeats",
         "",
         "| transitions | µs per sample+update |",
         "|---|---|",
     ]
     for size in REPLAY_SIZES:
-        lines.append(f"| {size} | {spread(replay_us(size, args.repeats), 0)} |")
+        lines.append(f"| {size} | {spread(replay_us(size, repeats), 0)} |")
         print(lines[-1], flush=True)
-    emit(lines, args.out)
+    return lines
 
 
 if __name__ == "__main__":
