@@ -211,6 +211,48 @@ def report(
         err.print(f"wrote {path}")
 
 
+@app.command()
+def diagnose(
+    run: Annotated[Path, typer.Option(help="a trained run folder")],
+    episodes: Annotated[int, typer.Option(help="greedy episodes to play")] = 20,
+    seed: Annotated[int, typer.Option(help="first seed (default: the diagnostic range)")] = (
+        70_000
+    ),
+    as_json: Annotated[bool, typer.Option("--json", help="print the result as JSON")] = False,
+) -> None:
+    """Value calibration: the run's learned values for its greedy actions against the
+    discounted returns that followed (bias, and divergence outside the returns' range)."""
+    from rampbench.diagnostics import value_calibration
+
+    if not run.is_dir():
+        fail(f"{run} is not a folder")
+    try:
+        result = value_calibration(run, episodes=episodes, seed=seed)
+    except (FileNotFoundError, KeyError, ValueError, json.JSONDecodeError) as exc:
+        fail(f"cannot diagnose {run}: {exc}")
+    if as_json:
+        sys.stdout.write(json.dumps(result) + "\n")
+        return
+    name = result["method"] + (f"+{result['variant']}" if result["variant"] else "")
+    t = Table(title=f"{name} on {result['scenario']}: {result['decisions']} greedy decisions,"
+                    f" {result['episodes']} episodes from seed {result['seed']},"
+                    f" γ = {result['gamma']}")  # fmt: skip
+    for col in ("level", "mean Q", "mean G", "bias Q-G", "mean |Q-G|", "Q range", "G range",
+                "Q / G at start"):  # fmt: skip
+        t.add_column(col, no_wrap=True)
+    for level, r in result["levels"].items():
+        t.add_row(
+            level, f"{r['mean_value']:.2f}", f"{r['mean_return']:.2f}", f"{r['mean_error']:+.2f}",
+            f"{r['mean_abs_error']:.2f}", "{:.2f} … {:.2f}".format(*r["value_range"]),
+            "{:.2f} … {:.2f}".format(*r["return_range"]),
+            f"{r['first_value']:.2f} / {r['first_return']:.2f}",
+        )  # fmt: skip
+    out.print(t)
+    out.print("Q: the method's value for its greedy action; G: the discounted return that"
+              " followed. outcomes: "
+              + ", ".join(f"{k} {v}" for k, v in sorted(result["outcomes"].items())))  # fmt: skip
+
+
 def _evaluate_run(run: Path, episodes: int, seed: int, as_json: bool) -> None:
     from rampbench.config import EnvSettings, EvalSettings
     from rampbench.evaluation import summary

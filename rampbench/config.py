@@ -11,6 +11,7 @@ from rampbench.sensing import MODES
 
 EVAL_SEED_START = 10_000  # evaluation seeds start here; training seeds stay below
 VALIDATION_SEED_START = 50_000  # policy-selection episodes: neither training nor evaluation
+DIAGNOSTIC_SEED_START = 70_000  # `rampbench diagnose`: apart from all of the above
 
 
 class EnvSettings(BaseModel):

@@ -71,6 +71,12 @@ class Method(ABC):
     def act(self, obs: dict[str, np.ndarray], deterministic: bool = True) -> Any:
         """The action for one decision step."""
 
+    def value_estimates(self) -> dict[str, float] | None:
+        """The method's own value estimates for the action of its last greedy
+        :meth:`act` (one entry per learned value, e.g. ``{"upper": Q, "lower": Q}``), or
+        None when it has none; read by ``rampbench diagnose``."""
+        return None
+
     def observe(
         self,
         obs: dict[str, np.ndarray],

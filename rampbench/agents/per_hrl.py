@@ -133,6 +133,7 @@ class PERHRL(TorchStateMixin, Method):
         self.history: deque[np.ndarray] = deque(maxlen=t)
         self._cached: tuple[int, np.ndarray] | None = None
         self._last_seq: np.ndarray | None = None
+        self._values: dict[str, float] | None = None  # of the last greedy act
         self._stats: list[float] = []
 
     # -- acting ---------------------------------------------------------------------
@@ -145,6 +146,7 @@ class PERHRL(TorchStateMixin, Method):
     def reset(self) -> None:
         self.history.clear()
         self._cached = None
+        self._values = None
 
     def _features(self, obs: dict) -> np.ndarray:
         if self._cached is not None and self._cached[0] == id(obs):
@@ -161,12 +163,18 @@ class PERHRL(TorchStateMixin, Method):
         self.history.append(self._features(obs))
         seq = self._sequence(self.history)
         self._last_seq = seq
+        self._values = None
         if not deterministic and self.rng.random() < self.epsilon:
             return encode(int(self.rng.integers(N_UPPER)), int(self.rng.integers(N_LOWER)))
         with torch.no_grad():
             q_upper, q_lower = self.net(torch.from_numpy(seq)[None])
         upper = int(q_upper[0].argmax())
-        return encode(upper, int(q_lower[0, upper].argmax()))
+        lower = int(q_lower[0, upper].argmax())
+        self._values = {"upper": float(q_upper[0, upper]), "lower": float(q_lower[0, upper, lower])}
+        return encode(upper, lower)
+
+    def value_estimates(self) -> dict[str, float] | None:
+        return self._values
 
     # -- learning -------------------------------------------------------------------
     def observe(self, obs, action, reward, next_obs, terminated, truncated, info) -> dict:

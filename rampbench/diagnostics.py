@@ -1,0 +1,96 @@
+"""Value calibration of a trained run: the values a method learned against the returns
+that actually followed.
+
+A Q-learner's estimate for the action it takes greedily should be close to the
+discounted return of the rest of the episode under that same greedy policy. A steady
+gap is bias; estimates far outside the range the returns ever take mean the value
+function has diverged, whatever the success rate says. ``rampbench diagnose --run DIR``
+plays greedy episodes on their own seeds (neither training, validation nor evaluation
+seeds) and compares, per decision, each value the method exposes through
+:meth:`Method.value_estimates` with the discounted return from that decision on.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from rampbench.config import DIAGNOSTIC_SEED_START, EnvSettings
+from rampbench.evaluation import make_env
+
+
+def discounted_returns(rewards: list[float], gamma: float) -> np.ndarray:
+    """G_t = r_t + γ G_{t+1} for every decision t of one episode."""
+    out = np.zeros(len(rewards))
+    acc = 0.0
+    for t in range(len(rewards) - 1, -1, -1):
+        acc = rewards[t] + gamma * acc
+        out[t] = acc
+    return out
+
+
+def value_calibration(run: Path, episodes: int = 20, seed: int = DIAGNOSTIC_SEED_START) -> dict:
+    """Per-decision values of a run's policy against its discounted returns.
+
+    Returns ``{"method", "gamma", "episodes", "decisions", "outcomes", "levels"}``, where
+    ``levels`` maps each value name to the mean value, mean return, mean and mean
+    absolute error (value - return), the value's range and the returns' range, and the
+    first decision's mean value and return.
+    """
+    from rampbench.training import load_run
+
+    agent, config = load_run(run)
+    gamma = agent.config.get("gamma")
+    if gamma is None:
+        raise ValueError(f"{config['method']} has no discount factor in its config")
+    env = make_env(EnvSettings(**config["env_settings"]), agent.action_mode)
+    values: dict[str, list[float]] = {}
+    returns: list[np.ndarray] = []
+    first: dict[str, list[float]] = {}
+    outcomes: dict[str, int] = {}
+    for ep in range(episodes):
+        obs, _ = env.reset(seed=seed + ep)
+        agent.reset()
+        rewards: list[float] = []
+        done = False
+        while not done:
+            action = agent.act(obs, deterministic=True)
+            estimate = agent.value_estimates()
+            if estimate is None:
+                raise ValueError(f"{config['method']} exposes no value estimates")
+            for name, v in estimate.items():
+                values.setdefault(name, []).append(v)
+                if not rewards:
+                    first.setdefault(name, []).append(v)
+            obs, reward, terminated, truncated, info = env.step(action)
+            rewards.append(float(reward))
+            done = terminated or truncated
+        returns.append(discounted_returns(rewards, gamma))
+        outcomes[info["outcome"]] = outcomes.get(info["outcome"], 0) + 1
+    g = np.concatenate(returns)
+    g0 = np.array([r[0] for r in returns])
+    levels: dict[str, dict] = {}
+    for name, series in values.items():
+        q = np.asarray(series)
+        levels[name] = {
+            "mean_value": float(q.mean()),
+            "mean_return": float(g.mean()),
+            "mean_error": float((q - g).mean()),
+            "mean_abs_error": float(np.abs(q - g).mean()),
+            "value_range": [float(q.min()), float(q.max())],
+            "return_range": [float(g.min()), float(g.max())],
+            "first_value": float(np.mean(first[name])),
+            "first_return": float(g0.mean()),
+        }
+    return {
+        "method": config["method"],
+        "variant": config.get("variant"),
+        "scenario": config["scenario"],
+        "gamma": gamma,
+        "episodes": episodes,
+        "seed": seed,
+        "decisions": int(len(g)),
+        "outcomes": outcomes,
+        "levels": levels,
+    }

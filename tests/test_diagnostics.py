@@ -1,0 +1,65 @@
+"""Value calibration (`rampbench diagnose`): returns, per-decision values, failures."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from rampbench.agents.per_hrl import PERHRL
+from rampbench.config import EnvSettings
+from rampbench.diagnostics import discounted_returns, value_calibration
+from rampbench.evaluation import make_env, run_episode
+from rampbench.training import load_run, train
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory) -> Path:
+    """A smoke-trained PER-HRL run (3 episodes, learning from the first decisions)."""
+    folder = tmp_path_factory.mktemp("diagnose") / "run"
+    train("per-hrl", EnvSettings(scenario="cut-in"), folder, seed=0, episodes=3,
+          method_config={"learning_starts": 32, "batch_size": 16}, profile="smoke")  # fmt: skip
+    return folder
+
+
+def test_discounted_returns():
+    np.testing.assert_allclose(discounted_returns([1.0, 0.0, 2.0], 0.5), [1.5, 1.0, 2.0])
+    assert discounted_returns([], 0.9).shape == (0,)
+
+
+def test_value_calibration_of_a_trained_run(run):
+    result = value_calibration(run, episodes=2, seed=70_000)
+    assert set(result["levels"]) == {"upper", "lower"}
+    assert sum(result["outcomes"].values()) == 2
+    # the same greedy episodes, played by the evaluation loop, take as many decisions
+    agent, config = load_run(run)
+    env = make_env(EnvSettings(**config["env_settings"]), agent.action_mode)
+    decisions = sum(run_episode(env, agent, 70_000 + i)[0]["decisions"] for i in range(2))
+    assert result["decisions"] == decisions
+    for level in result["levels"].values():
+        lo, hi = level["value_range"]
+        assert np.isfinite([lo, hi]).all() and lo <= level["mean_value"] <= hi
+        assert level["mean_error"] == pytest.approx(level["mean_value"] - level["mean_return"])
+
+
+def test_a_method_without_values_is_refused(run, monkeypatch):
+    monkeypatch.setattr(PERHRL, "value_estimates", lambda self: None)
+    with pytest.raises(ValueError, match="exposes no value estimates"):
+        value_calibration(run, episodes=1)
+
+
+def test_diagnose_command(run):
+    r = subprocess.run(
+        [sys.executable, "-m", "rampbench.cli", "diagnose", "--run", str(run), "--episodes", "1",
+         "--json"], capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    result = json.loads(r.stdout)
+    assert result["method"] == "per-hrl" and result["episodes"] == 1
+    missing = subprocess.run(
+        [sys.executable, "-m", "rampbench.cli", "diagnose", "--run", str(run.parent / "none")],
+        capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    assert missing.returncode != 0 and "is not a folder" in missing.stderr
