@@ -12,7 +12,10 @@ under 3 s (in acting and in the target's argmax); the upper reward adds a benefi
 — the normalized speed gain of the target lane over the ego lane plus a bonus while the
 goal lane is still ahead — to the scenario's eq.-7 reward. The lower DDPG actor outputs
 the target acceleration in [-5, 5] m/s² from the state and the upper decision; its
-reward is eq. 7 plus speed tracking, jerk and short-headway terms. The shared planner
+reward is eq. 7 plus speed tracking, jerk and short-headway terms, each in [0, 1] and
+weighted so that a whole episode of them stays under ``SHAPING_PER_EPISODE`` (a third
+of the collision penalty; with larger weights, first used here, chasing the speed limit
+paid more than a collision cost, and the policy learned to crash). The shared planner
 (moderate lookahead) and PID execute both.
 """
 
@@ -96,9 +99,12 @@ class D3QNDDPG(TorchStateMixin, Method):
             "benefit_weight": 0.05,  # ours
             "goal_bonus": 0.05,  # ours: benefit of a change while the goal lane is ahead
             "shield_ttc_s": 3.0,
-            "speed_weight": 0.02,  # ours: lower-level shaping, per decision
-            "jerk_weight": 0.01,
-            "headway_weight": 0.05,
+            # ours: lower-level shaping per decision, each term in [0, 1] times its weight;
+            # the weights sum to at most SHAPING_PER_EPISODE / decisions per episode, so a
+            # whole episode of shaping never outweighs eq. 7's outcome terms
+            "speed_weight": 0.004,  # |v - limit| / limit
+            "jerk_weight": 0.002,  # |Δ acceleration| / (2 max_accel)
+            "headway_weight": 0.002,  # time headway under 1 s
             "lookahead_s": 1.8,
             "command_horizon_s": 0.4,
             "grad_clip": 10.0,
@@ -213,11 +219,11 @@ class D3QNDDPG(TorchStateMixin, Method):
         short = 0.0
         if lead is not None and v > 1.0:
             short = float((float(lead[0]) - 5.0) / v < 1.0)
-        jerk = abs(accel - self._last_accel)
+        jerk = abs(accel - self._last_accel) / (2 * c["max_accel"])
         self._last_accel = accel
         return (
             reward
-            - c["speed_weight"] * abs(v - limit) / limit * 10
+            - c["speed_weight"] * min(1.0, abs(v - limit) / limit)
             - (c["jerk_weight"] * jerk)
             - c["headway_weight"] * short
         )

@@ -10,7 +10,10 @@ uniform replay; a hybrid reward; exploration ε adapted by reward.
 Our choices (not fixed by the paper), marked in :meth:`RobustHRL.default_config`:
 LSTM width 256; the options level learns from the scenario's eq.-7 reward and the
 planner level from the hybrid reward = eq.-7 reward + time penalty + progress reward
-- exp(-d / d_safe) for an unsafe leader distance; γ = 0.99 as for every method here
+- exp(-d / d_safe) for an unsafe leader distance, each term in [0, 1] and weighted so
+that a whole episode of them stays under ``SHAPING_PER_EPISODE`` (with the first
+weights, 0.01 per metre of progress alone paid about +4 an episode, more than any
+outcome of eq. 7); γ = 0.99 as for every method here
 (baselines.md suggests 0.9, which at 2 Hz decisions discounts the goal away); the
 ε adaptation compares the mean return of the last ``eps_window`` episodes with the
 window before it. Reads top to bottom: networks, acting, learning, state.
@@ -94,9 +97,13 @@ class RobustHRL(TorchStateMixin, Method):
             "eps_max": 1.0,
             "eps_factor": 0.9,  # ours: shrink or grow ε by this per window
             "eps_window": 20,  # ours: episodes per reward window
-            "time_penalty": 0.01,  # ours: hybrid planner reward terms, per decision
-            "progress_weight": 0.01,  # per metre
-            "unsafe_weight": 0.1,
+            # ours: hybrid planner reward terms per decision, each in [0, 1] times its
+            # weight; the weights sum to at most SHAPING_PER_EPISODE / decisions per
+            # episode, so a whole episode of shaping never outweighs eq. 7's outcomes
+            "time_penalty": 0.004,
+            "progress_weight": 0.002,  # metres advanced / (speed limit x decision period)
+            "unsafe_weight": 0.002,  # exp(-d / d_safe) for a leader closer than d_safe
+            "decision_s": 0.5,  # the scenario's 2 Hz policy frequency
             "threads": 1,
         }
 
@@ -178,7 +185,9 @@ class RobustHRL(TorchStateMixin, Method):
     def hybrid_reward(self, obs: dict, next_obs: dict, reward: float) -> float:
         """Planner reward: eq. 7 + time penalty + progress - exp(-d/d_safe) when unsafe."""
         c = self.config
-        progress = float(next_obs["ego"][EGO["x"]] - obs["ego"][EGO["x"]])
+        limit = max(float(next_obs["ego"][EGO["speed_limit"]]), 1.0)
+        advanced = float(next_obs["ego"][EGO["x"]] - obs["ego"][EGO["x"]])
+        progress = min(1.0, max(0.0, advanced / (limit * c["decision_s"])))
         v = float(next_obs["ego"][EGO["speed"]])
         lane = int(round(float(next_obs["ego"][EGO["lane_id"]])))
         lead, _ = lane_neighbours(next_obs, lane)

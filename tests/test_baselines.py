@@ -152,3 +152,44 @@ def test_smoke_run_through_the_shared_training_loop(method, tmp_path):
     train(method, EnvSettings(scenario="cut-out"), out, episodes=2, checkpoint_every=1,
           method_config={"learning_starts": 16, "batch_size": 8})  # fmt: skip
     assert (out / "DONE").exists() and (out / "policy.pt").exists()
+
+
+def _decisions_per_episode(env) -> int:
+    cfg = env.unwrapped.config
+    return int(cfg["duration"] * cfg["policy_frequency"])
+
+
+def test_reward_shaping_never_outweighs_an_outcome():
+    """Each baseline's own shaping terms, at their worst on every decision of a whole
+    episode, stay within SHAPING_PER_EPISODE (under the collision penalty)."""
+    from rampbench.agents.common import SHAPING_PER_EPISODE
+
+    env, d3qn = _make(D3QNDDPG)
+    n = _decisions_per_episode(env)
+    collision = abs(env.unwrapped.config["reward"]["collision"])
+    assert collision > SHAPING_PER_EPISODE
+    obs, _ = env.reset(seed=0)
+    obs["ego"][EGO["speed"]] = 0.0  # standing still: the speed term at its maximum
+    worst = 0.0
+    for accel in [5.0, -5.0] * (n // 2):  # full jerk every decision
+        worst += d3qn.lower_reward(obs, 0.0, accel)
+    assert -SHAPING_PER_EPISODE <= worst < 0.0
+    obs["ego"][EGO["speed"]] = 30.0
+    obs["vehicles"][:] = 0.0
+    obs["mask"][:] = 0.0
+    obs["vehicles"][0] = [8.0, 0.0, 30.0, 0, 0, 0, obs["ego"][EGO["lane_id"]]]  # 3 m ahead
+    obs["mask"][0] = 1.0
+    assert d3qn.lower_reward(obs, 0.0, 0.0) <= -d3qn.config["headway_weight"]  # counted
+
+    env, robust = _make(RobustHRL)
+    obs, _ = env.reset(seed=0)
+    far = {k: v.copy() for k, v in obs.items()}
+    far["ego"][EGO["x"]] += 1000.0  # any progress pays at most its weight
+    best = n * robust.hybrid_reward(obs, far, 0.0)
+    assert best <= SHAPING_PER_EPISODE
+    near = {k: v.copy() for k, v in obs.items()}
+    near["vehicles"][:] = 0.0
+    near["mask"][:] = 0.0
+    near["vehicles"][0] = [6.0, 0.0, 0.0, 0, 0, 0, near["ego"][EGO["lane_id"]]]  # 1 m gap
+    near["mask"][0] = 1.0
+    assert n * robust.hybrid_reward(obs, near, 0.0) >= -SHAPING_PER_EPISODE

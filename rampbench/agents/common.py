@@ -11,6 +11,9 @@ from torch import nn
 from rampbench.agents.base import EGO
 
 VEHICLE_LENGTH = 5.0
+# The most a method's own reward shaping (terms it adds to eq. 7) may sum to over one
+# episode: a third of the collision penalty, so that no shaping outweighs an outcome.
+SHAPING_PER_EPISODE = 0.5
 FAR = 400.0
 
 
