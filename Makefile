@@ -32,9 +32,12 @@ lint: setup
 # for (a CUDA build from PyPI, several GB; never a runtime dependency).
 $(BENCH_VENV)/bin/python:
 	$(PYTHON) -m venv $(BENCH_VENV)
-	$(BENCH_VENV)/bin/pip install --quiet torchrl==0.14.1 tensordict==0.14.3 highway-env==1.12.1
+	$(BENCH_VENV)/bin/pip install --quiet torchrl==0.14.1 tensordict==0.14.3
+	# rampbench's own dependencies from pyproject.toml, all but its torch pin
+	$(BENCH_VENV)/bin/pip install --quiet $$($(BENCH_VENV)/bin/python -c "import tomllib; \
+		deps = tomllib.load(open('pyproject.toml', 'rb'))['project']['dependencies']; \
+		print(' '.join(d for d in deps if not d.startswith('torch')))")
 	$(BENCH_VENV)/bin/pip install --quiet --no-deps -e .
-	$(BENCH_VENV)/bin/pip install --quiet filterpy typer rich pandas pydantic matplotlib scipy
 
 bench-env: $(BENCH_VENV)/bin/python
 

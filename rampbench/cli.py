@@ -215,9 +215,9 @@ def report(
 def diagnose(
     run: Annotated[Path, typer.Option(help="a trained run folder")],
     episodes: Annotated[int, typer.Option(help="greedy episodes to play")] = 20,
-    seed: Annotated[int, typer.Option(help="first seed (default: the diagnostic range)")] = (
-        70_000
-    ),
+    seed: Annotated[
+        int | None, typer.Option(help="first seed (default: the diagnostic seed range)")
+    ] = None,
     as_json: Annotated[bool, typer.Option("--json", help="print the result as JSON")] = False,
 ) -> None:
     """Value calibration: the run's learned values for its greedy actions against the
@@ -227,7 +227,9 @@ def diagnose(
     if not run.is_dir():
         fail(f"{run} is not a folder")
     try:
-        result = value_calibration(run, episodes=episodes, seed=seed)
+        result = value_calibration(
+            run, episodes=episodes, **({} if seed is None else {"seed": seed})
+        )
     except (FileNotFoundError, KeyError, ValueError, json.JSONDecodeError) as exc:
         fail(f"cannot diagnose {run}: {exc}")
     if as_json:

@@ -73,8 +73,9 @@ class Method(ABC):
 
     def value_estimates(self) -> dict[str, float] | None:
         """The method's own value estimates for the action of its last greedy
-        :meth:`act` (one entry per learned value, e.g. ``{"upper": Q, "lower": Q}``), or
-        None when it has none; read by ``rampbench diagnose``."""
+        :meth:`act` (one entry per learned value, e.g. ``{"upper": Q, "lower": Q}``, the
+        same names at every decision, each an estimate of the discounted eq.-7 return),
+        or None when it has none; read by ``rampbench diagnose``."""
         return None
 
     def observe(
