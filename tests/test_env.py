@@ -74,6 +74,18 @@ def test_every_episode_ends_with_exactly_one_outcome(scenario):
         assert env.time <= env.config["duration"] + 1e-9
 
 
+@pytest.mark.parametrize("terminal", [True, False])
+def test_time_limit_is_terminal_unless_configured_as_a_truncation(terminal):
+    env = make("cut-out", {"duration": 2.0, "time_limit_terminal": terminal})
+    env.reset(seed=0)
+    term = trunc = False
+    info: dict = {}
+    while not (term or trunc):
+        _, _, term, trunc, info = env.step(2)  # lane keep, safe waypoint
+    assert (info["outcome"], info["reason"]) == ("timeout", "time_limit")
+    assert (term, trunc) == (terminal, not terminal)
+
+
 def test_density_levels_are_physical():
     counts = {}
     for density in ("low", "medium", "high"):

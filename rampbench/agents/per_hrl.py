@@ -187,7 +187,7 @@ class PERHRL(TorchStateMixin, Method):
         assert self._last_seq is not None, "act() before observe()"
         self.replay.add(
             seq=self._last_seq, next_seq=next_seq, upper=upper, lower=lower,
-            reward=reward, done=float(terminated),  # a time-limit cut still bootstraps
+            reward=reward, done=float(terminated),  # a truncation (if configured) bootstraps
         )  # fmt: skip
         self.decisions += 1
         c = self.config

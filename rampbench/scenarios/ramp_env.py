@@ -76,6 +76,11 @@ class RampEnv(AbstractEnv):
                 "simulation_frequency": 10,
                 "policy_frequency": 2,
                 "duration": 30.0,  # [s]
+                # The time limit is the task's own failure (eq. 7 pays r_goal_fail for it and
+                # the observation carries time_left), so reaching it is terminal: a learner
+                # must not bootstrap past it (Pardo et al. 2018, "Time Limits in RL"). False
+                # reports it as a truncation instead, for studying the difference.
+                "time_limit_terminal": True,
                 "density": "medium",  # low / medium / high, or vehicles per km per lane
                 "obstacle": False,  # a stationary vehicle in the target lane in the zone
                 "fast": True,  # rampbench's lane lookup, neighbour cache, collision pre-check
@@ -297,10 +302,13 @@ class RampEnv(AbstractEnv):
         self._speed_impact(rear_before)
         obs = self._observe()
         reward = self._reward()
-        terminated = self._outcome is not None and not (
-            self._outcome == "timeout" and self._reason == "time_limit"
+        cut = (
+            self._outcome == "timeout"
+            and self._reason == "time_limit"
+            and not self.config["time_limit_terminal"]
         )
-        truncated = self._outcome == "timeout" and self._reason == "time_limit"
+        terminated = self._outcome is not None and not cut
+        truncated = cut
         info = self._info()
         if self.render_mode == "human":
             self.render()
