@@ -16,7 +16,9 @@ reward is eq. 7 plus speed tracking, jerk and short-headway terms, each in [0, 1
 weighted so that a whole episode of them stays under ``SHAPING_PER_EPISODE`` (a third
 of the collision penalty; with larger weights, first used here, chasing the speed limit
 paid more than a collision cost, and the policy learned to crash). The shared planner
-(moderate lookahead) and PID execute both.
+(moderate lookahead) and PID execute both. Exploration follows the shared schedule of
+``rampbench.agents.common.EXPLORATION``: ε-greedy upper, and a uniform acceleration with
+probability ε (else Gaussian noise) below.
 """
 
 from __future__ import annotations
@@ -28,12 +30,15 @@ from torch.nn import functional as F
 
 from rampbench.agents.base import EGO, Method
 from rampbench.agents.common import (
+    EXPLORATION,
     TorchStateMixin,
     ego_features,
     ego_lanes,
+    explore_continuous,
     gap_is_dangerous,
     hard_update,
     lane_neighbours,
+    linear_epsilon,
     mlp,
     relation_features,
     seed_torch,
@@ -90,10 +95,8 @@ class D3QNDDPG(TorchStateMixin, Method):
             "buffer_size": 50_000,
             "learning_starts": 500,  # decisions (lower-level transitions), as for PER-HRL
             "target_update": 500,
-            "eps_start": 1.0,
-            "eps_end": 0.05,
-            "eps_fraction": 0.4,
-            "action_noise": 0.1,  # Gaussian, in the [-1, 1] actor scale
+            **EXPLORATION,  # upper ε-greedy; lower uniform with probability ε
+            "action_noise": 0.1,  # Gaussian, in the [-1, 1] actor scale, otherwise
             "max_accel": 5.0,
             "hidden": 256,
             "benefit_weight": 0.05,  # ours
@@ -151,9 +154,7 @@ class D3QNDDPG(TorchStateMixin, Method):
 
     # -- acting ---------------------------------------------------------------------
     def schedule(self, episode: int, total: int) -> None:
-        c = self.config
-        frac = min(1.0, episode / max(1.0, c["eps_fraction"] * total))
-        self.epsilon = c["eps_start"] + frac * (c["eps_end"] - c["eps_start"])
+        self.epsilon = linear_epsilon(self.config, episode, total)
 
     def reset(self) -> None:
         self._steps = 0
@@ -201,7 +202,7 @@ class D3QNDDPG(TorchStateMixin, Method):
         with torch.no_grad():
             a = float(self.actor(torch.from_numpy(s_low)[None])[0, 0])
         if not deterministic:
-            a = float(np.clip(a + self.rng.normal(0.0, c["action_noise"]), -1.0, 1.0))
+            a = explore_continuous(a, self.rng, self.epsilon, c["action_noise"])
         self._lower = {"s": s_low, "a": a}
         v = float(obs["ego"][EGO["speed"]])
         limit = float(obs["ego"][EGO["speed_limit"]])

@@ -11,7 +11,10 @@ The low level is the rule-based reference's driver with desired speed = IDS: IDM
 car-following, and the three stages — motivation (the goal lane), gap acceptance
 (headways + kinematic MOBIL safety), execution (the shared planner waypoint and PID) —
 reused from ``baselines.rule_based``, not copied. The state is the 3 relevant vehicles'
-relations and the ego features of ``rampbench.agents.common``.
+relations and the ego features of ``rampbench.agents.common``. Exploration follows the
+shared schedule of ``rampbench.agents.common.EXPLORATION``: a uniform IDS with
+probability ε, else the actor's plus Gaussian noise (TD3's uniform warm-up, annealed;
+Gaussian noise alone let the first runs settle on the slowest IDS within 20 episodes).
 """
 
 from __future__ import annotations
@@ -24,9 +27,12 @@ from torch.nn import functional as F
 from baselines.rule_based import RuleBasedMethod
 from rampbench.agents.base import EGO, Method
 from rampbench.agents.common import (
+    EXPLORATION,
     TorchStateMixin,
     ego_features,
+    explore_continuous,
     hard_update,
+    linear_epsilon,
     mlp,
     relation_features,
     seed_torch,
@@ -46,7 +52,7 @@ class HIDSDRL(TorchStateMixin, Method):
 
     POLICY_MODULES = ("actor", "critics")
     TARGETS = {"actor_target": "actor", "critics_target": "critics"}
-    STATE_ATTRS = ("updates",)
+    STATE_ATTRS = ("epsilon", "updates")
 
     name = "hids-drl"
     description = "HIDS-DRL (Zhang et al. 2023): TD3 sets IDM's desired speed, rule lane changes"
@@ -65,7 +71,8 @@ class HIDSDRL(TorchStateMixin, Method):
             "batch_size": 64,
             "buffer_size": 50_000,
             "learning_starts": 250,  # IDS segments: 500 decisions, as for the other methods
-            "exploration_noise": 0.2,  # in the [-1, 1] action scale
+            **EXPLORATION,  # a uniform IDS with probability ε (shared schedule)
+            "exploration_noise": 0.2,  # in the [-1, 1] action scale, otherwise
             "policy_noise": 0.2,
             "noise_clip": 0.5,
             "policy_delay": 2,
@@ -97,6 +104,7 @@ class HIDSDRL(TorchStateMixin, Method):
         )  # fmt: skip
         self.driver = RuleBasedMethod(observation_space, action_space, seed=seed)
         self.updates = 0
+        self.epsilon = c["eps_start"]
         self._segment: dict | None = None  # the IDS decision being carried out
         self._steps = 0
 
@@ -105,6 +113,9 @@ class HIDSDRL(TorchStateMixin, Method):
         lo = self.config["ids_min"]
         return lo + (float(a) + 1.0) / 2.0 * max(limit - lo, 0.0)
 
+    def schedule(self, episode: int, total: int) -> None:
+        self.epsilon = linear_epsilon(self.config, episode, total)
+
     def reset(self) -> None:
         self._segment = None
         self._steps = 0
@@ -112,9 +123,9 @@ class HIDSDRL(TorchStateMixin, Method):
     def _choose(self, s: np.ndarray, deterministic: bool) -> float:
         with torch.no_grad():
             a = float(self.actor(torch.from_numpy(s)[None])[0, 0])
-        if not deterministic:
-            a += float(self.rng.normal(0.0, self.config["exploration_noise"]))
-        return float(np.clip(a, -1.0, 1.0))
+        if deterministic:
+            return a
+        return explore_continuous(a, self.rng, self.epsilon, self.config["exploration_noise"])
 
     def act(self, obs, deterministic: bool = True) -> np.ndarray:
         if self._segment is None or self._steps % self.config["ids_every"] == 0:

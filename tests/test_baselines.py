@@ -193,3 +193,26 @@ def test_reward_shaping_never_outweighs_an_outcome():
     near["vehicles"][0] = [6.0, 0.0, 0.0, 0, 0, 0, near["ego"][EGO["lane_id"]]]  # 1 m gap
     near["mask"][0] = 1.0
     assert n * robust.hybrid_reward(obs, near, 0.0) >= -SHAPING_PER_EPISODE
+
+
+def test_learners_share_one_exploration_schedule():
+    per_hrl = _make(available_methods()["per-hrl"])[1]
+    agents = [per_hrl, _make(D3QNDDPG)[1], _make(HIDSDRL)[1]]
+    for episode in (0, 300, 600, 1400):
+        for agent in agents:
+            agent.schedule(episode, 1500)
+        assert len({round(a.epsilon, 9) for a in agents}) == 1
+    assert agents[0].epsilon == pytest.approx(0.05)
+
+
+def test_continuous_levels_explore_uniformly_with_probability_epsilon():
+    env, agent = _make(HIDSDRL)
+    s = np.zeros(18, np.float32)
+    agent.schedule(0, 1500)  # ε = 1: uniform over [-1, 1], whatever the actor says
+    wide = np.array([agent._choose(s, deterministic=False) for _ in range(400)])
+    assert wide.min() < -0.8 and wide.max() > 0.8 and abs(wide.mean()) < 0.15
+    agent.schedule(1500, 1500)  # ε = 0.05: mostly the actor plus Gaussian noise
+    greedy = agent._choose(s, deterministic=True)
+    near = np.array([agent._choose(s, deterministic=False) for _ in range(400)])
+    assert np.mean(np.abs(near - greedy) < 0.6) > 0.9
+    assert agent._choose(s, deterministic=True) == greedy

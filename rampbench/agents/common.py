@@ -15,6 +15,11 @@ VEHICLE_LENGTH = 5.0
 # episode: a third of the collision penalty, so that no shaping outweighs an outcome.
 SHAPING_PER_EPISODE = 0.5
 FAR = 400.0
+# Every learned level explores on one schedule: ε falls linearly from 1 to 0.05 over the
+# first 40 % of training. Discrete levels act ε-greedily; continuous ones take a uniform
+# random action with probability ε (TD3's uniform warm-up, annealed instead of cut off).
+# Robust-HRL keeps its paper's reward-adaptive ε.
+EXPLORATION = {"eps_start": 1.0, "eps_end": 0.05, "eps_fraction": 0.4}
 
 
 def mlp(
@@ -29,6 +34,22 @@ def mlp(
         elif out_activation is not None:
             layers.append(out_activation())
     return nn.Sequential(*layers)
+
+
+def linear_epsilon(config: dict, episode: int, total: int) -> float:
+    """ε before training episode ``episode`` of ``total`` (keys of :data:`EXPLORATION`)."""
+    frac = min(1.0, episode / max(1.0, config["eps_fraction"] * total))
+    return config["eps_start"] + frac * (config["eps_end"] - config["eps_start"])
+
+
+def explore_continuous(
+    action: float, rng: np.random.Generator, epsilon: float, noise: float
+) -> float:
+    """A training action in [-1, 1]: uniform with probability ε, else ``action`` plus
+    Gaussian noise of scale ``noise``."""
+    if rng.random() < epsilon:
+        return float(rng.uniform(-1.0, 1.0))
+    return float(np.clip(action + rng.normal(0.0, noise), -1.0, 1.0))
 
 
 def seed_torch(seed: int, threads: int) -> None:

@@ -25,7 +25,7 @@ from torch import nn
 from torch.nn import functional as F
 
 from rampbench.agents.base import Method
-from rampbench.agents.common import TorchStateMixin, seed_torch
+from rampbench.agents.common import EXPLORATION, TorchStateMixin, linear_epsilon, seed_torch
 from rampbench.agents.replay import ReplayBuffer
 from rampbench.control.planner import LOWER_ACTIONS, UPPER_ACTIONS, decode, encode
 from rampbench.features.encoder import Encoder
@@ -93,9 +93,7 @@ class PERHRL(TorchStateMixin, Method):
             "train_every": 2,  # decisions per gradient update (the update-to-data ratio)
             "target_update": 500,  # gradient updates between hard target syncs
             "grad_clip": 10.0,
-            "eps_start": 1.0,
-            "eps_end": 0.05,
-            "eps_fraction": 0.4,
+            **EXPLORATION,
             "alpha": 0.6,
             "beta_start": 0.4,
             "threads": 1,
@@ -139,8 +137,7 @@ class PERHRL(TorchStateMixin, Method):
     # -- acting ---------------------------------------------------------------------
     def schedule(self, episode: int, total: int) -> None:
         c = self.config
-        frac = min(1.0, episode / max(1.0, c["eps_fraction"] * total))
-        self.epsilon = c["eps_start"] + frac * (c["eps_end"] - c["eps_start"])
+        self.epsilon = linear_epsilon(c, episode, total)
         self.beta = min(1.0, c["beta_start"] + (1.0 - c["beta_start"]) * episode / max(1, total))
 
     def reset(self) -> None:
