@@ -14,7 +14,8 @@ reused from ``baselines.rule_based``, not copied. The state is the 3 relevant ve
 relations and the ego features of ``rampbench.agents.common``. Exploration follows the
 shared schedule of ``rampbench.agents.common.EXPLORATION``: a uniform IDS with
 probability ε, else the actor's plus Gaussian noise (TD3's uniform warm-up, annealed;
-Gaussian noise alone let the first runs settle on the slowest IDS within 20 episodes).
+with Gaussian noise alone, and no schedule, the first paper run settled on the slowest
+IDS within its first 20 episodes and never left it).
 """
 
 from __future__ import annotations

@@ -696,6 +696,9 @@ def write_report(root: Path, out_dir: Path, formats: set[str]) -> list[Path]:
     figures = out_dir / "figures"
     if runs:
         written.append(learning_curves_figure(runs, figures / "learning_curves.png"))
+    else:  # what earlier runs left would no longer match the folders
+        for stale in (out_dir / "runs.md", figures / "learning_curves.png"):
+            stale.unlink(missing_ok=True)
     written.append(outcome_bars(tables_rows(runs, references), figures / "outcomes.png"))
     fig5 = fig5_cut_in(_fig5_traces(runs, reference_root), figures / "fig5_cut_in.png")
     if fig5 is not None:

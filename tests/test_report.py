@@ -107,6 +107,9 @@ def test_committed_results_regenerate(tmp_path, monkeypatch):
     assert roots, "no committed results roots"
     for root in roots:
         written = write_report(root, tmp_path / root.name, {"md", "csv", "tex"})
+        tables = {p.name for p in written if p.suffix in (".md", ".csv", ".tex")}
+        on_disk = {p.name for p in root.iterdir() if p.suffix in (".md", ".csv", ".tex")}
+        assert on_disk == tables, f"{root}: stale {on_disk - tables}"
         for path in written:
             if path.suffix in (".md", ".csv", ".tex"):
                 assert path.read_bytes() == (root / path.name).read_bytes(), path
