@@ -14,7 +14,8 @@ Jobs are then packed onto ``--workers`` workers longest first (the local pool ta
 next job when a worker frees up) and the makespan reported. Times were measured on the
 machine that ran them, under whatever else shared its cores.
 
-    python benchmarks/estimate_reproduce.py --profile paper results/quick results/paper
+    python benchmarks/estimate_reproduce.py --profile paper results/quick results/paper \
+        results/paper-time-limit-truncated
 """
 
 from __future__ import annotations
