@@ -151,6 +151,7 @@ class D3QNDDPG(TorchStateMixin, Method):
         self._segment: dict | None = None
         self._lower: dict | None = None
         self._last_accel = 0.0
+        self._values: dict[str, float] = {}
 
     # -- acting ---------------------------------------------------------------------
     def schedule(self, episode: int, total: int) -> None:
@@ -181,10 +182,13 @@ class D3QNDDPG(TorchStateMixin, Method):
             return int(self.rng.choice(np.flatnonzero(mask)))
         with torch.no_grad():
             q = self.upper(torch.from_numpy(s)[None])[0].numpy()
-        return int(np.argmax(np.where(mask > 0, q, -np.inf)))
+        u = int(np.argmax(np.where(mask > 0, q, -np.inf)))
+        self._values["upper"] = float(q[u])
+        return u
 
     def act(self, obs, deterministic: bool = True) -> np.ndarray:
         c = self.config
+        self._values = {}
         s = d3qn_state(obs)
         mask = self.shield(obs)
         if self._segment is None or self._steps % c["upper_every"] == 0:
@@ -203,6 +207,10 @@ class D3QNDDPG(TorchStateMixin, Method):
             a = float(self.actor(torch.from_numpy(s_low)[None])[0, 0])
         if not deterministic:
             a = explore_continuous(a, self.rng, self.epsilon, c["action_noise"])
+        else:
+            with torch.no_grad():
+                sa = torch.from_numpy(np.append(s_low, a).astype(np.float32))
+                self._values["lower"] = float(self.critic(sa[None])[0, 0])
         self._lower = {"s": s_low, "a": a}
         v = float(obs["ego"][EGO["speed"]])
         limit = float(obs["ego"][EGO["speed_limit"]])
@@ -210,6 +218,12 @@ class D3QNDDPG(TorchStateMixin, Method):
         target_speed = float(np.clip(v + accel * c["command_horizon_s"], 0.0, limit))
         lookahead = max(10.0, c["lookahead_s"] * v)
         return np.array([float(u_exec == CHANGE), lookahead, target_speed], dtype=np.float32)
+
+    def value_estimates(self) -> dict[str, float] | None:
+        """Upper Q at the decisions that choose a lane action, lower critic Q at every
+        greedy decision; both include this method's shaping (benefit term, lower
+        shaping) besides eq. 7."""
+        return self._values or None
 
     # -- learning -------------------------------------------------------------------
     def lower_reward(self, next_obs: dict, reward: float, accel: float) -> float:

@@ -107,6 +107,7 @@ class HIDSDRL(TorchStateMixin, Method):
         self.updates = 0
         self.epsilon = c["eps_start"]
         self._segment: dict | None = None  # the IDS decision being carried out
+        self._values: dict[str, float] | None = None
         self._steps = 0
 
     # -- acting ---------------------------------------------------------------------
@@ -129,14 +130,23 @@ class HIDSDRL(TorchStateMixin, Method):
         return explore_continuous(a, self.rng, self.epsilon, self.config["exploration_noise"])
 
     def act(self, obs, deterministic: bool = True) -> np.ndarray:
+        self._values = None
         if self._segment is None or self._steps % self.config["ids_every"] == 0:
             s = hids_state(obs)
             self._segment = {"s": s, "a": self._choose(s, deterministic), "r": 0.0, "k": 0}
+            if deterministic:
+                with torch.no_grad():
+                    sa = torch.from_numpy(np.append(s, self._segment["a"]).astype(np.float32))
+                    self._values = {"ids": float(self.critics[0](sa[None])[0, 0])}
         self._steps += 1
         limit = float(obs["ego"][EGO["speed_limit"]])
         view = dict(obs, ego=obs["ego"].copy())
         view["ego"][EGO["speed_limit"]] = min(self.ids_of(self._segment["a"], limit), limit)
         return self.driver.act(view, deterministic=True)
+
+    def value_estimates(self) -> dict[str, float] | None:
+        """Q of the IDS chosen at this decision (None between IDS choices)."""
+        return self._values
 
     # -- learning -------------------------------------------------------------------
     def observe(self, obs, action, reward, next_obs, terminated, truncated, info) -> dict:

@@ -135,6 +135,7 @@ class RobustHRL(TorchStateMixin, Method):
             seed=seed,
         )
         self.epsilon = c["eps_start"]
+        self._values: dict[str, float] | None = None  # of the last greedy act
         self.returns = EpisodeReturns()
         self.history: deque[np.ndarray] = deque(maxlen=t)
         self.decisions = 0
@@ -164,12 +165,19 @@ class RobustHRL(TorchStateMixin, Method):
     def _q(self, seq: np.ndarray) -> tuple[int, int]:
         with torch.no_grad():
             s = torch.from_numpy(seq)[None]
-            option = int(self.options(s)[0].argmax())
+            q_option = self.options(s)[0]
+            option = int(q_option.argmax())
             onehot = F.one_hot(torch.tensor([option]), 2).float()
             planner_in = torch.cat([s, onehot[:, None, :].expand(-1, s.shape[1], -1)], dim=-1)
-            return option, int(self.planner(planner_in)[0].argmax())
+            q_planner = self.planner(planner_in)[0]
+            waypoint = int(q_planner.argmax())
+        # the planner's value includes its hybrid-reward terms (at most
+        # SHAPING_PER_EPISODE over an episode) besides eq. 7
+        self._values = {"option": float(q_option[option]), "planner": float(q_planner[waypoint])}
+        return option, waypoint
 
     def act(self, obs, deterministic: bool = True) -> int:
+        self._values = None
         self.history.append(robust_state(obs))
         seq = self._sequence(self.history)
         self._last_seq = seq
@@ -179,7 +187,13 @@ class RobustHRL(TorchStateMixin, Method):
             seq = seq + self.rng.normal(0.0, self.config["input_noise"], seq.shape).astype(
                 np.float32
             )  # training-time input noise, the paper's robustness device
-        return encode(*self._q(seq))
+        choice = self._q(seq)
+        if not deterministic:
+            self._values = None  # values of noisy inputs are not the policy's
+        return encode(*choice)
+
+    def value_estimates(self) -> dict[str, float] | None:
+        return self._values
 
     # -- learning -------------------------------------------------------------------
     def hybrid_reward(self, obs: dict, next_obs: dict, reward: float) -> float:

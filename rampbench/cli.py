@@ -239,12 +239,13 @@ def diagnose(
     t = Table(title=f"{name} on {result['scenario']}: {result['decisions']} greedy decisions,"
                     f" {result['episodes']} episodes from seed {result['seed']},"
                     f" γ = {result['gamma']}")  # fmt: skip
-    for col in ("level", "mean Q", "mean G", "bias Q-G", "mean |Q-G|", "Q range", "G range",
-                "Q / G at start"):  # fmt: skip
+    for col in ("level", "decisions", "mean Q", "mean G", "bias Q-G", "mean |Q-G|", "Q range",
+                "G range", "Q / G at start"):  # fmt: skip
         t.add_column(col, no_wrap=True)
     for level, r in result["levels"].items():
         t.add_row(
-            level, f"{r['mean_value']:.2f}", f"{r['mean_return']:.2f}", f"{r['mean_error']:+.2f}",
+            level, str(r["decisions"]), f"{r['mean_value']:.2f}", f"{r['mean_return']:.2f}",
+            f"{r['mean_error']:+.2f}",
             f"{r['mean_abs_error']:.2f}", "{:.2f} … {:.2f}".format(*r["value_range"]),
             "{:.2f} … {:.2f}".format(*r["return_range"]),
             f"{r['first_value']:.2f} / {r['first_return']:.2f}",

@@ -34,9 +34,11 @@ def value_calibration(run: Path, episodes: int = 20, seed: int = DIAGNOSTIC_SEED
     """Per-decision values of a run's policy against its discounted returns.
 
     Returns ``{"method", "gamma", "episodes", "decisions", "outcomes", "levels"}``, where
-    ``levels`` maps each value name to the mean value, mean return, mean and mean
-    absolute error (value - return), the value's range and the returns' range, and the
-    first decision's mean value and return.
+    ``levels`` maps each value name to the number of decisions it was given at, the mean
+    value, mean return, mean and mean absolute error (value - return), the value's range
+    and the returns' range, and the mean value and return at its first decision of an
+    episode. A level that re-decides every k decisions (a segment) is compared at the
+    decisions where it decides.
     """
     from rampbench.training import load_run
 
@@ -46,42 +48,49 @@ def value_calibration(run: Path, episodes: int = 20, seed: int = DIAGNOSTIC_SEED
         raise ValueError(f"{config['method']} has no discount factor in its config")
     env = make_env(EnvSettings(**config["env_settings"]), agent.action_mode)
     values: dict[str, list[float]] = {}
-    returns: list[np.ndarray] = []
-    first: dict[str, list[float]] = {}
+    targets: dict[str, list[float]] = {}  # the return that followed each value
+    first: dict[str, list[tuple[float, float]]] = {}
     outcomes: dict[str, int] = {}
+    decisions = 0
     for ep in range(episodes):
         obs, _ = env.reset(seed=seed + ep)
         agent.reset()
         rewards: list[float] = []
+        estimates: list[dict[str, float] | None] = []
         done = False
         while not done:
             action = agent.act(obs, deterministic=True)
-            estimate = agent.value_estimates()
-            if estimate is None:
-                raise ValueError(f"{config['method']} exposes no value estimates")
-            for name, v in estimate.items():
-                values.setdefault(name, []).append(v)
-                if not rewards:
-                    first.setdefault(name, []).append(v)
+            estimates.append(agent.value_estimates())
             obs, reward, terminated, truncated, info = env.step(action)
             rewards.append(float(reward))
             done = terminated or truncated
-        returns.append(discounted_returns(rewards, gamma))
+        g = discounted_returns(rewards, gamma)
+        seen: set[str] = set()
+        for t, estimate in enumerate(estimates):
+            for name, v in (estimate or {}).items():
+                values.setdefault(name, []).append(v)
+                targets.setdefault(name, []).append(float(g[t]))
+                if name not in seen:  # the level's first value of the episode
+                    first.setdefault(name, []).append((v, float(g[t])))
+                    seen.add(name)
+        decisions += len(rewards)
         outcomes[info["outcome"]] = outcomes.get(info["outcome"], 0) + 1
-    g = np.concatenate(returns)
-    g0 = np.array([r[0] for r in returns])
+    if not values:
+        raise ValueError(f"{config['method']} exposes no value estimates")
     levels: dict[str, dict] = {}
     for name, series in values.items():
-        q = np.asarray(series)
+        q, g = np.asarray(series), np.asarray(targets[name])
+        f = np.asarray(first[name])
         levels[name] = {
+            "decisions": int(len(q)),
             "mean_value": float(q.mean()),
             "mean_return": float(g.mean()),
             "mean_error": float((q - g).mean()),
             "mean_abs_error": float(np.abs(q - g).mean()),
             "value_range": [float(q.min()), float(q.max())],
             "return_range": [float(g.min()), float(g.max())],
-            "first_value": float(np.mean(first[name])),
-            "first_return": float(g0.mean()),
+            "first_value": float(f[:, 0].mean()),
+            "first_return": float(f[:, 1].mean()),
         }
     return {
         "method": config["method"],
@@ -90,7 +99,7 @@ def value_calibration(run: Path, episodes: int = 20, seed: int = DIAGNOSTIC_SEED
         "gamma": gamma,
         "episodes": episodes,
         "seed": seed,
-        "decisions": int(len(g)),
+        "decisions": decisions,
         "outcomes": outcomes,
         "levels": levels,
     }

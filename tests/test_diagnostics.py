@@ -63,3 +63,23 @@ def test_diagnose_command(run):
         capture_output=True, text=True, timeout=300,
     )  # fmt: skip
     assert missing.returncode != 0 and "is not a folder" in missing.stderr
+
+
+@pytest.mark.parametrize(
+    ("method", "levels"),
+    [("robust-hrl", {"option", "planner"}), ("d3qn-ddpg", {"upper", "lower"}),
+     ("hids-drl", {"ids"})],
+)  # fmt: skip
+def test_every_learner_exposes_its_values(method, levels, tmp_path):
+    folder = tmp_path / method
+    train(method, EnvSettings(scenario="cut-out"), folder, seed=0, episodes=2,
+          method_config={"learning_starts": 16, "batch_size": 8}, profile="smoke")  # fmt: skip
+    result = value_calibration(folder, episodes=1, seed=70_000)
+    assert set(result["levels"]) == levels
+    every = {"option", "planner", "lower"}  # levels that decide at every decision
+    for name, level in result["levels"].items():
+        if name in every:
+            assert level["decisions"] == result["decisions"]
+        else:  # a segment level: every `upper_every` / `ids_every` decisions
+            assert 0 < level["decisions"] < result["decisions"]
+        assert np.isfinite(level["value_range"]).all()
