@@ -250,8 +250,9 @@ def diagnose(
             "{:.2f} … {:.2f}".format(*r["return_range"]),
             f"{r['first_value']:.2f} / {r['first_return']:.2f}",
         )  # fmt: skip
-    out.print(t)
-    out.print("Q: the method's value for its greedy action; G: the discounted return that"
+    wide = Console(width=max(out.width, 130))  # nine columns: never squeezed into "…"
+    wide.print(t)
+    wide.print("Q: the method's value for its greedy action; G: the discounted return that"
               " followed. outcomes: "
               + ", ".join(f"{k} {v}" for k, v in sorted(result["outcomes"].items())))  # fmt: skip
 
