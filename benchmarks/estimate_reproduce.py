@@ -14,8 +14,14 @@ Jobs are then packed onto ``--workers`` workers longest first (the local pool ta
 next job when a worker frees up) and the makespan reported. Times were measured on the
 machine that ran them, under whatever else shared its cores.
 
+With ``--bare-episodes N`` it also measures bare stepping (random policy, N episodes per
+scenario, nothing else) and reports the floor no learning speed-up can go below: every
+decision of the grid's episodes (training, validation, evaluation; decisions per
+episode as measured in the timed runs) simulated at that rate, on perfectly scaling
+workers.
+
     python benchmarks/estimate_reproduce.py --profile paper results/quick results/paper \
-        results/paper-time-limit-truncated
+        results/paper-time-limit-truncated [--bare-episodes 6]
 """
 
 from __future__ import annotations
@@ -117,14 +123,58 @@ def estimate(profile: str, roots: list[Path], workers: int) -> tuple[float, list
     return max(finish), notes + [f"{len(seconds)} jobs, {sum(seconds) / 3600:.1f} CPU-hours"]
 
 
+def decisions_per_episode(roots: list[Path]) -> dict[str, float]:
+    """Scenario -> median decisions per episode over the timed runs' episodes."""
+    counts: dict[str, list[int]] = {}
+    for root in roots:
+        for run in load_runs(root / "runs"):
+            rows = [*run.train, *run.eval]
+            counts.setdefault(run.scenario, []).extend(int(float(r["decisions"])) for r in rows)
+    return {k: statistics.median(v) for k, v in counts.items() if v}
+
+
+def simulation_floor(profile: str, roots: list[Path], workers: int, episodes: int) -> list[str]:
+    """The grid's decisions at bare-stepping speed: what remains if learning were free."""
+    from training_speed import bare  # benchmarks run as scripts
+
+    per_episode = decisions_per_episode(roots)
+    p = PROFILES[profile]
+    rate = {scenario: bare(scenario, episodes, seed=0) for scenario in per_episode}
+    seconds = 0.0
+    for job in reproduce_grid(profile):
+        if job.scenario not in rate:
+            continue
+        n = job.episodes if isinstance(job, (EvalJob, ConditionJob)) else (
+            job.episodes + job.eval_episodes
+            + (-(-job.episodes // p.validate_every) * p.validate_episodes
+               if p.validate_every else 0)
+        )  # fmt: skip
+        seconds += n * per_episode[job.scenario] / rate[job.scenario]
+    rates = ", ".join(f"{k} {1000 / v:.1f} ms" for k, v in sorted(rate.items()))
+    return [
+        f"simulation alone (every decision of the grid at bare-stepping speed — {rates} per"
+        f" decision, {', '.join(f'{k} {v:.0f}' for k, v in sorted(per_episode.items()))}"
+        f" decisions per episode — no learning, {workers} perfectly scaling workers):"
+        f" **{seconds / 3600 / workers:.1f} h**"
+    ]
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("roots", nargs="+", type=Path, help="results roots with timed runs")
     parser.add_argument("--profile", default="paper")
     parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument(
+        "--bare-episodes",
+        type=int,
+        default=0,
+        help="measure bare stepping over N episodes per scenario for the floor",
+    )
     parser.add_argument("--out", default=None)
     args = parser.parse_args()
     wall, notes = estimate(args.profile, args.roots, args.workers)
+    if args.bare_episodes:
+        notes += simulation_floor(args.profile, args.roots, args.workers, args.bare_episodes)
     lines = [
         f"## Estimated `make reproduce PROFILE={args.profile}`"
         " (`benchmarks/estimate_reproduce.py`)",
