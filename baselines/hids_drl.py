@@ -13,9 +13,10 @@ car-following, and the three stages — motivation (the goal lane), gap acceptan
 reused from ``baselines.rule_based``, not copied. The state is the 3 relevant vehicles'
 relations and the ego features of ``rampbench.agents.common``. Exploration follows the
 shared schedule of ``rampbench.agents.common.EXPLORATION``: a uniform IDS with
-probability ε, else the actor's plus Gaussian noise (TD3's uniform warm-up, annealed;
-with Gaussian noise alone, and no schedule, the first paper run settled on the slowest
-IDS within its first 20 episodes and never left it).
+probability ε, else the actor's plus Gaussian noise (TD3's uniform warm-up, annealed).
+Known limit: both re-draw every second, so neither explores *persistently*; on cut-in
+the actor settles on the slowest IDS, where the learned critic is flat in the action
+(a faster second changes nothing when every later second is slow).
 """
 
 from __future__ import annotations
