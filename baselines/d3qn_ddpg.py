@@ -32,6 +32,7 @@ from rampbench.agents.base import EGO, Method
 from rampbench.agents.common import (
     EXPLORATION,
     TorchStateMixin,
+    critic_value,
     ego_features,
     ego_lanes,
     explore_continuous,
@@ -151,7 +152,8 @@ class D3QNDDPG(TorchStateMixin, Method):
         self._segment: dict | None = None
         self._lower: dict | None = None
         self._last_accel = 0.0
-        self._values: dict[str, float] = {}
+        self._values: dict[str, float] = {}  # the upper Q of this decision, if it chose
+        self._greedy_lower: tuple[np.ndarray, float] | None = None  # valued on request
 
     # -- acting ---------------------------------------------------------------------
     def schedule(self, episode: int, total: int) -> None:
@@ -189,6 +191,7 @@ class D3QNDDPG(TorchStateMixin, Method):
     def act(self, obs, deterministic: bool = True) -> np.ndarray:
         c = self.config
         self._values = {}
+        self._greedy_lower = None
         s = d3qn_state(obs)
         mask = self.shield(obs)
         if self._segment is None or self._steps % c["upper_every"] == 0:
@@ -208,9 +211,7 @@ class D3QNDDPG(TorchStateMixin, Method):
         if not deterministic:
             a = explore_continuous(a, self.rng, self.epsilon, c["action_noise"])
         else:
-            with torch.no_grad():
-                sa = torch.from_numpy(np.append(s_low, a).astype(np.float32))
-                self._values["lower"] = float(self.critic(sa[None])[0, 0])
+            self._greedy_lower = (s_low, a)
         self._lower = {"s": s_low, "a": a}
         v = float(obs["ego"][EGO["speed"]])
         limit = float(obs["ego"][EGO["speed_limit"]])
@@ -223,7 +224,10 @@ class D3QNDDPG(TorchStateMixin, Method):
         """Upper Q at the decisions that choose a lane action, lower critic Q at every
         greedy decision; both include this method's shaping (benefit term, lower
         shaping) besides eq. 7."""
-        return self._values or None
+        values = dict(self._values)
+        if self._greedy_lower is not None:
+            values["lower"] = critic_value(self.critic, *self._greedy_lower)
+        return values or None
 
     # -- learning -------------------------------------------------------------------
     def lower_reward(self, next_obs: dict, reward: float, accel: float) -> float:

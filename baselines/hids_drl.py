@@ -31,6 +31,7 @@ from rampbench.agents.base import EGO, Method
 from rampbench.agents.common import (
     EXPLORATION,
     TorchStateMixin,
+    critic_value,
     ego_features,
     explore_continuous,
     hard_update,
@@ -108,7 +109,7 @@ class HIDSDRL(TorchStateMixin, Method):
         self.updates = 0
         self.epsilon = c["eps_start"]
         self._segment: dict | None = None  # the IDS decision being carried out
-        self._values: dict[str, float] | None = None
+        self._greedy_ids: tuple[np.ndarray, float] | None = None  # valued on request
         self._steps = 0
 
     # -- acting ---------------------------------------------------------------------
@@ -131,14 +132,12 @@ class HIDSDRL(TorchStateMixin, Method):
         return explore_continuous(a, self.rng, self.epsilon, self.config["exploration_noise"])
 
     def act(self, obs, deterministic: bool = True) -> np.ndarray:
-        self._values = None
+        self._greedy_ids = None
         if self._segment is None or self._steps % self.config["ids_every"] == 0:
             s = hids_state(obs)
             self._segment = {"s": s, "a": self._choose(s, deterministic), "r": 0.0, "k": 0}
             if deterministic:
-                with torch.no_grad():
-                    sa = torch.from_numpy(np.append(s, self._segment["a"]).astype(np.float32))
-                    self._values = {"ids": float(self.critics[0](sa[None])[0, 0])}
+                self._greedy_ids = (s, self._segment["a"])
         self._steps += 1
         limit = float(obs["ego"][EGO["speed_limit"]])
         view = dict(obs, ego=obs["ego"].copy())
@@ -147,7 +146,9 @@ class HIDSDRL(TorchStateMixin, Method):
 
     def value_estimates(self) -> dict[str, float] | None:
         """Q of the IDS chosen at this decision (None between IDS choices)."""
-        return self._values
+        if self._greedy_ids is None:
+            return None
+        return {"ids": critic_value(self.critics[0], *self._greedy_ids)}
 
     # -- learning -------------------------------------------------------------------
     def observe(self, obs, action, reward, next_obs, terminated, truncated, info) -> dict:

@@ -71,6 +71,12 @@ def _per_episode(roots: list[Path]):
     return train, greedy, measured
 
 
+def greedy_episodes(job, profile) -> int:
+    """A training job's greedy episodes: its evaluation and its validations."""
+    validations = -(-job.episodes // profile.validate_every) if profile.validate_every else 0
+    return job.eval_episodes + validations * profile.validate_episodes
+
+
 def estimate(profile: str, roots: list[Path], workers: int) -> tuple[float, list[str]]:
     train, greedy, measured = _per_episode(roots)
     p = PROFILES[profile]
@@ -111,11 +117,8 @@ def estimate(profile: str, roots: list[Path], workers: int) -> tuple[float, list
             key_train = (job.scenario, "*")
         else:
             key_train = key
-        greedy_episodes = job.eval_episodes
-        if p.validate_every:
-            greedy_episodes += -(-job.episodes // p.validate_every) * p.validate_episodes
         seconds.append(statistics.median(train[key_train]) * job.episodes
-                       + statistics.median(greedy[key]) * greedy_episodes)  # fmt: skip
+                       + statistics.median(greedy[key]) * greedy_episodes(job, p))  # fmt: skip
     finish = [0.0] * workers
     heapq.heapify(finish)
     for s in sorted(seconds, reverse=True):
@@ -144,11 +147,9 @@ def simulation_floor(profile: str, roots: list[Path], workers: int, episodes: in
     for job in reproduce_grid(profile):
         if job.scenario not in rate:
             continue
-        n = job.episodes if isinstance(job, (EvalJob, ConditionJob)) else (
-            job.episodes + job.eval_episodes
-            + (-(-job.episodes // p.validate_every) * p.validate_episodes
-               if p.validate_every else 0)
-        )  # fmt: skip
+        n = job.episodes
+        if not isinstance(job, (EvalJob, ConditionJob)):
+            n += greedy_episodes(job, p)
         seconds += n * per_episode[job.scenario] / rate[job.scenario]
     rates = ", ".join(f"{k} {1000 / v:.1f} ms" for k, v in sorted(rate.items()))
     return [

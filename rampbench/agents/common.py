@@ -52,6 +52,13 @@ def explore_continuous(
     return float(np.clip(action + rng.normal(0.0, noise), -1.0, 1.0))
 
 
+def critic_value(critic: nn.Module, state: np.ndarray, action: float) -> float:
+    """Q(state, action) of a critic that reads ``[state, action]``."""
+    with torch.no_grad():
+        sa = torch.from_numpy(np.append(state, action).astype(np.float32))
+        return float(critic(sa[None])[0, 0])
+
+
 def seed_torch(seed: int, threads: int) -> None:
     """Seed torch and fix its thread count (one thread keeps runs reproducible)."""
     torch.manual_seed(seed)
