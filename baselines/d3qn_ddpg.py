@@ -17,8 +17,9 @@ weighted so that a whole episode of them stays under ``SHAPING_PER_EPISODE`` (a 
 of the collision penalty; with larger weights, first used here, chasing the speed limit
 paid more than a collision cost, and the policy learned to crash). The shared planner
 (moderate lookahead) and PID execute both. Exploration follows the shared schedule of
-``rampbench.agents.common.EXPLORATION``: ε-greedy upper, and a uniform acceleration with
-probability ε (else Gaussian noise) below.
+``rampbench.agents.common.EXPLORATION``: ε-greedy upper; below, a share ε of the
+accelerations is uniform, each held for up to 4 s (``ContinuousExploration``), the rest
+the actor's plus Gaussian noise.
 """
 
 from __future__ import annotations
@@ -31,13 +32,14 @@ from torch.nn import functional as F
 from rampbench.agents.base import EGO, Method
 from rampbench.agents.common import (
     EXPLORATION,
+    ContinuousExploration,
     TorchStateMixin,
     critic_value,
     ego_features,
     ego_lanes,
-    explore_continuous,
     gap_is_dangerous,
     hard_update,
+    hold_choices,
     lane_neighbours,
     linear_epsilon,
     mlp,
@@ -96,7 +98,8 @@ class D3QNDDPG(TorchStateMixin, Method):
             "buffer_size": 50_000,
             "learning_starts": 500,  # decisions (lower-level transitions), as for PER-HRL
             "target_update": 500,
-            **EXPLORATION,  # upper ε-greedy; lower uniform with probability ε
+            **EXPLORATION,  # upper ε-greedy; lower a held uniform action for a share ε
+            "explore_hold": hold_choices(1),  # lower: up to 8 decisions (4 s)
             "action_noise": 0.1,  # Gaussian, in the [-1, 1] actor scale, otherwise
             "max_accel": 5.0,
             "hidden": 256,
@@ -147,6 +150,7 @@ class D3QNDDPG(TorchStateMixin, Method):
             prioritized=False, seed=seed + 1,
         )  # fmt: skip
         self.epsilon = c["eps_start"]
+        self.exploration = ContinuousExploration(c["explore_hold"], c["action_noise"])
         self.updates = 0
         self._steps = 0
         self._segment: dict | None = None
@@ -164,6 +168,7 @@ class D3QNDDPG(TorchStateMixin, Method):
         self._segment = None
         self._lower = None
         self._last_accel = 0.0
+        self.exploration.reset()
 
     def shield(self, obs: dict) -> np.ndarray:
         """1 for allowed upper actions: "change" is masked when dangerous."""
@@ -209,7 +214,7 @@ class D3QNDDPG(TorchStateMixin, Method):
         with torch.no_grad():
             a = float(self.actor(torch.from_numpy(s_low)[None])[0, 0])
         if not deterministic:
-            a = explore_continuous(a, self.rng, self.epsilon, c["action_noise"])
+            a = self.exploration(a, self.rng, self.epsilon)
         else:
             self._greedy_lower = (s_low, a)
         self._lower = {"s": s_low, "a": a}

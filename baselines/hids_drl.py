@@ -12,11 +12,12 @@ car-following, and the three stages — motivation (the goal lane), gap acceptan
 (headways + kinematic MOBIL safety), execution (the shared planner waypoint and PID) —
 reused from ``baselines.rule_based``, not copied. The state is the 3 relevant vehicles'
 relations and the ego features of ``rampbench.agents.common``. Exploration follows the
-shared schedule of ``rampbench.agents.common.EXPLORATION``: a uniform IDS with
-probability ε, else the actor's plus Gaussian noise (TD3's uniform warm-up, annealed).
-Known limit: both re-draw every second, so neither explores *persistently*; on cut-in
-the actor settles on the slowest IDS, where the learned critic is flat in the action
-(a faster second changes nothing when every later second is slow).
+shared schedule of ``rampbench.agents.common.EXPLORATION``: a share ε of the IDS choices
+is uniform, each held for up to 4 s (``ContinuousExploration``), the rest the actor's
+plus Gaussian noise (TD3's uniform warm-up, annealed). Held, because an IDS re-drawn
+every second averages out: with per-second draws the cut-in actor settled on the
+slowest IDS, where the learned critic was flat in the action (a faster second changes
+nothing when every later second is slow).
 """
 
 from __future__ import annotations
@@ -30,11 +31,12 @@ from baselines.rule_based import RuleBasedMethod
 from rampbench.agents.base import EGO, Method
 from rampbench.agents.common import (
     EXPLORATION,
+    ContinuousExploration,
     TorchStateMixin,
     critic_value,
     ego_features,
-    explore_continuous,
     hard_update,
+    hold_choices,
     linear_epsilon,
     mlp,
     relation_features,
@@ -74,7 +76,8 @@ class HIDSDRL(TorchStateMixin, Method):
             "batch_size": 64,
             "buffer_size": 50_000,
             "learning_starts": 250,  # IDS segments: 500 decisions, as for the other methods
-            **EXPLORATION,  # a uniform IDS with probability ε (shared schedule)
+            **EXPLORATION,  # a held uniform IDS for a share ε of choices (shared schedule)
+            "explore_hold": hold_choices(2),  # up to 4 IDS choices (4 s)
             "exploration_noise": 0.2,  # in the [-1, 1] action scale, otherwise
             "policy_noise": 0.2,
             "noise_clip": 0.5,
@@ -108,6 +111,7 @@ class HIDSDRL(TorchStateMixin, Method):
         self.driver = RuleBasedMethod(observation_space, action_space, seed=seed)
         self.updates = 0
         self.epsilon = c["eps_start"]
+        self.exploration = ContinuousExploration(c["explore_hold"], c["exploration_noise"])
         self._segment: dict | None = None  # the IDS decision being carried out
         self._greedy_ids: tuple[np.ndarray, float] | None = None  # valued on request
         self._steps = 0
@@ -123,13 +127,14 @@ class HIDSDRL(TorchStateMixin, Method):
     def reset(self) -> None:
         self._segment = None
         self._steps = 0
+        self.exploration.reset()
 
     def _choose(self, s: np.ndarray, deterministic: bool) -> float:
         with torch.no_grad():
             a = float(self.actor(torch.from_numpy(s)[None])[0, 0])
         if deterministic:
             return a
-        return explore_continuous(a, self.rng, self.epsilon, self.config["exploration_noise"])
+        return self.exploration(a, self.rng, self.epsilon)
 
     def act(self, obs, deterministic: bool = True) -> np.ndarray:
         self._greedy_ids = None

@@ -10,8 +10,10 @@ from baselines.hids_drl import HIDSDRL
 from baselines.robust_hrl import STATE_DIM, RobustHRL, robust_state
 from rampbench.agents import available_methods
 from rampbench.agents.base import EGO
+from rampbench.agents.common import DECISION_S, EXPLORE_HOLD_S, ContinuousExploration
 from rampbench.config import EnvSettings
 from rampbench.evaluation import make_env
+from rampbench.scenarios.ramp_env import RampEnv
 from rampbench.training import train
 
 SMALL = {"learning_starts": 8, "batch_size": 8, "buffer_size": 500}
@@ -212,7 +214,59 @@ def test_continuous_levels_explore_uniformly_with_probability_epsilon():
     wide = np.array([agent._choose(s, deterministic=False) for _ in range(400)])
     assert wide.min() < -0.8 and wide.max() > 0.8 and abs(wide.mean()) < 0.15
     agent.schedule(1500, 1500)  # ε = 0.05: mostly the actor plus Gaussian noise
+    agent.reset()
     greedy = agent._choose(s, deterministic=True)
     near = np.array([agent._choose(s, deterministic=False) for _ in range(400)])
     assert np.mean(np.abs(near - greedy) < 0.6) > 0.9
     assert agent._choose(s, deterministic=True) == greedy
+
+
+def _random_runs(actions: np.ndarray, actor: float) -> list[int]:
+    """Lengths of the runs of equal actions that are not the (noise-free) actor's."""
+    runs, length = [], 0
+    for i, a in enumerate(actions):
+        if a != actor and i > 0 and a == actions[i - 1]:
+            length += 1
+        else:
+            if length:
+                runs.append(length)
+            length = 1 if a != actor else 0
+    return runs + ([length] if length else [])
+
+
+def test_random_continuous_actions_are_held_for_a_share_epsilon_of_choices():
+    rng = np.random.default_rng(0)
+    explore = ContinuousExploration(max_hold=8, noise=0.0)  # no noise: random = not 0.3
+    for epsilon in (0.05, 0.3, 1.0):
+        actions = np.array([explore(0.3, rng, epsilon) for _ in range(40_000)])
+        assert np.mean(actions != 0.3) == pytest.approx(epsilon, abs=0.02)
+    runs = _random_runs(np.array([explore(0.3, rng, 0.3) for _ in range(40_000)]), 0.3)
+    assert max(runs) == 8 and min(runs) == 1
+    assert np.mean(runs) == pytest.approx(4.5, abs=0.3)  # n ~ U{1..8}: E[n] = 4.5
+
+
+def test_a_held_random_action_ends_with_the_episode():
+    rng = np.random.default_rng(1)
+    explore = ContinuousExploration(max_hold=8, noise=0.0)
+    while explore.left == 0:  # until a hold of more than one choice starts
+        held = explore(0.3, rng, 1.0)
+    assert explore(0.3, rng, 0.0) == held  # ε = 0 does not cut a hold short ...
+    explore.reset()
+    assert explore(0.3, rng, 0.0) == 0.3  # ... an episode's end does
+
+
+def test_hold_one_is_per_choice_epsilon_uniform():
+    rng = np.random.default_rng(2)
+    explore = ContinuousExploration(max_hold=1, noise=0.0)
+    assert explore.start_probability(0.2) == pytest.approx(0.2)
+    actions = np.array([explore(0.3, rng, 0.5) for _ in range(20_000)])
+    random = actions[actions != 0.3]
+    assert np.mean(actions != 0.3) == pytest.approx(0.5, abs=0.02)
+    assert np.mean(random[1:] == random[:-1]) < 0.01  # nothing held
+
+
+def test_holds_are_four_seconds_at_the_scenarios_decision_period():
+    assert RampEnv.default_config()["policy_frequency"] * DECISION_S == 1.0
+    assert D3QNDDPG.default_config()["explore_hold"] * DECISION_S == EXPLORE_HOLD_S
+    hids = HIDSDRL.default_config()
+    assert hids["explore_hold"] * hids["ids_every"] * DECISION_S == EXPLORE_HOLD_S

@@ -16,10 +16,17 @@ VEHICLE_LENGTH = 5.0
 SHAPING_PER_EPISODE = 0.5
 FAR = 400.0
 # Every learned level explores on one schedule: ε falls linearly from 1 to 0.05 over the
-# first 40 % of training. Discrete levels act ε-greedily; continuous ones take a uniform
-# random action with probability ε (TD3's uniform warm-up, annealed instead of cut off).
+# first 40 % of training, and a share ε of its choices is random. Discrete levels act
+# ε-greedily; continuous ones take a uniform random action, held for a few choices
+# (:class:`ContinuousExploration`), else the actor's action plus Gaussian noise.
 # Robust-HRL keeps its paper's reward-adaptive ε.
 EXPLORATION = {"eps_start": 1.0, "eps_end": 0.05, "eps_fraction": 0.4}
+# How long a continuous level's random action may be held (ours). A discrete lane-change
+# choice starts a manoeuvre that lasts seconds; a speed or acceleration drawn afresh
+# every choice averages out within a second or two, so without holding it a slow
+# deterministic actor never sees what driving faster for a while leads to.
+EXPLORE_HOLD_S = 4.0
+DECISION_S = 0.5  # the scenarios' decision period (their 2 Hz policy frequency)
 
 
 def mlp(
@@ -42,14 +49,46 @@ def linear_epsilon(config: dict, episode: int, total: int) -> float:
     return config["eps_start"] + frac * (config["eps_end"] - config["eps_start"])
 
 
-def explore_continuous(
-    action: float, rng: np.random.Generator, epsilon: float, noise: float
-) -> float:
-    """A training action in [-1, 1]: uniform with probability ε, else ``action`` plus
-    Gaussian noise of scale ``noise``."""
-    if rng.random() < epsilon:
-        return float(rng.uniform(-1.0, 1.0))
-    return float(np.clip(action + rng.normal(0.0, noise), -1.0, 1.0))
+class ContinuousExploration:
+    """Training actions in [-1, 1] for a continuous level: temporally extended ε-greedy
+    (εz-greedy, Dabney, Ostrovski & Barreto, ICLR 2021) around Gaussian action noise.
+
+    When no random action is being held, one starts with probability ``p``: a uniform
+    action held for ``n ~ U{1, …, max_hold}`` choices (this one included). Otherwise the
+    action is the actor's plus Gaussian noise of scale ``noise``. ``p`` is set so that
+    the long-run share of random choices is ε, as for an ε-greedy discrete level:
+    ``p = ε / (E[n] (1 - ε) + ε)``. ``max_hold = 1`` is plain per-choice ε-uniform.
+    Call :meth:`reset` at each episode start (a hold never crosses episodes).
+    """
+
+    def __init__(self, max_hold: int, noise: float) -> None:
+        if max_hold < 1:
+            raise ValueError(f"max_hold must be at least 1 choice, got {max_hold}")
+        self.max_hold, self.noise = int(max_hold), float(noise)
+        self.reset()
+
+    def reset(self) -> None:
+        self.held = 0.0
+        self.left = 0  # choices the held random action still covers
+
+    def start_probability(self, epsilon: float) -> float:
+        mean_hold = (self.max_hold + 1) / 2.0
+        return epsilon / (mean_hold * (1.0 - epsilon) + epsilon) if epsilon > 0 else 0.0
+
+    def __call__(self, action: float, rng: np.random.Generator, epsilon: float) -> float:
+        if self.left == 0 and rng.random() < self.start_probability(epsilon):
+            self.held = float(rng.uniform(-1.0, 1.0))
+            self.left = int(rng.integers(1, self.max_hold + 1))
+        if self.left > 0:
+            self.left -= 1
+            return self.held
+        return float(np.clip(action + rng.normal(0.0, self.noise), -1.0, 1.0))
+
+
+def hold_choices(decisions_per_choice: int, hold_s: float = EXPLORE_HOLD_S) -> int:
+    """The longest hold of :class:`ContinuousExploration`, in choices of a level that
+    chooses every ``decisions_per_choice`` decisions."""
+    return max(1, int(round(hold_s / (decisions_per_choice * DECISION_S))))
 
 
 def critic_value(critic: nn.Module, state: np.ndarray, action: float) -> float:
