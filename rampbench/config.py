@@ -75,8 +75,8 @@ PROFILES = {
         description="seconds; for tests",
     ),
     "quick": Profile(
-        name="quick", train_episodes=30, eval_episodes=30, seeds=(0, 1, 2),
-        validate_every=15, validate_episodes=5, condition_episodes=5,
+        name="quick", train_episodes=15, eval_episodes=15, seeds=(0, 1, 2),
+        validate_every=8, validate_episodes=3, condition_episodes=3,
         description="the whole grid end to end in about 30 minutes on 2 cores; "
         "too short to learn: a pipeline check, not a result",
     ),
