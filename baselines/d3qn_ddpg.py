@@ -4,18 +4,20 @@ From the abstract: two layers trained together — an upper dueling double DQN d
 lane changes with a lane-change benefit function and a dangerous-action shield, and a
 lower DDPG producing continuous car-following speed.
 
-Our reading (marked in :meth:`D3QNDDPG.default_config`): the upper level chooses
-{lane keep, lane change} every ``upper_every`` decisions with Q = V + A - mean(A) and
-double targets over ``upper_every``-step transitions; the shield masks "change" when a
-lane change is impossible here or a target-lane gap is under 5 m or closing with TTC
-under 3 s (in acting and in the target's argmax); the upper reward adds a benefit term
-— the normalized speed gain of the target lane over the ego lane plus a bonus while the
-goal lane is still ahead — to the scenario's eq.-7 reward. The lower DDPG actor outputs
-the target acceleration in [-5, 5] m/s² from the state and the upper decision; its
-reward is eq. 7 plus speed tracking, jerk and short-headway terms, each in [0, 1] and
-weighted so that a whole episode of them stays under ``SHAPING_PER_EPISODE`` (a third
-of the collision penalty; with larger weights, first used here, chasing the speed limit
-paid more than a collision cost, and the policy learned to crash). The shared planner
+Our reading (marked in :meth:`D3QNDDPG.default_config`): both levels see the 3 relevant
+vehicles' relations and the ego features (time left included) of
+``rampbench.agents.common``; the upper level chooses {lane keep, lane change} every
+``upper_every`` decisions with Q = V + A - mean(A) and double targets over
+``upper_every``-step transitions; the shield masks "change" when a lane change is
+impossible here or a target-lane gap is under 5 m or closing with TTC under 3 s (in
+acting and in the target's argmax); the upper reward adds a benefit term — the
+normalized speed gain of the target lane over the ego lane plus a bonus while the goal
+lane is still ahead — to the scenario's eq.-7 reward. The lower DDPG actor outputs the
+target acceleration in [-5, 5] m/s² from the state and the upper decision; its reward is
+eq. 7 plus speed tracking, jerk and short-headway terms, each in [0, 1] and weighted so
+that a whole episode of them stays under ``SHAPING_PER_EPISODE`` (a third of the
+collision penalty; with larger weights, first used here, chasing the speed limit paid
+more than a collision cost, and the policy learned to crash). The shared planner
 (moderate lookahead) and PID execute both. Exploration follows the shared schedule of
 ``rampbench.agents.common.EXPLORATION``: ε-greedy upper; below, a share ε of the
 accelerations is uniform, each held for up to 4 s (``ContinuousExploration``), the rest
@@ -50,7 +52,7 @@ from rampbench.agents.common import (
 )
 from rampbench.agents.replay import ReplayBuffer
 
-STATE_DIM = 18
+STATE_DIM = 19  # relation_features (12) + ego_features (7)
 KEEP, CHANGE = 0, 1
 
 

@@ -3,21 +3,22 @@
 From the abstract: deep RL outputs an *instantaneous desired speed* (IDS); rule-based
 car-following and a three-stage lane-change model driven by the IDS do the rest.
 
-Our reading (marked in :meth:`HIDSDRL.default_config`): the high level is **TD3**
-(twin critics, target-policy smoothing, delayed actor updates) choosing the IDS in
+Our reading (marked in :meth:`HIDSDRL.default_config`): the high level is **TD3** (twin
+critics, target-policy smoothing, delayed actor updates) choosing the IDS in
 [``ids_min``, speed limit] every ``ids_every`` decisions (1 Hz at 2 Hz decisions); its
-transitions span those decisions (rewards summed with discounting, γ^k bootstrap).
-The low level is the rule-based reference's driver with desired speed = IDS: IDM
+transitions span those decisions (rewards summed with discounting, γ^k bootstrap). The
+low level is the rule-based reference's driver with desired speed = IDS: IDM
 car-following, and the three stages — motivation (the goal lane), gap acceptance
 (headways + kinematic MOBIL safety), execution (the shared planner waypoint and PID) —
 reused from ``baselines.rule_based``, not copied. The state is the 3 relevant vehicles'
-relations and the ego features of ``rampbench.agents.common``. Exploration follows the
-shared schedule of ``rampbench.agents.common.EXPLORATION``: a share ε of the IDS choices
-is uniform, each held for up to 4 s (``ContinuousExploration``), the rest the actor's
-plus Gaussian noise (TD3's uniform warm-up, annealed). Held, because an IDS re-drawn
-every second averages out: with per-second draws the cut-in actor settled on the
-slowest IDS, where the learned critic was flat in the action (a faster second changes
-nothing when every later second is slow).
+relations and the ego features (time left included) of ``rampbench.agents.common``.
+Exploration follows the shared schedule of ``rampbench.agents.common.EXPLORATION``: a
+share ε of the IDS choices is uniform, each held for up to 4 s
+(``ContinuousExploration``), the rest the actor's plus Gaussian noise (TD3's uniform
+warm-up, annealed). Held, because an IDS re-drawn every second averages out: with
+per-second draws the cut-in actor settled on the slowest IDS, where the learned critic
+was flat in the action (a faster second changes nothing when every later second is
+slow).
 """
 
 from __future__ import annotations
@@ -45,7 +46,7 @@ from rampbench.agents.common import (
 )
 from rampbench.agents.replay import ReplayBuffer
 
-STATE_DIM = 18
+STATE_DIM = 19  # relation_features (12) + ego_features (7)
 
 
 def hids_state(obs: dict) -> np.ndarray:

@@ -1,11 +1,11 @@
 """Robust-HRL (Naveed, Qiao, Dolan, ITSC 2021), reimplemented on rampbench.
 
-From the paper and its authors' code: an options network {lane follow/wait, lane
-change} and a planner network choosing one of 3 waypoints for that option (here: the
-shared planner's danger / moderate / safe classes), tracked by the shared PID; a
-14-value state over a 3-step history through an LSTM (-> 256 -> 64 -> Q); Gaussian
-input noise (σ = 0.1) in training; hierarchical double DQN with target networks;
-uniform replay; a hybrid reward; exploration ε adapted by reward.
+From the paper and its authors' code: an options network {lane follow/wait, lane change}
+and a planner network choosing one of 3 waypoints for that option (here: the shared
+planner's danger / moderate / safe classes), tracked by the shared PID; a 14-value state
+(plus the time left, ours) over a 3-step history through an LSTM (-> 256 -> 64 -> Q);
+Gaussian input noise (σ = 0.1) in training; hierarchical double DQN with target
+networks; uniform replay; a hybrid reward; exploration ε adapted by reward.
 
 Our choices (not fixed by the paper), marked in :meth:`RobustHRL.default_config`:
 LSTM width 256; the options level learns from the scenario's eq.-7 reward and the
@@ -38,19 +38,21 @@ from rampbench.agents.common import (
     relation_features,
     seed_torch,
     speed_of,
+    time_left,
 )
 from rampbench.agents.replay import ReplayBuffer
 from rampbench.control.planner import decode, encode
 
-STATE_DIM = 14  # ego speed, ego lane offset to the goal, 3 vehicles x 4
+STATE_DIM = 15  # ego speed, ego lane offset to the goal, 3 vehicles x 4; time left
 
 
 def robust_state(obs: dict) -> np.ndarray:
-    """The paper's 14 values: ego speed, ego lane, and for the 3 relevant vehicles
-    speed, distance, distance / safety threshold and lane (relative to the ego's)."""
+    """The paper's 14 values — ego speed, ego lane, and for the 3 relevant vehicles
+    speed, distance, distance / safety threshold and lane (relative to the ego's) — and
+    the time left (ours, as for every method here: our time limit is terminal)."""
     ego = obs["ego"]
     head = np.array([ego[EGO["speed"]] / 30.0, ego[EGO["lanes_to_goal"]]], dtype=np.float32)
-    return np.concatenate([head, relation_features(obs)])
+    return np.concatenate([head, relation_features(obs), [time_left(obs)]]).astype(np.float32)
 
 
 class RecurrentQ(nn.Module):

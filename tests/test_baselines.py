@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 import torch
 
-from baselines.d3qn_ddpg import CHANGE, D3QNDDPG
-from baselines.hids_drl import HIDSDRL
+from baselines.d3qn_ddpg import CHANGE, D3QNDDPG, d3qn_state
+from baselines.hids_drl import HIDSDRL, hids_state
 from baselines.robust_hrl import STATE_DIM, RobustHRL, robust_state
 from rampbench.agents import available_methods
 from rampbench.agents.base import EGO
@@ -48,10 +48,21 @@ def test_all_baselines_are_registered():
 def test_robust_hrl_state_and_shapes():
     env, agent = _make(RobustHRL)
     obs, _ = env.reset(seed=0)
-    assert robust_state(obs).shape == (STATE_DIM,) == (14,)
+    assert robust_state(obs).shape == (STATE_DIM,) == (15,)  # the paper's 14 + time left
     assert agent.action_space.contains(agent.act(obs))
     q = agent.options(torch.zeros(3, agent.config["history"], STATE_DIM))
     assert q.shape == (3, 2)
+
+
+@pytest.mark.parametrize("state", [robust_state, d3qn_state, hids_state])
+def test_every_baseline_state_carries_the_time_left(state):
+    """The time limit is terminal, a Markov ending only for a learner that sees the clock."""
+    env = make_env(EnvSettings(scenario="cut-in"), "command")
+    obs, _ = env.reset(seed=0)
+    later = {k: v.copy() for k, v in obs.items()}
+    later["ego"][EGO["time_left"]] -= 20.0
+    diff = state(obs) - state(later)
+    assert np.count_nonzero(diff) == 1 and diff.max() == pytest.approx(20.0 / 30.0)
 
 
 @pytest.mark.parametrize("cls", [RobustHRL, D3QNDDPG, HIDSDRL])
@@ -209,7 +220,7 @@ def test_learners_share_one_exploration_schedule():
 
 def test_continuous_levels_explore_uniformly_with_probability_epsilon():
     env, agent = _make(HIDSDRL)
-    s = np.zeros(18, np.float32)
+    s = np.zeros(hids_state(env.reset(seed=0)[0]).shape, np.float32)
     agent.schedule(0, 1500)  # ε = 1: uniform over [-1, 1], whatever the actor says
     wide = np.array([agent._choose(s, deterministic=False) for _ in range(400)])
     assert wide.min() < -0.8 and wide.max() > 0.8 and abs(wide.mean()) < 0.15

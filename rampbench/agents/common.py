@@ -154,9 +154,16 @@ def relation_features(obs: dict, safety_headway_s: float = 1.5) -> np.ndarray:
     return np.asarray(out, dtype=np.float32)
 
 
+def time_left(obs: dict) -> float:
+    """The episode's time left, scaled (1 at the start of a 30 s episode). Every method's
+    state carries it: the time limit is the task's failure and terminal, which is a
+    Markov ending only for a learner that sees the clock (Pardo et al., ICML 2018)."""
+    return float(obs["ego"][EGO["time_left"]]) / 30.0
+
+
 def ego_features(obs: dict) -> np.ndarray:
-    """Ego speed, lanes to the goal, lane-change availability and distances to the zone
-    and to a dead end, scaled. (6,)"""
+    """Ego speed, lanes to the goal, lane-change availability, distances to the zone
+    and to a dead end, and the time left, scaled. (7,)"""
     ego = obs["ego"]
     return np.asarray(
         [
@@ -166,6 +173,7 @@ def ego_features(obs: dict) -> np.ndarray:
             np.clip(ego[EGO["to_zone_start"]] / 100.0, -5, 5),
             np.clip(ego[EGO["to_zone_end"]] / 100.0, -5, 5),
             np.clip(ego[EGO["to_dead_end"]] / 100.0, 0, 5),
+            time_left(obs),
         ],
         dtype=np.float32,
     )
