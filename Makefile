@@ -54,7 +54,7 @@ bench: setup
 	nice -n 10 $(BIN)/python benchmarks/scaling.py --out results/bench.md.new
 	nice -n 10 $(BIN)/python benchmarks/grid_workers.py --out results/bench.md.new
 	nice -n 10 $(BIN)/python benchmarks/fast_path_equivalence.py --out results/bench.md.new
-	$(BIN)/python benchmarks/estimate_reproduce.py --profile paper results/quick results/paper results/paper-time-limit-truncated --bare-episodes 6 --out results/bench.md.new
+	$(BIN)/python benchmarks/estimate_reproduce.py --profile paper results/quick results/paper results/paper-time-limit-truncated results/paper-baselines-no-time-left --bare-episodes 6 --out results/bench.md.new
 	$(BIN)/python benchmarks/estimate_reproduce.py --profile quick results/quick --bare-episodes 6 --out results/bench.md.new
 	mv results/bench.md.new results/bench.md
 
