@@ -384,6 +384,7 @@ def train(
                     variant=variant or None, profile=profile, resume=resume,
                     checkpoint_every=checkpoint_every, progress=hook,
                     validate_every=n_validate, validate_episodes=n_validation_episodes,
+                    method_config=dict(prof.method_config) or None,
                 )  # fmt: skip
             except TrainingError as exc:
                 fail(str(exc))

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
@@ -67,6 +67,8 @@ class Profile(BaseModel):
     validate_every: int = 0  # training episodes between greedy validations (0: none)
     validate_episodes: int = 0
     condition_episodes: int = 0  # per trained run: obstacle, low and high density (0: none)
+    # overrides of every learning method's config in this profile's runs
+    method_config: dict[str, Any] = Field(default_factory=dict)
 
 
 PROFILES = {
@@ -75,8 +77,11 @@ PROFILES = {
         description="seconds; for tests",
     ),
     "quick": Profile(
-        name="quick", train_episodes=15, eval_episodes=15, seeds=(0, 1, 2),
-        validate_every=8, validate_episodes=3, condition_episodes=3,
+        name="quick", train_episodes=20, eval_episodes=15, seeds=(0, 1, 2),
+        validate_every=10, validate_episodes=3, condition_episodes=3,
+        # learning from the 64th transition (a batch) instead of the 500th, so that every
+        # run of the grid, cut-out's short early episodes included, runs its updates
+        method_config={"learning_starts": 64},
         description="the whole grid end to end in about 30 minutes on 2 cores; "
         "too short to learn: a pipeline check, not a result",
     ),

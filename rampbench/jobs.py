@@ -211,7 +211,8 @@ def run_job(job: Job, root: str) -> JobResult:
             train(job.method, EnvSettings(scenario=job.scenario), folder, seed=job.seed,
                   episodes=job.episodes, variant=job.variant or None, profile=job.profile,
                   resume=True, validate_every=prof.validate_every,
-                  validate_episodes=prof.validate_episodes)  # fmt: skip
+                  validate_episodes=prof.validate_episodes,
+                  method_config=dict(prof.method_config) or None)  # fmt: skip
             agent, config = load_run(folder)
             settings = EvalSettings(method=job.method, env=EnvSettings(**config["env_settings"]),
                                     episodes=job.eval_episodes, seed=EVAL_SEED_START)  # fmt: skip

@@ -46,3 +46,23 @@ def test_condition_jobs_evaluate_finished_runs_and_feed_the_report(tmp_path):
     assert all(isinstance(j, ConditionJob) for j in second)
     assert not any(isinstance(j, ConditionJob) for j in first)
     assert len(second) == 3 * sum(isinstance(j, TrainJob) for j in first)
+
+
+def test_a_profile_overrides_every_method_config_of_its_runs(tmp_path, monkeypatch):
+    """quick starts learning after a batch, so that its short runs exercise learning."""
+    import json
+
+    from rampbench.config import PROFILES, Profile
+
+    short = Profile(name="smoke", train_episodes=2, eval_episodes=1, seeds=(0,),
+                    description="test", method_config={"learning_starts": 64})  # fmt: skip
+    monkeypatch.setitem(PROFILES, "smoke", short)
+    assert PROFILES["quick"].method_config == {"learning_starts": 64}
+    grid = training_grid(["cut-in"], ["per-hrl"], [""], [0], "smoke")
+    [result] = run_local(grid, tmp_path, workers=1)  # in this process: the patched profile
+    assert result.ok, result.message
+    run = tmp_path / "runs" / "cut-in" / "per-hrl" / "seed0"
+    config = json.loads((run / "config.json").read_text())
+    assert config["method_config"]["learning_starts"] == 64
+    episodes = (run / "train_episodes.csv").read_text().splitlines()
+    assert float(episodes[-1].split(",")[episodes[0].split(",").index("updates")]) > 0
