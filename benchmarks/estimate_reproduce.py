@@ -5,10 +5,13 @@ every job of the target profile's grid, takes
 
 * its measured wall time, if that job (same scenario, method, variant, profile) is
   among the finished runs;
-* otherwise the same configuration's measured seconds per training episode (episodes
-  with learning under way, i.e. after ``learning_starts``) times the target's training
-  episodes, plus its seconds per greedy episode (evaluation) times the target's
-  evaluation and validation episodes.
+* otherwise the same configuration's measured seconds per training decision (in episodes
+  with learning under way, i.e. after ``learning_starts``) and per greedy decision
+  (evaluation, validation), times the target's episodes and the scenario's decisions per
+  episode (median over the timed runs' episodes). Decisions, not episodes, because
+  episode lengths differ between the early episodes that short runs time and a long
+  run's: the same learning cost per episode would price the paper profile by the quick
+  profile's short, mostly random episodes.
 
 Jobs are then packed onto ``--workers`` workers longest first (the local pool takes the
 next job when a worker frees up) and the makespan reported. Times were measured on the
@@ -39,35 +42,46 @@ from rampbench.jobs import ConditionJob, EvalJob, reproduce_grid
 from rampbench.report import load_evaluations, load_runs
 
 
-def _per_episode(roots: list[Path]):
-    """(scenario, label) -> training s/episode, greedy s/episode, measured jobs."""
+def _per_decision(rows: list[dict], seconds: float | None = None) -> float | None:
+    """Seconds per decision of episode rows (their own episode times, or ``seconds``)."""
+    decisions = sum(float(r["decisions"]) for r in rows)
+    if not rows or decisions <= 0:
+        return None
+    total = sum(float(r["episode_time_s"]) for r in rows) if seconds is None else seconds
+    return total / decisions
+
+
+def _per_decision_costs(roots: list[Path]):
+    """(scenario, label) -> training s/decision, greedy s/decision; measured jobs."""
     train: dict[tuple, list[float]] = {}
     greedy: dict[tuple, list[float]] = {}
     measured: dict[tuple, float] = {}
+
+    def add(table: dict, key: tuple, value: float | None, pooled: bool = True) -> None:
+        if value is not None:
+            table.setdefault(key, []).append(value)
+            if pooled:
+                table.setdefault((key[0], "*"), []).append(value)
+
     for root in roots:
         for run in load_runs(root / "runs"):
             if not run.done or not (run.path / "eval_summary.json").exists():
                 continue
             key = (run.scenario, run.label)
-            learning = [float(r["episode_time_s"]) for r in run.train if float(r["updates"]) > 0]
-            if learning:  # runs too short to start learning say nothing about its cost
-                train.setdefault(key, []).append(statistics.mean(learning))
-                train.setdefault((run.scenario, "*"), []).append(statistics.mean(learning))
+            # runs too short to start learning say nothing about its cost
+            add(train, key, _per_decision([r for r in run.train if float(r["updates"]) > 0]))
             summary = json.loads((run.path / "eval_summary.json").read_text(encoding="utf-8"))
             if summary.get("wall_time_s") and run.eval:
-                greedy.setdefault(key, []).append(summary["wall_time_s"] / len(run.eval))
+                add(greedy, key, _per_decision(run.eval, summary["wall_time_s"]), pooled=False)
                 total = float(run.train[-1]["wall_time_s"]) + summary["wall_time_s"]
                 measured[(*key, run.config.get("profile"), run.seed)] = total
             else:  # evaluations without a wall time: the acting-only training episodes
-                acting = [float(r["episode_time_s"]) for r in run.train
-                          if float(r["updates"]) == 0]  # fmt: skip
-                if acting:
-                    greedy.setdefault(key, []).append(statistics.mean(acting))
-                    greedy.setdefault((run.scenario, "*"), []).append(statistics.mean(acting))
+                acting = [r for r in run.train if float(r["updates"]) == 0]
+                add(greedy, key, _per_decision(acting))
         for ev in load_evaluations(root / "reference"):
             if ev.settings.get("wall_time_s"):
                 key = (ev.settings["scenario"], ev.settings["method"], ev.condition)
-                greedy.setdefault(key, []).append(ev.settings["wall_time_s"] / len(ev.rows))
+                add(greedy, key, _per_decision(ev.rows, ev.settings["wall_time_s"]), False)
     return train, greedy, measured
 
 
@@ -78,26 +92,35 @@ def greedy_episodes(job, profile) -> int:
 
 
 def estimate(profile: str, roots: list[Path], workers: int) -> tuple[float, list[str]]:
-    train, greedy, measured = _per_episode(roots)
+    train, greedy, measured = _per_decision_costs(roots)
+    per_episode = decisions_per_episode(roots)
     p = PROFILES[profile]
     seconds, notes = [], []
+
+    def missing(job) -> None:
+        notes.append(f"no timing for {job.label()}")
+
     for job in reproduce_grid(profile):
+        if job.scenario not in per_episode:
+            missing(job)
+            continue
+        n = per_episode[job.scenario]  # decisions per episode
         if isinstance(job, EvalJob):
-            key = (job.scenario, job.method, job.condition)
-            per = (greedy.get(key) or greedy.get((job.scenario, job.method, "medium"))
+            per = (greedy.get((job.scenario, job.method, job.condition))
+                   or greedy.get((job.scenario, job.method, "medium"))
                    or greedy.get((job.scenario, "*")))  # fmt: skip
             if not per:
-                notes.append(f"no timing for {job.label()}")
+                missing(job)
                 continue
-            seconds.append(statistics.median(per) * job.episodes)
+            seconds.append(statistics.median(per) * job.episodes * n)
             continue
         label = f"{job.method}+{job.variant}" if job.variant else job.method
         if isinstance(job, ConditionJob):
             per = greedy.get((job.scenario, label)) or greedy.get((job.scenario, "*"))
             if not per:
-                notes.append(f"no timing for {job.label()}")
+                missing(job)
                 continue
-            seconds.append(statistics.median(per) * job.episodes)
+            seconds.append(statistics.median(per) * job.episodes * n)
             continue
         done = measured.get((job.scenario, label, profile, job.seed))
         if done is not None:
@@ -105,20 +128,20 @@ def estimate(profile: str, roots: list[Path], workers: int) -> tuple[float, list
             continue
         key = (job.scenario, label)
         if key not in greedy:
-            notes.append(f"no timing for {job.label()}")
+            missing(job)
             continue
+        key_train = key
         if key not in train:
             if (job.scenario, "*") not in train:
-                notes.append(f"no timing for {job.label()}")
+                missing(job)
                 continue
             note = f"{label} on {job.scenario}: no learning episode timed; the scenario's median"
             if note not in notes:
                 notes.append(note)
             key_train = (job.scenario, "*")
-        else:
-            key_train = key
-        seconds.append(statistics.median(train[key_train]) * job.episodes
-                       + statistics.median(greedy[key]) * greedy_episodes(job, p))  # fmt: skip
+        learning = statistics.median(train[key_train]) * job.episodes
+        acting = statistics.median(greedy[key]) * greedy_episodes(job, p)
+        seconds.append(n * (learning + acting))
     finish = [0.0] * workers
     heapq.heapify(finish)
     for s in sorted(seconds, reverse=True):
