@@ -221,7 +221,8 @@ def diagnose(
     as_json: Annotated[bool, typer.Option("--json", help="print the result as JSON")] = False,
 ) -> None:
     """Value calibration: the run's learned values for its greedy actions against the
-    discounted returns that followed (bias, and divergence outside the returns' range)."""
+    discounted returns that followed (bias, and divergence outside the returns' range);
+    and where its collisions happen and what gaps its lane changes start into."""
     from rampbench.diagnostics import value_calibration
 
     if not run.is_dir():
@@ -255,6 +256,19 @@ def diagnose(
     wide.print("Q: the method's value for its greedy action; G: the discounted return that"
               " followed. outcomes: "
               + ", ".join(f"{k} {v}" for k, v in sorted(result["outcomes"].items())))  # fmt: skip
+    lc = result["lane_changes"]
+
+    def metres(v: float | None) -> str:
+        return "–" if v is None else f"{v:.1f} m"
+
+    wide.print(
+        f"lane changes: {lc['starts']} started, {lc['first_decision']} in an episode's first"
+        f" decision; {lc['short_gap']} into a gap under {lc['short_gap_m']:g} m (leader or"
+        f" follower in the target lane, true, bumper to bumper), {lc['short_gap_collided']}"
+        f" of those episodes ended in a collision; median gap at the start: leader"
+        f" {metres(lc['median_lead_gap'])}, follower {metres(lc['median_lag_gap'])}."
+        " collisions: " + (", ".join(f"{k} {v}" for k, v in lc["collisions"].items()) or "none")
+    )
 
 
 def _evaluate_run(run: Path, episodes: int, seed: int, as_json: bool) -> None:

@@ -8,6 +8,11 @@ function has diverged, whatever the success rate says. ``rampbench diagnose --ru
 plays greedy episodes on their own seeds (neither training, validation nor evaluation
 seeds) and compares, per decision, each value the method exposes through
 :meth:`Method.value_estimates` with the discounted return from that decision on.
+
+The same episodes also say where collisions happen — before any lane change started,
+during one, or after one — and what the lane changes started into: the true gaps to the
+leader and the follower in the target lane when the ego's target lane changed
+(``info["lane_change_start"]``), whatever the ego sensed.
 """
 
 from __future__ import annotations
@@ -51,19 +56,32 @@ def value_calibration(run: Path, episodes: int = 20, seed: int = DIAGNOSTIC_SEED
     targets: dict[str, list[float]] = {}  # the return that followed each value
     first: dict[str, list[tuple[float, float]]] = {}
     outcomes: dict[str, int] = {}
+    starts: list[dict] = []  # every lane-change start, with its episode's outcome
+    phases: dict[str, int] = {}  # collisions by the lane-change phase they happened in
     decisions = 0
     for ep in range(episodes):
         obs, _ = env.reset(seed=seed + ep)
         agent.reset()
         rewards: list[float] = []
         estimates: list[dict[str, float] | None] = []
+        episode_starts: list[dict] = []
         done = False
         while not done:
             action = agent.act(obs, deterministic=True)
             estimates.append(agent.value_estimates())
             obs, reward, terminated, truncated, info = env.step(action)
             rewards.append(float(reward))
+            if info.get("lane_change_start"):
+                episode_starts.append(dict(info["lane_change_start"]))
             done = terminated or truncated
+        for start in episode_starts:
+            start["outcome"] = info["outcome"]
+        starts += episode_starts
+        if info["outcome"] == "collision":
+            phase = ("during a lane change" if info["changing_lane"]
+                     else "after a lane change" if episode_starts
+                     else "before any lane change")  # fmt: skip
+            phases[phase] = phases.get(phase, 0) + 1
         g = discounted_returns(rewards, gamma)
         seen: set[str] = set()
         for t, estimate in enumerate(estimates):
@@ -102,4 +120,37 @@ def value_calibration(run: Path, episodes: int = 20, seed: int = DIAGNOSTIC_SEED
         "decisions": decisions,
         "outcomes": outcomes,
         "levels": levels,
+        "lane_changes": lane_change_summary(
+            starts, phases, decision_s=1.0 / env.unwrapped.config["policy_frequency"]
+        ),
+    }
+
+
+def _median(values: list[float]) -> float | None:
+    finite = [v for v in values if not np.isnan(v)]
+    return float(np.median(finite)) if finite else None
+
+
+def lane_change_summary(
+    starts: list[dict], phases: dict[str, int], decision_s: float, short_m: float = 5.0
+) -> dict:
+    """Lane-change starts and collisions of diagnostic episodes: how many starts, how
+    many in the first decision (``decision_s`` long), how many into a short gap (leader
+    or follower under ``short_m`` bumper to bumper) and how many of those episodes ended
+    in a collision, the median gaps (None without any), and the collisions by phase."""
+
+    def shortest(s: dict) -> float:
+        return min((g for g in (s["lead_gap"], s["lag_gap"]) if not np.isnan(g)),
+                   default=float("inf"))  # fmt: skip
+
+    short = [s for s in starts if shortest(s) < short_m]
+    return {
+        "starts": len(starts),
+        "first_decision": sum(s["time"] <= decision_s + 1e-9 for s in starts),
+        "short_gap_m": short_m,
+        "short_gap": len(short),
+        "short_gap_collided": sum(s["outcome"] == "collision" for s in short),
+        "median_lead_gap": _median([s["lead_gap"] for s in starts]),
+        "median_lag_gap": _median([s["lag_gap"] for s in starts]),
+        "collisions": dict(sorted(phases.items())),
     }

@@ -83,3 +83,32 @@ def test_every_learner_exposes_its_values(method, levels, tmp_path):
         else:  # a segment level: every `upper_every` / `ids_every` decisions
             assert 0 < level["decisions"] < result["decisions"]
         assert np.isfinite(level["value_range"]).all()
+
+
+def test_lane_change_summary_counts_short_gaps_and_first_decisions():
+    from rampbench.diagnostics import lane_change_summary
+
+    nan = float("nan")
+    starts = [
+        {"time": 0.3, "lead_gap": 2.0, "lag_gap": nan, "outcome": "collision"},
+        {"time": 4.0, "lead_gap": 20.0, "lag_gap": 30.0, "outcome": "success"},
+        {"time": 6.0, "lead_gap": nan, "lag_gap": 4.0, "outcome": "success"},
+    ]
+    s = lane_change_summary(starts, {"during a lane change": 1}, decision_s=0.5)
+    assert (s["starts"], s["first_decision"], s["short_gap"], s["short_gap_collided"]) == (
+        3,
+        1,
+        2,
+        1,
+    )
+    assert (s["median_lead_gap"], s["median_lag_gap"]) == (11.0, 17.0)
+    assert s["collisions"] == {"during a lane change": 1}
+    empty = lane_change_summary([], {}, decision_s=0.5)
+    assert empty["median_lead_gap"] is None and empty["starts"] == 0
+
+
+def test_diagnose_places_every_collision_in_a_lane_change_phase(run):
+    result = value_calibration(run, episodes=3, seed=70_000)
+    lc = result["lane_changes"]
+    assert sum(lc["collisions"].values()) == result["outcomes"].get("collision", 0)
+    assert lc["starts"] >= lc["short_gap"] >= lc["short_gap_collided"] >= 0

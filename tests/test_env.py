@@ -136,3 +136,40 @@ def test_sensing_modes_differ_in_range():
             assert dist.max() <= 60.0 + 5.0
             assert not obs["intentions"].any()
     assert seen["kalman"] > seen["onboard"]
+
+
+def test_a_lane_change_start_reports_the_true_gaps_in_the_target_lane():
+    from highway_env.vehicle.kinematics import Vehicle
+
+    env = make("cut-out")
+    env.reset(seed=0)
+    ego, road = env.vehicle, env.road
+    lane_index = ego.lane_index
+    target = (lane_index[0], lane_index[1], 1 - lane_index[2])  # the other main lane
+    road.vehicles = [v for v in road.vehicles if v is ego or v.lane_index != target]
+    lane = road.network.get_lane(target)
+    s, _ = lane.local_coordinates(ego.position)
+    for ds, speed in ((12.0, ego.speed - 2.0), (-9.0, ego.speed + 3.0)):
+        road.vehicles.append(Vehicle(road, lane.position(s + ds, 0.0), 0.0, speed))
+    ego.target_lane_index = target
+    gaps = env._target_lane_gaps()
+    assert gaps["lead_gap"] == pytest.approx(12.0 - ego.LENGTH)  # bumper to bumper
+    assert gaps["lag_gap"] == pytest.approx(9.0 - ego.LENGTH)
+    assert gaps["lead_closing"] == pytest.approx(2.0) and gaps["lag_closing"] == pytest.approx(3.0)
+
+
+def test_info_marks_lane_change_starts_and_changes_under_way():
+    env = make("cut-out")
+    env.reset(seed=1)
+    starts, changing = [], []
+    for _ in range(12):
+        _, _, term, trunc, info = env.step(4)  # lane change, moderate waypoint
+        starts.append(info["lane_change_start"])
+        changing.append(info["changing_lane"])
+        if term or trunc:
+            break
+    first = next(i for i, s in enumerate(starts) if s is not None)
+    assert set(starts[first]) == {"time", "speed", "lead_gap", "lead_closing", "lag_gap",
+                                  "lag_closing"}  # fmt: skip
+    assert changing[first] and not any(changing[:first])
+    assert all(s is None for s in starts[first + 1 : first + 3])  # reported once per start

@@ -203,6 +203,7 @@ class RampEnv(AbstractEnv):
         self._reason = ""
         self._merged_x: float | None = None
         self._lc_start: int | None = None
+        self._lc_started: dict | None = None  # the gaps a lane change started into
         self._events = {k: 0.0 for k in REWARD_COMPONENTS}
         self._lane_changes = 0
         self._sense_and_record(prime=True)
@@ -283,6 +284,7 @@ class RampEnv(AbstractEnv):
             raise RuntimeError("call reset() before step()")
         cfg = self.config
         self._events = {k: 0.0 for k in REWARD_COMPONENTS}
+        self._lc_started = None
         rear_before = self._rear_speeds()
         self._apply(self._command(action))
         frames = int(cfg["simulation_frequency"] // cfg["policy_frequency"])
@@ -433,6 +435,7 @@ class RampEnv(AbstractEnv):
             self._lc_start = self.steps
             self._lc_from = lane_id
             self._lc_to = target_id
+            self._lc_started = self._target_lane_gaps()
         elif self._lc_start is not None:
             if target_id == self._lc_to and lane_id == self._lc_to:
                 _, lat = ego.lane.local_coordinates(ego.position)
@@ -445,6 +448,24 @@ class RampEnv(AbstractEnv):
             elif target_id != self._lc_to:
                 self._events["lc_fail"] += 1.0
                 self._lc_start = None
+
+    def _target_lane_gaps(self) -> dict:
+        """The true bumper-to-bumper gaps and closing speeds to the leader and the follower
+        in the ego's target lane (NaN when there is none), for diagnostics: what a lane
+        change started into, whatever the ego sensed."""
+        ego = self.vehicle
+        lane = self.road.network.get_lane(ego.target_lane_index)
+        s_ego = lane.local_coordinates(ego.position)[0]
+        front, rear = self.road.neighbour_vehicles(ego, ego.target_lane_index)
+        event = {"time": self.time, "speed": float(ego.speed)}
+        for name, other, sign in (("lead", front, 1.0), ("lag", rear, -1.0)):
+            if other is None:
+                event[f"{name}_gap"] = event[f"{name}_closing"] = float("nan")
+                continue
+            ds = sign * (lane.local_coordinates(other.position)[0] - s_ego)
+            event[f"{name}_gap"] = float(ds - (ego.LENGTH + other.LENGTH) / 2)
+            event[f"{name}_closing"] = float(sign * (ego.speed - other.speed))
+        return event
 
     def _check_outcome(self) -> str | None:
         ego, lay = self.vehicle, self.layout
@@ -588,6 +609,8 @@ class RampEnv(AbstractEnv):
             "speed": float(ego.speed),
             "lane_id": self.layout.lane_ids[ego.lane_index],
             "lane_changes": self._lane_changes,
+            "changing_lane": self._lc_start is not None,
+            "lane_change_start": self._lc_started,  # this decision's, else None
             "rewards": dict(getattr(self, "_reward_parts", dict.fromkeys(REWARD_COMPONENTS, 0.0))),
             "scenario": self.layout.scenario,
         }
