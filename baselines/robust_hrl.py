@@ -30,6 +30,7 @@ from torch.nn import functional as F
 
 from rampbench.agents.base import EGO, Method
 from rampbench.agents.common import (
+    DECISION_S,
     EpisodeReturns,
     TorchStateMixin,
     hard_update,
@@ -105,7 +106,7 @@ class RobustHRL(TorchStateMixin, Method):
             "time_penalty": 0.004,
             "progress_weight": 0.002,  # metres advanced / (speed limit x decision period)
             "unsafe_weight": 0.002,  # exp(-d / d_safe) for a leader closer than d_safe
-            "decision_s": 0.5,  # the scenario's 2 Hz policy frequency
+            "decision_s": DECISION_S,  # the scenarios' 2 Hz policy frequency
             "threads": 1,
         }
 
