@@ -183,6 +183,25 @@ def simulation_floor(profile: str, roots: list[Path], workers: int, episodes: in
     ]
 
 
+def measured_reproduce(profile: str, roots: list[Path]) -> list[str]:
+    """What ``rampbench reproduce`` logged (``reproduce.json``) for this profile's roots."""
+    lines = []
+    for root in roots:
+        log = root / "reproduce.json"
+        if not log.exists():
+            continue
+        runs = [r for r in json.loads(log.read_text(encoding="utf-8")) if r["profile"] == profile]
+        if runs:
+            hours = sum(r["wall_time_s"] for r in runs) / 3600
+            lines.append(
+                f"measured by `rampbench reproduce` in `{root.as_posix()}`: **{hours:.2f} h** over"
+                f" {len(runs)} invocation(s), {sum(r['ran'] for r in runs)} jobs run,"
+                f" {sum(r['failed'] for r in runs)} failed; workers"
+                f" {', '.join(sorted({str(r['workers']) for r in runs}))}"
+            )
+    return lines
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("roots", nargs="+", type=Path, help="results roots with timed runs")
@@ -197,6 +216,7 @@ def main() -> None:
     parser.add_argument("--out", default=None)
     args = parser.parse_args()
     wall, notes = estimate(args.profile, args.roots, args.workers)
+    notes += measured_reproduce(args.profile, args.roots)
     if args.bare_episodes:
         notes += simulation_floor(args.profile, args.roots, args.workers, args.bare_episodes)
     lines = [

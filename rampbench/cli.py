@@ -515,12 +515,28 @@ def reproduce(
 
     if profile not in PROFILES:
         fail(f"unknown profile {profile!r}; choose from {', '.join(PROFILES)}")
+    from rampbench.evaluation import git_commit
+
     start = _time.perf_counter()
+    started = _time.strftime("%Y-%m-%dT%H:%M:%SZ", _time.gmtime())
     out_dir = Path("results") / profile if out_dir is None else out_dir  # profiles never mix
+    results = []
     for part in phases(reproduce_grid(profile, reference_episodes)):
-        _run_grid(part, out_dir, workers, backend, address)
+        results += _run_grid(part, out_dir, workers, backend, address)
     report(root=out_dir, out_dir=out_dir, formats="md,csv,tex")
-    err.print(f"rampbench reproduce ({profile}): {_time.perf_counter() - start:.0f} s wall time")
+    wall = _time.perf_counter() - start
+    # every invocation on this root, so that a grid resumed over several sessions still
+    # adds up to its measured wall time
+    log = out_dir / "reproduce.json"
+    history = json.loads(log.read_text(encoding="utf-8")) if log.exists() else []
+    history.append({
+        "profile": profile, "started": started, "wall_time_s": round(wall, 1),
+        "workers": workers, "backend": backend, "git_commit": git_commit(),
+        "jobs": len(results), "ran": sum(r.ok and not r.skipped for r in results),
+        "skipped": sum(r.skipped for r in results), "failed": sum(not r.ok for r in results),
+    })  # fmt: skip
+    log.write_text(json.dumps(history, indent=2) + "\n", encoding="utf-8")
+    err.print(f"rampbench reproduce ({profile}): {wall:.0f} s wall time (logged in {log})")
 
 
 def _jsonable(d: dict) -> dict:

@@ -87,3 +87,22 @@ def test_report_writes_tables_and_figures(tmp_path):
         assert (out / "figures" / name).stat().st_size > 1000
     bad = run("report", "--root", "report", "--format", "pdf", "--out", str(out), cwd=fixtures)
     assert bad.returncode == 2 and "unknown format pdf" in bad.stderr
+
+
+def test_reproduce_runs_its_grid_reports_and_logs_each_invocation(tmp_path, monkeypatch):
+    """`rampbench reproduce` on a two-job grid, twice: the second finds everything done."""
+    import rampbench.jobs
+    from rampbench.cli import reproduce
+    from rampbench.jobs import EvalJob, TrainJob
+
+    grid = [EvalJob("cut-in", "rule-based", "medium", 1),
+            TrainJob("cut-in", "per-hrl", "", 0, 1, 1, "smoke")]  # fmt: skip
+    monkeypatch.setattr(rampbench.jobs, "reproduce_grid", lambda profile, n=None: grid)
+    for _ in range(2):
+        reproduce(profile="smoke", workers=1, backend="local", address=None, out_dir=tmp_path,
+                  reference_episodes=None)  # fmt: skip
+    assert (tmp_path / "tables.md").exists()
+    first, second = json.loads((tmp_path / "reproduce.json").read_text())
+    assert (first["jobs"], first["ran"], first["failed"]) == (2, 2, 0)
+    assert (second["ran"], second["skipped"]) == (0, 2)
+    assert first["profile"] == "smoke" and first["wall_time_s"] > second["wall_time_s"] >= 0
