@@ -75,6 +75,27 @@ def test_gat_masks_padded_nodes():
     torch.testing.assert_close(ego_attn[:, :, 0], attn[:, :, 0])
 
 
+def test_gat_equals_the_direct_form_of_the_layer():
+    """The layer pulls a and aggregates in the input space; it must stay the textbook
+    GAT: project every node, score pairs, softmax over valid nodes, sum projections."""
+    torch.manual_seed(1)
+    layer = GraphAttention(8, 4, heads=3)
+    x, mask = torch.randn(6, 7, 8), (torch.rand(6, 7) > 0.4).float()
+    mask[:, 0] = 1.0
+    h = layer.proj(x).view(6, 7, 3, 4)  # W h_j of each head
+    src, dst = (h * layer.a_src).sum(-1), (h * layer.a_dst).sum(-1)  # (B, M, H)
+    e = torch.nn.functional.leaky_relu(src.transpose(1, 2)[..., :, None]
+                                       + dst.transpose(1, 2)[..., None, :], 0.2)  # fmt: skip
+    e = e.masked_fill(mask[:, None, None, :] < 0.5, float("-inf"))
+    attn = torch.softmax(e, dim=-1)
+    direct = torch.nn.functional.elu(torch.einsum("bhij,bjhd->bihd", attn, h).reshape(6, 7, 12))
+    out, got_attn = layer(x, mask)
+    torch.testing.assert_close(got_attn, attn)
+    torch.testing.assert_close(out, direct)
+    ego, _ = layer(x, mask, queries=1)
+    torch.testing.assert_close(ego[:, 0], direct[:, 0])
+
+
 @pytest.mark.parametrize("switch", ["use_gat", "use_safety_field", "use_lstm"])
 def test_each_switch_changes_the_network(switch):
     env = make("cut-in")
