@@ -110,6 +110,15 @@ def list_cmd(
         t.add_row("--sensing", ", ".join(MODES))
         t.add_row("--obstacle", "a stationary vehicle in the target lane in the merge zone")
         out.print(t)
+        from rampbench.variants import PAPER_ABLATIONS, VARIANTS
+
+        t = Table(title="method variants (--variant, ablate)", title_justify="left")
+        t.add_column("name")
+        t.add_column("description")
+        for name, spec in VARIANTS.items():
+            paper = " [paper ablation]" if name in PAPER_ABLATIONS else ""
+            t.add_row(name, spec["description"] + paper)
+        out.print(t)
     if what in ("all", "profiles"):
         t = Table(title="profiles", title_justify="left")
         for col in ("name", "train episodes", "eval episodes", "seeds", "description"):
@@ -309,7 +318,7 @@ def train(
     episodes: Annotated[
         int | None, typer.Option(help="training episodes (default: the profile's)")
     ] = None,
-    profile: Annotated[str, typer.Option(help="smoke, quick or paper")] = "paper",
+    profile: Annotated[str, typer.Option(help="smoke, quick, tune or paper")] = "paper",
     density: Annotated[str, typer.Option(help="low, medium or high")] = "medium",
     obstacle: Annotated[bool, typer.Option("--obstacle")] = False,
     out_dir: Annotated[
@@ -462,7 +471,7 @@ def ablate(
     variants: Annotated[str, typer.Option(help="comma-separated, or 'paper' / 'all'")] = "paper",
     method: Annotated[str, typer.Option(help="the method to ablate")] = "per-hrl",
     seeds: Annotated[str, typer.Option(help="comma-separated run seeds (default: profile's)")] = "",
-    profile: Annotated[str, typer.Option(help="smoke, quick or paper")] = "paper",
+    profile: Annotated[str, typer.Option(help="smoke, quick, tune or paper")] = "paper",
     workers: Annotated[int, typer.Option(help="local worker processes")] = 2,
     backend: Annotated[str, typer.Option(help="local or ray")] = "local",
     address: Annotated[str | None, typer.Option(help="Ray cluster address")] = None,
@@ -494,8 +503,45 @@ def ablate(
 
 
 @app.command()
+def tune(
+    methods: Annotated[str, typer.Option(help="comma-separated learning methods or all")] = "all",
+    scenario: Annotated[str, typer.Option(help="cut-in, cut-out or all")] = "all",
+    profile: Annotated[str, typer.Option(help="the sweep's budget")] = "tune",
+    workers: Annotated[int, typer.Option(help="local worker processes")] = 2,
+    backend: Annotated[str, typer.Option(help="local or ray")] = "local",
+    address: Annotated[str | None, typer.Option(help="Ray cluster address")] = None,
+    out_dir: Annotated[
+        Path | None, typer.Option("--out", help="results root (default: results/<profile>)")
+    ] = None,
+) -> None:
+    """The same-budget learning-rate sweep: every method's learning rates x0.5, x1, x2 on
+    each scenario, then the report with tuning.md (criterion: late validation success)."""
+    from rampbench.agents import available_methods
+    from rampbench.config import PROFILES
+    from rampbench.scenarios import SCENARIOS
+    from rampbench.tuning import tuning_grid
+
+    if profile not in PROFILES:
+        fail(f"unknown profile {profile!r}; choose from {', '.join(PROFILES)}")
+    learners = [m for m, cls in available_methods().items() if cls.trainable]
+    names = learners if methods == "all" else [m.strip() for m in methods.split(",") if m.strip()]
+    unknown = [m for m in names if m not in learners]
+    if unknown or not names:
+        fail(f"unknown learning method {unknown[0] if unknown else methods!r}; "
+             f"choose from {', '.join(learners)}, all")  # fmt: skip
+    scenarios = list(SCENARIOS) if scenario == "all" else [scenario]
+    if any(s not in SCENARIOS for s in scenarios):
+        fail(f"unknown scenario {scenario!r}; choose from {', '.join(SCENARIOS)}, all")
+    root = Path("results") / profile if out_dir is None else out_dir
+    results = _run_grid(tuning_grid(names, scenarios, profile), root, workers, backend, address)
+    if any(r.ok for r in results):
+        report(root=root, out_dir=root, formats="md,csv")
+        err.print(f"sweep table: {root / 'tuning.md'}")
+
+
+@app.command()
 def reproduce(
-    profile: Annotated[str, typer.Option(help="smoke, quick or paper")] = "paper",
+    profile: Annotated[str, typer.Option(help="smoke, quick, tune or paper")] = "paper",
     workers: Annotated[int, typer.Option(help="local worker processes")] = 2,
     backend: Annotated[str, typer.Option(help="local or ray")] = "local",
     address: Annotated[str | None, typer.Option(help="Ray cluster address")] = None,

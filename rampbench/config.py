@@ -59,7 +59,7 @@ class Profile(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
 
-    name: Literal["smoke", "quick", "paper"]
+    name: Literal["smoke", "quick", "tune", "paper"]
     train_episodes: int
     eval_episodes: int
     seeds: tuple[int, ...]
@@ -84,6 +84,12 @@ PROFILES = {
         method_config={"learning_starts": 64},
         description="the whole grid end to end in about 30 minutes on 2 cores; "
         "too short to learn: a pipeline check, not a result",
+    ),
+    "tune": Profile(
+        name="tune", train_episodes=300, eval_episodes=20, seeds=(0,),
+        validate_every=50, validate_episodes=20,
+        description="the same-budget learning-rate sweep (rampbench tune): 300 episodes, "
+        "seed 0; chosen on validation, not evaluation, seeds",
     ),
     "paper": Profile(
         name="paper", train_episodes=1500, eval_episodes=200, seeds=(0, 1, 2),

@@ -686,6 +686,15 @@ def write_report(root: Path, out_dir: Path, formats: set[str]) -> list[Path]:
         texts.append(("tables.csv", tables_csv(runs, references)))
     if "tex" in formats:
         texts.append(("tables.tex", tables_latex(runs, references, root)))
+    from rampbench import tuning  # it reads Run folders of this module
+
+    if tuning.has_sweep(runs):
+        from rampbench.scenarios import SCENARIOS
+
+        swept = [s for s in SCENARIOS if any(r.scenario == s for r in runs)]
+        if "md" in formats:
+            texts.append(("tuning.md", tuning.tuning_markdown(runs, swept, runs_root)))
+        texts.append(("tuning.json", tuning.tuning_json(runs, swept)))
     written = []
     for name, text in texts:
         target = out_dir / name

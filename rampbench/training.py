@@ -44,7 +44,7 @@ from rampbench.agents.base import Method, get_method
 from rampbench.config import EVAL_SEED_START, VALIDATION_SEED_START, EnvSettings
 from rampbench.evaluation import git_commit, make_env, run_episode
 from rampbench.scenarios import ENV_IDS
-from rampbench.variants import resolve
+from rampbench.variants import method_overrides, resolve
 
 WALL_COLUMNS = ("wall_time_s", "episode_time_s")
 ProgressHook = Callable[[int, int, dict], None]
@@ -87,7 +87,7 @@ def build_method(
     cls = get_method(method)
     overrides = resolve(variant)
     env_settings = env_settings.model_copy(update=overrides["env"])
-    config = {**overrides["method"], **(method_config or {})}
+    config = {**method_overrides(variant, cls.default_config()), **(method_config or {})}
     env = make_env(env_settings, cls.action_mode)
     agent = cls(env.observation_space, env.action_space, config=config, seed=seed)
     return agent, {"env": env_settings.model_dump(), "action_mode": cls.action_mode}

@@ -1,6 +1,9 @@
-"""Named variants of a method: the paper's ablations and ours.
+"""Named variants of a method: the paper's ablations, ours, and the tuning sweep's.
 
-A variant changes the method's config, the environment's settings, or both.
+A variant changes the method's config, the environment's settings, or both. The
+learning-rate variants (``lr-x0.5``, ``lr-x2``) apply to every learning method: they
+scale each of its learning rates (every config key ``lr`` or ``*_lr``), whatever the
+method calls them, so that one sweep treats every method alike (``rampbench tune``).
 """
 
 from __future__ import annotations
@@ -36,8 +39,39 @@ VARIANTS: dict[str, dict] = {
         "env": {"sensing": "onboard"},
         "description": "onboard sensing only, 60 m, no intentions (ours)",
     },
+    "lr-x0.5": {
+        "method": {},
+        "env": {},
+        "lr_scale": 0.5,
+        "description": "every learning rate of the method halved (tuning sweep; any method)",
+    },
+    "lr-x2": {
+        "method": {},
+        "env": {},
+        "lr_scale": 2.0,
+        "description": "every learning rate of the method doubled (tuning sweep; any method)",
+    },
 }
 PAPER_ABLATIONS = ("no-gat", "no-safety-field", "no-lstm")
+LR_SCALE_VARIANTS = {1.0: "", 0.5: "lr-x0.5", 2.0: "lr-x2"}  # scale -> variant ('' = default)
+
+
+def learning_rate_keys(config: dict) -> list[str]:
+    """The config keys that are learning rates: ``lr`` and ``*_lr``."""
+    return [k for k in config if k == "lr" or k.endswith("_lr")]
+
+
+def method_overrides(variant: str | None, defaults: dict) -> dict:
+    """The method-config overrides of a variant for a method with ``defaults``."""
+    spec = resolve(variant)
+    overrides = dict(spec["method"])
+    scale = spec.get("lr_scale")
+    if scale is not None:
+        keys = learning_rate_keys(defaults)
+        if not keys:
+            raise KeyError(f"variant {variant!r}: the method has no learning rate to scale")
+        overrides.update({k: defaults[k] * scale for k in keys})
+    return overrides
 
 
 def resolve(variant: str | None) -> dict:

@@ -1,0 +1,182 @@
+"""The same-budget learning-rate sweep: one protocol that sets every method's learning rates.
+
+Every learning method is treated alike: each of its learning rates (every config key
+``lr`` or ``*_lr``) is scaled by each factor of :data:`LR_SCALES` (the variants
+``lr-x0.5``, default, ``lr-x2``), and each candidate trains on the ``tune`` profile
+(300 episodes, seed 0) on both scenarios. The criterion of a run is its mean greedy
+validation success over the second half of training — validation seeds, never the
+evaluation seeds, and the second half so that one lucky early validation does not
+decide. A candidate's score is the mean of its runs' criteria over the scenarios; the
+highest score wins, the default on a tie. ``rampbench tune`` runs the grid and
+``rampbench report`` writes ``tuning.md`` / ``tuning.json`` from the run folders.
+
+What the sweep decides is reported, not applied: a method whose chosen scale is not 1
+keeps its defaults until a commit changes them (and says so), so that every paper run's
+``config.json`` shows the rates it trained with.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Iterable
+from pathlib import Path
+
+from rampbench.jobs import TrainJob, training_grid
+from rampbench.report import Run
+from rampbench.variants import LR_SCALE_VARIANTS, learning_rate_keys
+
+LR_SCALES = (0.5, 1.0, 2.0)
+TUNING_PROFILE = "tune"
+_SCALE_OF = {variant: scale for scale, variant in LR_SCALE_VARIANTS.items()}
+
+
+def tuning_grid(
+    methods: Iterable[str], scenarios: Iterable[str], profile: str = TUNING_PROFILE
+) -> list[TrainJob]:
+    """Every (scenario, method, learning-rate scale) run of the sweep, on the profile's
+    seeds."""
+    from rampbench.config import PROFILES
+
+    variants = [LR_SCALE_VARIANTS[s] for s in LR_SCALES]
+    return training_grid(scenarios, methods, variants, PROFILES[profile].seeds, profile)
+
+
+def lr_scale(run: Run) -> float | None:
+    """The learning-rate scale of a run (None: not a run of the sweep's variants)."""
+    return _SCALE_OF.get(str(run.config.get("variant") or ""))
+
+
+def criterion(run: Run) -> float:
+    """Mean greedy validation success (%) over the second half of training; NaN
+    without a validation there."""
+    half = int(run.config["episodes"]) / 2
+    late = [float(v["success_rate"]) for v in run.validation if float(v["episode"]) > half]
+    return sum(late) / len(late) if late else math.nan
+
+
+def choose(runs: list[Run], scenarios: Iterable[str]) -> dict[str, dict]:
+    """Per method: each scale's criterion per scenario, its score, and the chosen scale
+    (None until every scale has a finished run on every scenario)."""
+    scenarios = list(scenarios)
+    out: dict[str, dict] = {}
+    for run in runs:
+        scale = lr_scale(run)
+        if scale is None or not run.done:
+            continue
+        entry = out.setdefault(run.config["method"], {"criteria": {}, "learning_rates": {}})
+        per_seed = entry["criteria"].setdefault(scale, {}).setdefault(run.scenario, [])
+        per_seed.append(criterion(run))
+        if scale == 1.0:
+            cfg = run.config.get("method_config", {})
+            entry["learning_rates"] = {k: cfg[k] for k in learning_rate_keys(cfg)}
+    for entry in out.values():
+        scores: dict[float, float] = {}
+        for scale in LR_SCALES:
+            per_scenario = entry["criteria"].get(scale, {})
+            if all(s in per_scenario for s in scenarios):
+                values = [sum(per_scenario[s]) / len(per_scenario[s]) for s in scenarios]
+                scores[scale] = sum(values) / len(values)
+        entry["scores"] = scores
+        complete = len(scores) == len(LR_SCALES) and not any(math.isnan(v) for v in scores.values())
+        # highest score; on a tie the default (1.0), then the smaller step
+        order = sorted(scores, key=lambda s: (-scores[s], s != 1.0, s))
+        entry["chosen"] = order[0] if complete else None
+    return out
+
+
+def _cell(values: list[float] | None) -> str:
+    if not values:
+        return "–"
+    v = sum(values) / len(values)
+    return "n/a" if math.isnan(v) else f"{v:.1f}"
+
+
+def tuning_markdown(runs: list[Run], scenarios: Iterable[str], root: Path) -> str:
+    """The sweep's table: criterion per scenario and scale, score, choice."""
+    scenarios = list(scenarios)
+    sweep = [r for r in runs if lr_scale(r) is not None and r.done]
+    choice = choose(sweep, scenarios)
+    profiles = sorted({str(r.config.get("profile", "?")) for r in sweep}) or ["–"]
+    episodes = sorted({int(r.config["episodes"]) for r in sweep})
+    seeds = sorted({r.seed for r in sweep})
+    commits = sorted({str(r.config.get("git_commit", "?")) for r in sweep})
+    validation = sorted({(int(r.config.get("validation", {}).get("every", 0)),
+                          int(r.config.get("validation", {}).get("episodes", 0)))
+                         for r in sweep})  # fmt: skip
+    lines = [
+        "# Learning-rate sweep: the same small budget for every method",
+        "",
+        f"Generated by `rampbench report` from `{root.as_posix()}`.",
+        "",
+        f"- Profile: {', '.join(profiles)}; {', '.join(map(str, episodes)) or '–'} training "
+        f"episodes per run; seeds {', '.join(map(str, seeds)) or '–'}; finished runs: "
+        f"{len(sweep)}; commits: {', '.join(commits) or '–'}.",
+        "- Each method's learning rates (every `lr` / `*_lr` key) scaled by "
+        f"{', '.join(f'{s:g}' for s in LR_SCALES)}. Criterion: mean greedy validation "
+        "success (%) over the second half of training (validation every / episodes: "
+        f"{', '.join(f'{e}/{n}' for e, n in validation) or '–'}; validation seeds, never "
+        "the evaluation seeds). Score: the mean over the scenarios; the highest wins, the "
+        "default on a tie.",
+        "",
+        "| method | learning rates at x1 | scale | "
+        + " | ".join(scenarios)
+        + " | score | chosen |",
+        "|---|---|---|" + "---|" * len(scenarios) + "---|---|",
+    ]
+    for method in sorted(choice):
+        entry = choice[method]
+        rates = ", ".join(f"{k} {v:g}" for k, v in entry["learning_rates"].items()) or "–"
+        for scale in LR_SCALES:
+            per_scenario = entry["criteria"].get(scale, {})
+            score = entry["scores"].get(scale)
+            mark = "**yes**" if entry["chosen"] == scale else ""
+            if entry["chosen"] is None and scale == LR_SCALES[-1]:
+                mark = "(incomplete)"
+            lines.append(
+                f"| {method} | {rates if scale == LR_SCALES[0] else ''} | x{scale:g} | "
+                + " | ".join(_cell(per_scenario.get(s)) for s in scenarios)
+                + f" | {_cell([score] if score is not None else None)} | {mark} |"
+            )
+    undecided = [m for m, e in choice.items() if e["chosen"] is None]
+    off_default = [m for m, e in choice.items() if e["chosen"] not in (None, 1.0)]
+    lines += [""]
+    if undecided:
+        lines.append(
+            f"Not decided yet (a run missing or without validation): {', '.join(undecided)}."
+        )
+    if off_default:
+        lines.append(
+            "Chosen scale differs from the default for: "
+            + ", ".join(f"{m} (x{choice[m]['chosen']:g})" for m in off_default)
+            + ". The defaults stay until a commit changes them; runs record their rates."
+        )
+    if choice and not undecided and not off_default:
+        lines.append("Every method's default learning rates were chosen.")
+    return "\n".join(lines) + "\n"
+
+
+def tuning_json(runs: list[Run], scenarios: Iterable[str]) -> str:
+    choice = choose([r for r in runs if lr_scale(r) is not None and r.done], scenarios)
+    data = {
+        method: {
+            "chosen_scale": e["chosen"],
+            "learning_rates_at_x1": e["learning_rates"],
+            "scores": {f"{s:g}": _number(v) for s, v in e["scores"].items()},
+            "criteria": {
+                f"{s:g}": {sc: [_number(x) for x in xs] for sc, xs in per.items()}
+                for s, per in e["criteria"].items()
+            },  # fmt: skip
+        }
+        for method, e in sorted(choice.items())
+    }
+    return json.dumps(data, indent=2, allow_nan=False) + "\n"
+
+
+def _number(x: float) -> float | None:
+    return None if math.isnan(x) else round(x, 3)
+
+
+def has_sweep(runs: list[Run]) -> bool:
+    """Whether the runs hold the sweep: a non-default learning-rate scale among them."""
+    return any(lr_scale(r) not in (None, 1.0) for r in runs)

@@ -1,0 +1,115 @@
+"""The same-budget learning-rate sweep: variants that scale every method's rates, the
+choice rule, and ``rampbench tune`` end to end."""
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+
+from rampbench.agents import available_methods
+from rampbench.config import EnvSettings
+from rampbench.report import Run
+from rampbench.training import build_method
+from rampbench.tuning import LR_SCALES, choose, criterion, tuning_grid, tuning_markdown
+from rampbench.variants import learning_rate_keys, method_overrides
+
+LEARNERS = [m for m, cls in available_methods().items() if cls.trainable]
+
+
+def optimizer_rates(agent) -> list[float]:
+    return sorted(
+        g["lr"]
+        for v in vars(agent).values() if isinstance(v, torch.optim.Optimizer)
+        for g in v.param_groups
+    )  # fmt: skip
+
+
+@pytest.mark.parametrize("method", LEARNERS)
+def test_lr_variants_scale_every_learning_rate_and_nothing_else(method):
+    default, _ = build_method(method, EnvSettings(scenario="cut-in"), None, 0)
+    doubled, _ = build_method(method, EnvSettings(scenario="cut-in"), "lr-x2", 0)
+    keys = learning_rate_keys(default.config)
+    assert keys, f"{method} has no learning rate the sweep could scale"
+    for k, v in default.config.items():
+        assert doubled.config[k] == (2 * v if k in keys else v), k
+    # the optimizers really run at the scaled rates, every one of them
+    assert optimizer_rates(doubled) == pytest.approx([2 * r for r in optimizer_rates(default)])
+    assert optimizer_rates(default)  # the check above compares something
+    assert method_overrides("lr-x0.5", default.config) == {k: default.config[k] / 2 for k in keys}
+
+
+def test_lr_variant_refuses_a_method_without_learning_rates():
+    with pytest.raises(KeyError, match="no learning rate"):
+        method_overrides("lr-x2", {"gamma": 0.99})
+
+
+def test_the_grid_holds_every_method_scale_and_scenario():
+    jobs = tuning_grid(LEARNERS, ["cut-in", "cut-out"])
+    assert len(jobs) == len(LEARNERS) * len(LR_SCALES) * 2
+    assert {j.variant for j in jobs} == {"", "lr-x0.5", "lr-x2"}
+    assert {j.profile for j in jobs} == {"tune"} and {j.episodes for j in jobs} == {300}
+
+
+def fake_run(method: str, variant: str, scenario: str, late: list[float], early=100.0) -> Run:
+    """A finished run of 300 episodes whose validations are ``early`` in the first half
+    and ``late`` after."""
+    validation = [
+        {"episode": 50.0, "success_rate": early},
+        {"episode": 150.0, "success_rate": early},
+    ]
+    validation += [{"episode": 200.0 + 50 * i, "success_rate": v} for i, v in enumerate(late)]
+    config = {"method": method, "variant": variant, "scenario": scenario, "seed": 0,
+              "episodes": 300, "profile": "tune",
+              "method_config": {"lr": 1e-3, "gamma": 0.99}}  # fmt: skip
+    return Run(path=Path("x"), config=config, train=[], eval=[], validation=validation, done=True)
+
+
+def test_criterion_reads_the_second_half_of_validation_only():
+    assert criterion(fake_run("m", "", "cut-in", [20.0, 40.0], early=100.0)) == 30.0
+    assert math.isnan(criterion(fake_run("m", "", "cut-in", [])))
+
+
+def test_the_best_mean_over_scenarios_wins_and_the_default_wins_ties():
+    runs = [
+        fake_run("a", "lr-x0.5", "cut-in", [60.0]), fake_run("a", "lr-x0.5", "cut-out", [60.0]),
+        fake_run("a", "", "cut-in", [90.0]), fake_run("a", "", "cut-out", [20.0]),  # 55
+        fake_run("a", "lr-x2", "cut-in", [0.0]), fake_run("a", "lr-x2", "cut-out", [100.0]),  # 50
+        fake_run("b", "lr-x0.5", "cut-in", [50.0]), fake_run("b", "lr-x0.5", "cut-out", [50.0]),
+        fake_run("b", "", "cut-in", [50.0]), fake_run("b", "", "cut-out", [50.0]),
+        fake_run("b", "lr-x2", "cut-in", [50.0]),  # cut-out missing: b undecided
+    ]  # fmt: skip
+    choice = choose(runs, ["cut-in", "cut-out"])
+    assert choice["a"]["chosen"] == 0.5 and choice["a"]["scores"][1.0] == 55.0
+    assert choice["b"]["chosen"] is None
+    runs.append(fake_run("b", "lr-x2", "cut-out", [50.0]))
+    assert choose(runs, ["cut-in", "cut-out"])["b"]["chosen"] == 1.0  # a three-way tie
+    text = tuning_markdown(runs, ["cut-in", "cut-out"], Path("results/tune/runs"))
+    assert "| a | lr 0.001 | x0.5 | 60.0 | 60.0 | 60.0 | **yes** |" in text
+    assert "differs from the default for: a (x0.5)" in text
+
+
+def test_tune_command_trains_each_scale_and_writes_the_sweep_table(tmp_path):
+    root = tmp_path / "tune"
+    r = subprocess.run(
+        [sys.executable, "-m", "rampbench.cli", "tune", "--methods", "d3qn-ddpg",
+         "--scenario", "cut-in", "--profile", "smoke", "--workers", "1", "--out", str(root)],
+        capture_output=True, text=True, timeout=600,
+    )  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    rates = {}
+    for name in ("d3qn-ddpg", "d3qn-ddpg+lr-x0.5", "d3qn-ddpg+lr-x2"):
+        folder = root / "runs" / "cut-in" / name / "seed0"
+        assert (folder / "DONE").exists() and (folder / "eval_summary.json").exists()
+        rates[name] = json.loads((folder / "config.json").read_text())["method_config"]["upper_lr"]
+    assert rates["d3qn-ddpg+lr-x0.5"] * 4 == pytest.approx(rates["d3qn-ddpg+lr-x2"])
+    table = (root / "tuning.md").read_text()
+    assert "| d3qn-ddpg |" in table and "x0.5" in table and "Not decided yet" in table
+    data = json.loads((root / "tuning.json").read_text())
+    assert data["d3qn-ddpg"]["chosen_scale"] is None  # smoke runs have no validation
+    bad = subprocess.run([sys.executable, "-m", "rampbench.cli", "tune", "--methods", "random"],
+                         capture_output=True, text=True, timeout=120)  # fmt: skip
+    assert bad.returncode == 2 and "unknown learning method" in bad.stderr
