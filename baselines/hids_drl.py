@@ -188,7 +188,7 @@ class HIDSDRL(TorchStateMixin, Method):
             q_next = torch.min(*[q(torch.cat([s2, a2], 1)) for q in self.critics_target])
             y = r + discount * q_next[:, 0]
         qs = [q(torch.cat([s, a], 1))[:, 0] for q in self.critics]
-        critic_loss = sum(F.mse_loss(q, y) for q in qs)
+        critic_loss = torch.stack([F.mse_loss(q, y) for q in qs]).sum()
         if not torch.isfinite(critic_loss):
             raise FloatingPointError(f"{self.name}: critic loss {critic_loss.item()}")
         self.critic_opt.zero_grad()
