@@ -34,6 +34,7 @@ from rampbench.agents.common import (
     EpisodeReturns,
     TorchStateMixin,
     hard_update,
+    history_sequence,
     lane_neighbours,
     mlp,
     relation_features,
@@ -85,6 +86,7 @@ class RobustHRL(TorchStateMixin, Method):
     def default_config(cls) -> dict:
         return {
             "history": 3,
+            "history_padding": "zeros",  # ours: before an episode's 3rd decision
             "lstm": 256,  # ours: the authors' code uses 512 or 256
             "input_noise": 0.1,
             "gamma": 0.99,  # ours (see module docstring)
@@ -147,10 +149,7 @@ class RobustHRL(TorchStateMixin, Method):
 
     # -- acting ---------------------------------------------------------------------
     def _sequence(self, frames) -> np.ndarray:
-        seq = np.zeros((self.config["history"], STATE_DIM), np.float32)
-        frames = list(frames)
-        seq[len(seq) - len(frames) :] = frames
-        return seq
+        return history_sequence(frames, self.config["history"], self.config["history_padding"])
 
     def schedule(self, episode: int, total: int) -> None:
         """Reward-adaptive ε: shrink when the last window's mean return beats the one
@@ -223,14 +222,10 @@ class RobustHRL(TorchStateMixin, Method):
 
     def observe(self, obs, action, reward, next_obs, terminated, truncated, info) -> dict:
         option, waypoint = decode(action)
-        frames = (
-            [*list(self.history)[1:], robust_state(next_obs)]
-            if len(self.history) == self.config["history"]
-            else [*self.history, robust_state(next_obs)]
-        )
         assert self._last_seq is not None, "act() before observe()"
+        next_seq = self._sequence([*self.history, robust_state(next_obs)])  # act()'s next
         self.replay.add(
-            seq=self._last_seq, next_seq=self._sequence(frames), option=option,
+            seq=self._last_seq, next_seq=next_seq, option=option,
             waypoint=waypoint, reward_option=reward,
             reward_planner=self.hybrid_reward(obs, next_obs, reward), done=float(terminated),
         )  # fmt: skip

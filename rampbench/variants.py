@@ -39,6 +39,12 @@ VARIANTS: dict[str, dict] = {
         "env": {"sensing": "onboard"},
         "description": "onboard sensing only, 60 m, no intentions (ours)",
     },
+    "pad-first": {
+        "method": {"history_padding": "first"},
+        "env": {},
+        "description": "history padded with the first frame instead of zeros (ours; "
+        "methods with a history: per-hrl, robust-hrl)",
+    },
     "lr-x0.5": {
         "method": {},
         "env": {},

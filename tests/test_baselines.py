@@ -10,7 +10,12 @@ from baselines.hids_drl import HIDSDRL, hids_state
 from baselines.robust_hrl import STATE_DIM, RobustHRL, robust_state
 from rampbench.agents import available_methods
 from rampbench.agents.base import EGO
-from rampbench.agents.common import DECISION_S, EXPLORE_HOLD_S, ContinuousExploration
+from rampbench.agents.common import (
+    DECISION_S,
+    EXPLORE_HOLD_S,
+    ContinuousExploration,
+    history_sequence,
+)
 from rampbench.config import EnvSettings
 from rampbench.evaluation import make_env
 from rampbench.scenarios.ramp_env import RampEnv
@@ -281,3 +286,43 @@ def test_holds_are_four_seconds_at_the_scenarios_decision_period():
     assert D3QNDDPG.default_config()["explore_hold"] * DECISION_S == EXPLORE_HOLD_S
     hids = HIDSDRL.default_config()
     assert hids["explore_hold"] * hids["ids_every"] * DECISION_S == EXPLORE_HOLD_S
+
+
+def test_history_sequence_pads_with_zeros_or_the_first_frame():
+    frames = [np.full(2, 1.0), np.full(2, 2.0)]
+    np.testing.assert_array_equal(history_sequence(frames, 4), [[0, 0], [0, 0], [1, 1], [2, 2]])
+    np.testing.assert_array_equal(
+        history_sequence(frames, 4, "first"), [[1, 1], [1, 1], [1, 1], [2, 2]]
+    )
+    long = [np.full(2, float(i)) for i in range(6)]
+    np.testing.assert_array_equal(history_sequence(long, 3, "first")[:, 0], [3, 4, 5])
+    with pytest.raises(ValueError, match="padding"):
+        history_sequence(frames, 4, "mirror")
+
+
+@pytest.mark.parametrize("method", ["per-hrl", "robust-hrl"])
+@pytest.mark.parametrize("padding", ["zeros", "first"])
+def test_a_stored_next_history_is_the_one_the_agent_then_acts_on(method, padding):
+    """Each transition's ``next_seq`` must equal the history of the next act(), from an
+    episode's first decision (padded) to a full window."""
+    env = make_env(EnvSettings(scenario="cut-in"), available_methods()[method].action_mode)
+    agent = available_methods()[method](
+        env.observation_space, env.action_space,
+        config={**SMALL, "learning_starts": 10**9, "history_padding": padding}, seed=0,
+    )  # fmt: skip
+    obs, _ = env.reset(seed=3)
+    agent.reset()
+    stored = None
+    for step in range(6):
+        a = agent.act(obs, deterministic=False)
+        if step == 0 and padding == "first":  # every row is the first frame
+            assert (agent._last_seq == agent._last_seq[-1]).all()
+        if step == 0 and padding == "zeros":
+            assert not agent._last_seq[0].any() and agent._last_seq[-1].any()
+        if stored is not None:
+            np.testing.assert_array_equal(agent._last_seq, stored)
+        nxt, r, te, tr, info = env.step(a)
+        agent.observe(obs, a, r, nxt, te, tr, info)
+        stored = agent.replay.data["next_seq"][len(agent.replay) - 1].copy()
+        obs = nxt
+    assert stored is not None

@@ -4,6 +4,8 @@ exploration schedules."""
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 import torch
 from torch import nn
@@ -96,6 +98,27 @@ def critic_value(critic: nn.Module, state: np.ndarray, action: float) -> float:
     with torch.no_grad():
         sa = torch.from_numpy(np.append(state, action).astype(np.float32))
         return float(critic(sa[None])[0, 0])
+
+
+HISTORY_PADDING = ("zeros", "first")
+
+
+def history_sequence(
+    frames: Sequence[np.ndarray], length: int, padding: str = "zeros"
+) -> np.ndarray:
+    """The last ``length`` frames, oldest first, as one (length, dim) array. A shorter
+    history (an episode's first decisions) is padded in front: with zeros, or with copies
+    of its first frame (``"first"``, as gymnasium's ``FrameStackObservation`` pads with
+    the reset observation), so that a learner does not see an empty road before the
+    episode."""
+    if padding not in HISTORY_PADDING:
+        raise ValueError(f"unknown history padding {padding!r}; choose from {HISTORY_PADDING}")
+    frames = list(frames)[-length:]
+    seq = np.zeros((length, len(frames[0])), np.float32)
+    seq[length - len(frames) :] = frames
+    if padding == "first":
+        seq[: length - len(frames)] = frames[0]
+    return seq
 
 
 def seed_torch(seed: int, threads: int) -> None:

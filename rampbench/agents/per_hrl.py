@@ -12,7 +12,8 @@ open are ours and marked so:
 * Huber loss weighted by PER importance weights, Adam, gradient-norm clipping, hard
   target updates; ε linear from ``eps_start`` to ``eps_end`` over ``eps_fraction`` of
   the training episodes; β of PER from ``beta_start`` to 1 over training;
-* the history is ``seq_len`` decision steps (2 s at 2 Hz), zero-padded at the start.
+* the history is ``seq_len`` decision steps (2 s at 2 Hz), padded at an episode's start
+  with zeros (``history_padding``; ``"first"`` repeats the first frame instead).
 """
 
 from __future__ import annotations
@@ -25,7 +26,13 @@ from torch import nn
 from torch.nn import functional as F
 
 from rampbench.agents.base import Method
-from rampbench.agents.common import EXPLORATION, TorchStateMixin, linear_epsilon, seed_torch
+from rampbench.agents.common import (
+    EXPLORATION,
+    TorchStateMixin,
+    history_sequence,
+    linear_epsilon,
+    seed_torch,
+)
 from rampbench.agents.replay import ReplayBuffer
 from rampbench.control.planner import LOWER_ACTIONS, UPPER_ACTIONS, decode, encode
 from rampbench.features.encoder import Encoder
@@ -82,6 +89,7 @@ class PERHRL(TorchStateMixin, Method):
             "use_lstm": True,
             "prioritized": True,
             "seq_len": 4,
+            "history_padding": "zeros",  # ours: before an episode's 4th decision
             "gat_heads": 2,
             "gat_dim": 32,
             "hidden": 64,
@@ -151,10 +159,7 @@ class PERHRL(TorchStateMixin, Method):
         return featurize(obs, with_field=self.config["use_safety_field"])
 
     def _sequence(self, frames) -> np.ndarray:
-        seq = np.zeros((self.config["seq_len"], self.feature_dim), np.float32)
-        frames = list(frames)
-        seq[len(seq) - len(frames) :] = frames
-        return seq
+        return history_sequence(frames, self.config["seq_len"], self.config["history_padding"])
 
     def act(self, obs, deterministic: bool = True) -> int:
         self.history.append(self._features(obs))
@@ -177,9 +182,7 @@ class PERHRL(TorchStateMixin, Method):
     def observe(self, obs, action, reward, next_obs, terminated, truncated, info) -> dict:
         next_f = featurize(next_obs, with_field=self.config["use_safety_field"])
         self._cached = (id(next_obs), next_f)
-        next_seq = self._sequence([*list(self.history)[1:], next_f]
-                                  if len(self.history) == self.config["seq_len"]
-                                  else [*self.history, next_f])  # fmt: skip
+        next_seq = self._sequence([*self.history, next_f])  # what act() sees next
         upper, lower = decode(action)
         assert self._last_seq is not None, "act() before observe()"
         self.replay.add(
