@@ -34,12 +34,15 @@ _SCALE_OF = {variant: scale for scale, variant in LR_SCALE_VARIANTS.items()}
 def tuning_grid(
     methods: Iterable[str], scenarios: Iterable[str], profile: str = TUNING_PROFILE
 ) -> list[TrainJob]:
-    """Every (scenario, method, learning-rate scale) run of the sweep, on the profile's
-    seeds."""
+    """Every (method, learning-rate scale, scenario) run of the sweep, on the profile's
+    seeds, method by method in the order given (so a sweep stopped part-way has decided
+    its first methods)."""
     from rampbench.config import PROFILES
 
     variants = [LR_SCALE_VARIANTS[s] for s in LR_SCALES]
-    return training_grid(scenarios, methods, variants, PROFILES[profile].seeds, profile)
+    scenarios, seeds = list(scenarios), PROFILES[profile].seeds
+    return [job for m in methods
+            for job in training_grid(scenarios, [m], variants, seeds, profile)]  # fmt: skip
 
 
 def lr_scale(run: Run) -> float | None:

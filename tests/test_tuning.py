@@ -52,6 +52,8 @@ def test_the_grid_holds_every_method_scale_and_scenario():
     assert len(jobs) == len(LEARNERS) * len(LR_SCALES) * 2
     assert {j.variant for j in jobs} == {"", "lr-x0.5", "lr-x2"}
     assert {j.profile for j in jobs} == {"tune"} and {j.episodes for j in jobs} == {300}
+    per_method = len(LR_SCALES) * 2
+    assert [j.method for j in jobs[::per_method]] == LEARNERS  # method by method
 
 
 def fake_run(method: str, variant: str, scenario: str, late: list[float], early=100.0) -> Run:
