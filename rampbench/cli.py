@@ -227,6 +227,9 @@ def diagnose(
     seed: Annotated[
         int | None, typer.Option(help="first seed (default: the diagnostic seed range)")
     ] = None,
+    policy: Annotated[
+        str, typer.Option(help="selected (policy.pt) or last (the end of training)")
+    ] = "selected",
     as_json: Annotated[bool, typer.Option("--json", help="print the result as JSON")] = False,
 ) -> None:
     """Value calibration: the run's learned values for its greedy actions against the
@@ -238,7 +241,7 @@ def diagnose(
         fail(f"{run} is not a folder")
     try:
         result = value_calibration(
-            run, episodes=episodes, **({} if seed is None else {"seed": seed})
+            run, episodes=episodes, policy=policy, **({} if seed is None else {"seed": seed})
         )
     except (FileNotFoundError, KeyError, ValueError, json.JSONDecodeError) as exc:
         fail(f"cannot diagnose {run}: {exc}")
@@ -246,6 +249,7 @@ def diagnose(
         sys.stdout.write(json.dumps(result) + "\n")
         return
     name = result["method"] + (f"+{result['variant']}" if result["variant"] else "")
+    name += "" if policy == "selected" else f" ({policy} policy)"
     t = Table(title=f"{name} on {result['scenario']}: {result['decisions']} greedy decisions,"
                     f" {result['episodes']} episodes from seed {result['seed']},"
                     f" γ = {result['gamma']}")  # fmt: skip

@@ -35,7 +35,9 @@ def discounted_returns(rewards: list[float], gamma: float) -> np.ndarray:
     return out
 
 
-def value_calibration(run: Path, episodes: int = 20, seed: int = DIAGNOSTIC_SEED_START) -> dict:
+def value_calibration(
+    run: Path, episodes: int = 20, seed: int = DIAGNOSTIC_SEED_START, policy: str = "selected"
+) -> dict:
     """Per-decision values of a run's policy against its discounted returns.
 
     Returns ``{"method", "gamma", "episodes", "decisions", "outcomes", "levels"}``, where
@@ -47,7 +49,7 @@ def value_calibration(run: Path, episodes: int = 20, seed: int = DIAGNOSTIC_SEED
     """
     from rampbench.training import load_run
 
-    agent, config = load_run(run)
+    agent, config = load_run(run, policy)
     gamma = agent.config.get("gamma")
     if gamma is None:
         raise ValueError(f"{config['method']} has no discount factor in its config")
@@ -114,6 +116,7 @@ def value_calibration(run: Path, episodes: int = 20, seed: int = DIAGNOSTIC_SEED
         "method": config["method"],
         "variant": config.get("variant"),
         "scenario": config["scenario"],
+        "policy": policy,
         "gamma": gamma,
         "episodes": episodes,
         "seed": seed,

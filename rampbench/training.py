@@ -285,15 +285,23 @@ def _better(a: dict, b: dict) -> bool:
     return ka > kb
 
 
-def load_run(path: Path) -> tuple[Method, dict]:
-    """The trained method of a run folder and its config (for re-evaluation)."""
+POLICY_FILES = {"selected": "policy.pt", "last": "last_policy.pt"}
+
+
+def load_run(path: Path, policy_name: str = "selected") -> tuple[Method, dict]:
+    """The trained method of a run folder and its config (for re-evaluation):
+    ``policy_name`` "selected" (``policy.pt``, the validated choice) or "last" (the
+    weights at the end of training, kept locally beside the resume state)."""
     config_path = path / "config.json"
     if not config_path.exists():
         raise FileNotFoundError(f"{path} is not a run folder (no config.json)")
+    if policy_name not in POLICY_FILES:
+        raise ValueError(f"unknown policy {policy_name!r}; choose from {', '.join(POLICY_FILES)}")
     config = json.loads(config_path.read_text(encoding="utf-8"))
-    policy = path / "policy.pt"
+    policy = path / POLICY_FILES[policy_name]
     if not policy.exists():
-        raise FileNotFoundError(f"{path} has no policy.pt (unfinished run?)")
+        hint = "unfinished run?" if policy_name == "selected" else "not kept in committed runs"
+        raise FileNotFoundError(f"{path} has no {policy.name} ({hint})")
     env_settings = EnvSettings(**config["env_settings"])
     cls = get_method(config["method"])
     env = make_env(env_settings, cls.action_mode)

@@ -112,3 +112,26 @@ def test_diagnose_places_every_collision_in_a_lane_change_phase(run):
     lc = result["lane_changes"]
     assert sum(lc["collisions"].values()) == result["outcomes"].get("collision", 0)
     assert lc["starts"] >= lc["short_gap"] >= lc["short_gap_collided"] >= 0
+
+
+def test_diagnose_reads_the_last_policy_when_asked(run, tmp_path):
+    import shutil
+
+    import torch
+
+    copy = tmp_path / "run"
+    shutil.copytree(run, copy)
+    agent, _ = load_run(copy)
+    with torch.no_grad():
+        for p in agent.net.parameters():
+            p.mul_(1.5)  # other weights than the selected ones
+    agent.save(copy / "last_policy.pt")
+    selected = value_calibration(copy, episodes=1, seed=70_000)
+    last = value_calibration(copy, episodes=1, seed=70_000, policy="last")
+    assert last["policy"] == "last" and selected["policy"] == "selected"
+    assert last["levels"]["upper"]["mean_value"] != selected["levels"]["upper"]["mean_value"]
+    (copy / "last_policy.pt").unlink()
+    with pytest.raises(FileNotFoundError, match="last_policy.pt"):
+        value_calibration(copy, episodes=1, policy="last")
+    with pytest.raises(ValueError, match="unknown policy"):
+        value_calibration(copy, episodes=1, policy="best")
