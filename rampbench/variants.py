@@ -45,6 +45,12 @@ VARIANTS: dict[str, dict] = {
         "description": "history padded with the first frame instead of zeros (ours; "
         "methods with a history: per-hrl, robust-hrl)",
     },
+    "replay-100k": {
+        "method": {"buffer_size": 100_000},
+        "env": {},
+        "description": "a 100 000-transition replay, twice the default: a paper-budget "
+        "run's whole history (ours; any learning method)",
+    },
     "lr-x0.5": {
         "method": {},
         "env": {},

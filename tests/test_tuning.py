@@ -1,5 +1,5 @@
-"""The same-budget learning-rate sweep: variants that scale every method's rates, the
-choice rule, and ``rampbench tune`` end to end."""
+"""Variants (which method each applies to) and the same-budget learning-rate sweep:
+variants that scale every method's rates, the choice rule, and ``rampbench tune``."""
 
 import json
 import math
@@ -15,7 +15,7 @@ from rampbench.config import EnvSettings
 from rampbench.report import Run
 from rampbench.training import build_method
 from rampbench.tuning import LR_SCALES, choose, criterion, tuning_grid, tuning_markdown
-from rampbench.variants import learning_rate_keys, method_overrides
+from rampbench.variants import VARIANTS, learning_rate_keys, method_overrides
 
 LEARNERS = [m for m, cls in available_methods().items() if cls.trainable]
 
@@ -115,3 +115,22 @@ def test_tune_command_trains_each_scale_and_writes_the_sweep_table(tmp_path):
     bad = subprocess.run([sys.executable, "-m", "rampbench.cli", "tune", "--methods", "random"],
                          capture_output=True, text=True, timeout=120)  # fmt: skip
     assert bad.returncode == 2 and "unknown learning method" in bad.stderr
+
+
+# which variant applies to which method: the paper's ablations and the history padding
+# to the methods that have the switch; the rest to every learner
+APPLIES = {"no-gat": ["per-hrl"], "no-safety-field": ["per-hrl"], "no-lstm": ["per-hrl"],
+           "no-per": ["per-hrl"], "pad-first": ["per-hrl", "robust-hrl"]}  # fmt: skip
+
+
+@pytest.mark.parametrize("variant", list(VARIANTS))
+def test_every_variant_builds_for_the_methods_it_names_and_changes_something(variant):
+    spec = VARIANTS[variant]
+    for method in APPLIES.get(variant, LEARNERS):
+        agent, info = build_method(method, EnvSettings(scenario="cut-in"), variant, 0)
+        default, default_info = build_method(method, EnvSettings(scenario="cut-in"), None, 0)
+        assert agent.config != default.config or info != default_info, (variant, method)
+    for method in set(LEARNERS) - set(APPLIES.get(variant, LEARNERS)):
+        with pytest.raises(ValueError, match="unknown config keys"):
+            build_method(method, EnvSettings(scenario="cut-in"), variant, 0)
+    assert spec["description"]
