@@ -729,8 +729,9 @@ def _fig5_traces(runs: list[Run], reference_root: Path) -> list[Path]:
 
 
 def learning_curves_figure(runs: list[Run], path: Path) -> Path:
-    """Training success over episodes: per method the mean over seeds of a moving-window
-    rate, with a 95 % bootstrap band over seeds; comparison and ablation panels."""
+    """Success over training episodes: per method the mean over seeds of a moving-window
+    training rate, with a 95 % bootstrap band over seeds, and the mean greedy validation
+    success (dots; what the policy selection saw); comparison and ablation panels."""
     plt = _plt()
     scenarios = sorted({r.scenario for r in runs})
     kinds = (("comparison", lambda lab: "+" not in lab),
@@ -761,13 +762,25 @@ def learning_curves_figure(runs: list[Run], path: Path) -> Path:
                     means = arr[rng.integers(0, len(arr), size=(1000, len(arr)))].mean(axis=1)
                     lo, hi = np.quantile(means, [0.025, 0.975], axis=0)
                     ax.fill_between(x, lo, hi, color=line.get_color(), alpha=0.2)
-            ax.set_title(f"{scenario} {kind}: training success (moving window)")
+                # greedy validation (the policy selection's evidence), mean over seeds
+                by_episode: dict[float, list[float]] = {}
+                for r in groups[label]:
+                    for v in r.validation:
+                        by_episode.setdefault(float(v["episode"]), []).append(
+                            float(v["success_rate"])
+                        )
+                if by_episode:
+                    ep = sorted(by_episode)
+                    ax.plot(ep, [np.mean(by_episode[e]) for e in ep], "o--", ms=3, lw=0.8,
+                            color=line.get_color(), alpha=0.8)  # fmt: skip
+            ax.set_title(f"{scenario} {kind}: success in training and validation")
             ax.set_xlabel("training episode")
             ax.set_ylabel("success %")
             ax.set_ylim(0, 100)
             ax.grid(alpha=0.3)
             if groups:
-                ax.legend(fontsize=7)
+                ax.legend(fontsize=7, title="line: training; dots: greedy validation",
+                          title_fontsize=7)  # fmt: skip
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110, metadata={"Software": None})
