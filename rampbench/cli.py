@@ -56,7 +56,7 @@ def _progress(label: str, total: int, enabled: bool) -> Progress:
     )
 
 
-def _evaluate_with_progress(agent, settings, label: str, out_dir: Path | None):
+def _evaluate_with_progress(agent, settings, label: str, out_dir: Path | None, variant: str = ""):
     """Greedy evaluation with a progress bar (episodes, success so far, ETA) on stderr."""
     from rampbench.evaluation import evaluate as run_evaluation
 
@@ -69,7 +69,7 @@ def _evaluate_with_progress(agent, settings, label: str, out_dir: Path | None):
             successes += row["outcome"] == "success"
             bar.update(task, completed=done, success=100.0 * successes / done)
 
-        return run_evaluation(agent, settings, out_dir=out_dir, progress=hook)
+        return run_evaluation(agent, settings, out_dir=out_dir, progress=hook, variant=variant)
 
 
 @app.command("list")
@@ -136,6 +136,9 @@ def evaluate(
     ] = None,
     method: Annotated[str, typer.Option(help="method name (rampbench list methods)")] = "",
     scenario: Annotated[str, typer.Option(help="cut-in or cut-out")] = "",
+    variant: Annotated[
+        str, typer.Option(help="a variant of --method (rampbench list variants)")
+    ] = "",
     episodes: Annotated[int, typer.Option(help="evaluation episodes")] = 200,
     seed: Annotated[int, typer.Option(help="first evaluation seed")] = 10_000,
     density: Annotated[str, typer.Option(help="low, medium or high")] = "medium",
@@ -149,26 +152,38 @@ def evaluate(
     """Greedy evaluation of a method (or of a trained run) on held-out seeds."""
     from rampbench.agents import get_method
     from rampbench.config import EnvSettings, EvalSettings
+    from rampbench.variants import method_overrides, resolve
 
     if run is not None:
+        if variant:
+            fail("--variant goes with --method; a run folder has its own variant")
         _evaluate_run(run, episodes, seed, as_json)
         return
     if not method or not scenario:
         fail("give --run DIR, or --method and --scenario")
     try:
+        cls = get_method(method)
+        spec = resolve(variant)
+        config = method_overrides(variant, cls.default_config())
+        env = EnvSettings(scenario=scenario, density=density, obstacle=obstacle, sensing=sensing)
         settings = EvalSettings(
             method=method,
-            env=EnvSettings(scenario=scenario, density=density, obstacle=obstacle, sensing=sensing),
+            env=env.model_copy(update=spec["env"]),  # a variant's sensing wins, as in training
             episodes=episodes,
             seed=seed,
             traces=3,
         )
     except ValidationError as exc:
         fail(_validation_message(exc))
-    try:
-        cls = get_method(method)
     except KeyError as exc:
         fail(str(exc.args[0]))
+    from rampbench.evaluation import make_env
+
+    probe = make_env(settings.env, cls.action_mode)
+    try:
+        agent = cls(probe.observation_space, probe.action_space, config=config or None, seed=seed)
+    except ValueError as exc:  # a variant of another method's switches
+        fail(f"variant {variant!r} does not apply to {method}: {exc}")
     if out_dir is not None:
         if (out_dir / "eval_episodes.csv").exists():
             fail(f"{out_dir / 'eval_episodes.csv'} exists; choose another --out")
@@ -176,12 +191,8 @@ def evaluate(
             out_dir.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
             fail(f"cannot create {out_dir}: {exc.strerror}")
-
-    from rampbench.evaluation import make_env
-
-    probe = make_env(settings.env, cls.action_mode)
-    agent = cls(probe.observation_space, probe.action_space, seed=seed)
-    _, result = _evaluate_with_progress(agent, settings, f"{method} on {scenario}", out_dir)
+    name = f"{method}+{variant}" if variant else method
+    _, result = _evaluate_with_progress(agent, settings, f"{name} on {scenario}", out_dir, variant)
     if out_dir is not None:
         _write_json(out_dir / "eval_summary.json", result)
     if as_json:

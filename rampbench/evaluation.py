@@ -115,8 +115,10 @@ def evaluate(
     out_dir: Path | None = None,
     progress: ProgressHook | None = None,
     env_extra: dict | None = None,
+    variant: str = "",
 ) -> tuple[list[dict], dict]:
-    """Greedy episodes on seeds ``settings.seed ...``; returns (rows, summary)."""
+    """Greedy episodes on seeds ``settings.seed ...``; returns (rows, summary);
+    ``variant`` is recorded in the summary (the caller has applied it)."""
     commit = git_commit()  # the code as it is when the evaluation starts
     env = make_env(settings.env, method.action_mode, env_extra)
     rows: list[dict] = []
@@ -136,7 +138,7 @@ def evaluate(
     finally:
         if sink is not None:
             sink.close()
-    result = summary(method.name, settings, rows)
+    result = summary(method.name, settings, rows, variant)
     result["git_commit"] = commit
     return rows, result
 

@@ -50,6 +50,19 @@ def test_evaluate_json_contract(tmp_path):
         (["--method", "random", "--scenario", "cut-in", "--density", "jam"], "density"),
         (["--method", "random", "--scenario", "cut-in", "--sensing", "lidar"], "sensing"),
         (["--method", "random", "--scenario", "cut-in", "--episodes", "x"], "episodes"),
+        (
+            ["--method", "rule-based", "--scenario", "cut-in", "--variant", "nope"],
+            "unknown variant",
+        ),
+        (
+            ["--method", "rule-based", "--scenario", "cut-in", "--variant", "no-gat"],
+            "does not apply",
+        ),
+        (
+            ["--method", "rule-based", "--scenario", "cut-in", "--variant", "lr-x2"],
+            "no learning rate",
+        ),
+        (["--run", "x", "--variant", "no-gat"], "a run folder has its own"),
     ],
 )
 def test_errors_are_one_line_exit_2(args, needle):
@@ -106,3 +119,11 @@ def test_reproduce_runs_its_grid_reports_and_logs_each_invocation(tmp_path, monk
     assert (first["jobs"], first["ran"], first["failed"]) == (2, 2, 0)
     assert (second["ran"], second["skipped"]) == (0, 2)
     assert first["profile"] == "smoke" and first["wall_time_s"] > second["wall_time_s"] >= 0
+
+
+def test_evaluate_applies_a_variant_to_a_reference_method():
+    r = run("evaluate", "--method", "rule-based", "--scenario", "cut-in", "--variant",
+            "no-kalman", "--episodes", "1", "--json")  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    summary = json.loads(r.stdout)
+    assert summary["variant"] == "no-kalman" and summary["sensing"] == "raw"
