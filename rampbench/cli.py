@@ -287,7 +287,8 @@ def diagnose(
 
     wide.print(
         f"lane changes: {lc['starts']} started, {lc['first_decision']} in an episode's first"
-        f" decision; {lc['short_gap']} into a gap under {lc['short_gap_m']:g} m (leader or"
+        f" decision ({lc['first_decision_collided']} of those episodes ended in a collision);"
+        f" {lc['short_gap']} into a gap under {lc['short_gap_m']:g} m (leader or"
         f" follower in the target lane, true, bumper to bumper), {lc['short_gap_collided']}"
         f" of those episodes ended in a collision; median gap at the start: leader"
         f" {metres(lc['median_lead_gap'])}, follower {metres(lc['median_lag_gap'])}."

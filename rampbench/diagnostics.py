@@ -138,7 +138,8 @@ def lane_change_summary(
     starts: list[dict], phases: dict[str, int], decision_s: float, short_m: float = 5.0
 ) -> dict:
     """Lane-change starts and collisions of diagnostic episodes: how many starts, how
-    many in the first decision (``decision_s`` long), how many into a short gap (leader
+    many in the first decision (``decision_s`` long) and how many of those episodes
+    ended in a collision, how many into a short gap (leader
     or follower under ``short_m`` bumper to bumper) and how many of those episodes ended
     in a collision, the median gaps (None without any), and the collisions by phase."""
 
@@ -147,9 +148,11 @@ def lane_change_summary(
                    default=float("inf"))  # fmt: skip
 
     short = [s for s in starts if shortest(s) < short_m]
+    first = [s for s in starts if s["time"] <= decision_s + 1e-9]
     return {
         "starts": len(starts),
-        "first_decision": sum(s["time"] <= decision_s + 1e-9 for s in starts),
+        "first_decision": len(first),
+        "first_decision_collided": sum(s["outcome"] == "collision" for s in first),
         "short_gap_m": short_m,
         "short_gap": len(short),
         "short_gap_collided": sum(s["outcome"] == "collision" for s in short),

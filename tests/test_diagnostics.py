@@ -101,6 +101,7 @@ def test_lane_change_summary_counts_short_gaps_and_first_decisions():
         2,
         1,
     )
+    assert s["first_decision_collided"] == 1
     assert (s["median_lead_gap"], s["median_lag_gap"]) == (11.0, 17.0)
     assert s["collisions"] == {"during a lane change": 1}
     empty = lane_change_summary([], {}, decision_s=0.5)
