@@ -691,10 +691,10 @@ def write_report(root: Path, out_dir: Path, formats: set[str]) -> list[Path]:
     if tuning.has_sweep(runs):
         from rampbench.scenarios import SCENARIOS
 
-        swept = [s for s in SCENARIOS if any(r.scenario == s for r in runs)]
+        # the sweep is defined on every scenario: a method is decided once all are in
         if "md" in formats:
-            texts.append(("tuning.md", tuning.tuning_markdown(runs, swept, runs_root)))
-        texts.append(("tuning.json", tuning.tuning_json(runs, swept)))
+            texts.append(("tuning.md", tuning.tuning_markdown(runs, SCENARIOS, runs_root)))
+        texts.append(("tuning.json", tuning.tuning_json(runs, SCENARIOS)))
     written = []
     for name, text in texts:
         target = out_dir / name

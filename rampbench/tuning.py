@@ -70,9 +70,9 @@ def choose(runs: list[Run], scenarios: Iterable[str]) -> dict[str, dict]:
         entry = out.setdefault(run.config["method"], {"criteria": {}, "learning_rates": {}})
         per_seed = entry["criteria"].setdefault(scale, {}).setdefault(run.scenario, [])
         per_seed.append(criterion(run))
-        if scale == 1.0:
+        if scale == 1.0 or not entry["learning_rates"]:  # the defaults: x1's, or x s / s
             cfg = run.config.get("method_config", {})
-            entry["learning_rates"] = {k: cfg[k] for k in learning_rate_keys(cfg)}
+            entry["learning_rates"] = {k: cfg[k] / scale for k in learning_rate_keys(cfg)}
     for entry in out.values():
         scores: dict[float, float] = {}
         for scale in LR_SCALES:
