@@ -111,5 +111,5 @@ def test_committed_results_regenerate(tmp_path, monkeypatch):
         on_disk = {p.name for p in root.iterdir() if p.suffix in (".md", ".csv", ".tex")}
         assert on_disk == tables, f"{root}: stale {on_disk - tables}"
         for path in written:
-            if path.suffix in (".md", ".csv", ".tex"):
+            if path.suffix in (".md", ".csv", ".tex") or path.name == "tuning.json":
                 assert path.read_bytes() == (root / path.name).read_bytes(), path
