@@ -551,7 +551,7 @@ def tune(
     root = Path("results") / profile if out_dir is None else out_dir
     results = _run_grid(tuning_grid(names, scenarios, profile), root, workers, backend, address)
     if any(r.ok for r in results):
-        report(root=root, out_dir=root, formats="md,csv")
+        report(root=root, out_dir=root, formats="md,csv,tex")
         err.print(f"sweep table: {root / 'tuning.md'}")
 
 
