@@ -6,9 +6,13 @@ Every learning method is treated alike: each of its learning rates (every config
 (300 episodes, seed 0) on both scenarios. The criterion of a run is its mean greedy
 validation success over the second half of training — validation seeds, never the
 evaluation seeds, and the second half so that one lucky early validation does not
-decide. A candidate's score is the mean of its runs' criteria over the scenarios; the
-highest score wins, the default on a tie. ``rampbench tune`` runs the grid and
-``rampbench report`` writes ``tuning.md`` / ``tuning.json`` from the run folders.
+decide. A candidate's score is the mean of its runs' criteria over the scenarios. The
+default stays unless another scale's score is higher by more than ``MARGIN_SE`` standard
+errors of the difference (binomial, over the late validation episodes): with 60 such
+episodes per run, a few points are noise, and the default is the prior every method
+starts from. Of the scales that clear the margin, the highest score wins. ``rampbench
+tune`` runs the grid and ``rampbench report`` writes ``tuning.md`` / ``tuning.json``
+from the run folders.
 
 What the sweep decides is reported, not applied: a method whose chosen scale is not 1
 keeps its defaults until a commit changes them (and says so), so that every paper run's
@@ -27,6 +31,7 @@ from rampbench.report import Run
 from rampbench.variants import LR_SCALE_VARIANTS, learning_rate_keys
 
 LR_SCALES = (0.5, 1.0, 2.0)
+MARGIN_SE = 2.0  # standard errors by which a scale must beat the default
 TUNING_PROFILE = "tune"
 _SCALE_OF = {variant: scale for scale, variant in LR_SCALE_VARIANTS.items()}
 
@@ -50,12 +55,32 @@ def lr_scale(run: Run) -> float | None:
     return _SCALE_OF.get(str(run.config.get("variant") or ""))
 
 
+def _late_validations(run: Run) -> list[float]:
+    half = int(run.config["episodes"]) / 2
+    return [float(v["success_rate"]) for v in run.validation if float(v["episode"]) > half]
+
+
 def criterion(run: Run) -> float:
     """Mean greedy validation success (%) over the second half of training; NaN
     without a validation there."""
-    half = int(run.config["episodes"]) / 2
-    late = [float(v["success_rate"]) for v in run.validation if float(v["episode"]) > half]
+    late = _late_validations(run)
     return sum(late) / len(late) if late else math.nan
+
+
+def criterion_episodes(run: Run) -> int:
+    """How many greedy validation episodes the criterion averages."""
+    per_validation = int(run.config.get("validation", {}).get("episodes", 0))
+    return len(_late_validations(run)) * per_validation
+
+
+def _score_variance(rates: list[float], episodes: list[int]) -> float:
+    """Variance (%²) of the mean over scenarios of binomial success rates (%), with
+    (x + 1) / (n + 2) for p so that 0 % and 100 % are not certain."""
+    total = 0.0
+    for rate, n in zip(rates, episodes, strict=True):
+        p = (rate / 100 * n + 1) / (n + 2)
+        total += 1e4 * p * (1 - p) / max(n, 1)
+    return total / len(rates) ** 2
 
 
 def choose(runs: list[Run], scenarios: Iterable[str]) -> dict[str, dict]:
@@ -67,24 +92,34 @@ def choose(runs: list[Run], scenarios: Iterable[str]) -> dict[str, dict]:
         scale = lr_scale(run)
         if scale is None or not run.done:
             continue
-        entry = out.setdefault(run.config["method"], {"criteria": {}, "learning_rates": {}})
-        per_seed = entry["criteria"].setdefault(scale, {}).setdefault(run.scenario, [])
-        per_seed.append(criterion(run))
+        entry = out.setdefault(run.config["method"],
+                               {"criteria": {}, "episodes": {}, "learning_rates": {}})  # fmt: skip
+        entry["criteria"].setdefault(scale, {}).setdefault(run.scenario, []).append(criterion(run))
+        entry["episodes"].setdefault(scale, {}).setdefault(run.scenario, []).append(
+            criterion_episodes(run)
+        )
         if scale == 1.0 or not entry["learning_rates"]:  # the defaults: x1's, or x s / s
             cfg = run.config.get("method_config", {})
             entry["learning_rates"] = {k: cfg[k] / scale for k in learning_rate_keys(cfg)}
     for entry in out.values():
         scores: dict[float, float] = {}
+        variances: dict[float, float] = {}
         for scale in LR_SCALES:
             per_scenario = entry["criteria"].get(scale, {})
             if all(s in per_scenario for s in scenarios):
                 values = [sum(per_scenario[s]) / len(per_scenario[s]) for s in scenarios]
                 scores[scale] = sum(values) / len(values)
+                n = [sum(entry["episodes"][scale][s]) for s in scenarios]
+                variances[scale] = math.nan if math.isnan(scores[scale]) else (
+                    _score_variance(values, n))  # fmt: skip
         entry["scores"] = scores
+        entry["standard_errors"] = {s: math.sqrt(v) for s, v in variances.items()}
         complete = len(scores) == len(LR_SCALES) and not any(math.isnan(v) for v in scores.values())
-        # highest score; on a tie the default (1.0), then the smaller step
-        order = sorted(scores, key=lambda s: (-scores[s], s != 1.0, s))
-        entry["chosen"] = order[0] if complete else None
+        entry["chosen"] = None
+        if complete:
+            clear = [s for s in LR_SCALES if s != 1.0 and scores[s] - scores[1.0]
+                     > MARGIN_SE * math.sqrt(variances[s] + variances[1.0])]  # fmt: skip
+            entry["chosen"] = max(clear, key=lambda s: (scores[s], -s)) if clear else 1.0
     return out
 
 
@@ -93,6 +128,14 @@ def _cell(values: list[float] | None) -> str:
         return "–"
     v = sum(values) / len(values)
     return "n/a" if math.isnan(v) else f"{v:.1f}"
+
+
+def _score_cell(score: float | None, se: float | None) -> str:
+    if score is None:
+        return "–"
+    if math.isnan(score):
+        return "n/a"
+    return f"{score:.1f} ± {se:.1f}" if se is not None and not math.isnan(se) else f"{score:.1f}"
 
 
 def tuning_markdown(runs: list[Run], scenarios: Iterable[str], root: Path) -> str:
@@ -119,8 +162,10 @@ def tuning_markdown(runs: list[Run], scenarios: Iterable[str], root: Path) -> st
         f"{', '.join(f'{s:g}' for s in LR_SCALES)}. Criterion: mean greedy validation "
         "success (%) over the second half of training (validation every / episodes: "
         f"{', '.join(f'{e}/{n}' for e, n in validation) or '–'}; validation seeds, never "
-        "the evaluation seeds). Score: the mean over the scenarios; the highest wins, the "
-        "default on a tie.",
+        "the evaluation seeds). Score: the mean over the scenarios, ± its binomial standard "
+        f"error; another scale replaces the default (x1) only when its score is higher by "
+        f"more than {MARGIN_SE:g} standard errors of the difference, the highest such scale "
+        "winning.",
         "",
         "| method | learning rates at x1 | scale | "
         + " | ".join(scenarios)
@@ -139,7 +184,7 @@ def tuning_markdown(runs: list[Run], scenarios: Iterable[str], root: Path) -> st
             lines.append(
                 f"| {method} | {rates if scale == LR_SCALES[0] else ''} | x{scale:g} | "
                 + " | ".join(_cell(per_scenario.get(s)) for s in scenarios)
-                + f" | {_cell([score] if score is not None else None)} | {mark} |"
+                + f" | {_score_cell(score, entry['standard_errors'].get(scale))} | {mark} |"
             )
     undecided = [m for m, e in choice.items() if e["chosen"] is None]
     off_default = [m for m, e in choice.items() if e["chosen"] not in (None, 1.0)]
@@ -166,6 +211,8 @@ def tuning_json(runs: list[Run], scenarios: Iterable[str]) -> str:
             "chosen_scale": e["chosen"],
             "learning_rates_at_x1": e["learning_rates"],
             "scores": {f"{s:g}": _number(v) for s, v in e["scores"].items()},
+            "standard_errors": {f"{s:g}": _number(v) for s, v in e["standard_errors"].items()},
+            "margin_standard_errors": MARGIN_SE,
             "criteria": {
                 f"{s:g}": {sc: [_number(x) for x in xs] for sc, xs in per.items()}
                 for s, per in e["criteria"].items()

@@ -14,7 +14,14 @@ from rampbench.agents import available_methods
 from rampbench.config import EnvSettings
 from rampbench.report import Run
 from rampbench.training import build_method
-from rampbench.tuning import LR_SCALES, choose, criterion, tuning_grid, tuning_markdown
+from rampbench.tuning import (
+    LR_SCALES,
+    choose,
+    criterion,
+    criterion_episodes,
+    tuning_grid,
+    tuning_markdown,
+)
 from rampbench.variants import VARIANTS, learning_rate_keys, method_overrides
 
 LEARNERS = [m for m, cls in available_methods().items() if cls.trainable]
@@ -65,7 +72,7 @@ def fake_run(method: str, variant: str, scenario: str, late: list[float], early=
     ]
     validation += [{"episode": 200.0 + 50 * i, "success_rate": v} for i, v in enumerate(late)]
     config = {"method": method, "variant": variant, "scenario": scenario, "seed": 0,
-              "episodes": 300, "profile": "tune",
+              "episodes": 300, "profile": "tune", "validation": {"every": 50, "episodes": 20},
               "method_config": {"lr": 1e-3, "gamma": 0.99}}  # fmt: skip
     return Run(path=Path("x"), config=config, train=[], eval=[], validation=validation, done=True)
 
@@ -75,23 +82,40 @@ def test_criterion_reads_the_second_half_of_validation_only():
     assert math.isnan(criterion(fake_run("m", "", "cut-in", [])))
 
 
-def test_the_best_mean_over_scenarios_wins_and_the_default_wins_ties():
+def test_criterion_counts_its_late_validation_episodes():
+    assert criterion_episodes(fake_run("m", "", "cut-in", [20.0, 40.0, 60.0])) == 60
+
+
+def both(method: str, variant: str, cut_in: list[float], cut_out: list[float]) -> list[Run]:
+    return [
+        fake_run(method, variant, "cut-in", cut_in),
+        fake_run(method, variant, "cut-out", cut_out),
+    ]
+
+
+def test_a_scale_replaces_the_default_only_when_clearly_better():
     runs = [
-        fake_run("a", "lr-x0.5", "cut-in", [60.0]), fake_run("a", "lr-x0.5", "cut-out", [60.0]),
-        fake_run("a", "", "cut-in", [90.0]), fake_run("a", "", "cut-out", [20.0]),  # 55
-        fake_run("a", "lr-x2", "cut-in", [0.0]), fake_run("a", "lr-x2", "cut-out", [100.0]),  # 50
-        fake_run("b", "lr-x0.5", "cut-in", [50.0]), fake_run("b", "lr-x0.5", "cut-out", [50.0]),
-        fake_run("b", "", "cut-in", [50.0]), fake_run("b", "", "cut-out", [50.0]),
-        fake_run("b", "lr-x2", "cut-in", [50.0]),  # cut-out missing: b undecided
+        # a: x0.5 far better than the default (80 points on 60 episodes a scenario)
+        *both("a", "lr-x0.5", [100.0] * 3, [100.0] * 3), *both("a", "", [20.0] * 3, [20.0] * 3),
+        *both("a", "lr-x2", [60.0] * 3, [60.0] * 3),
+        # b: x2 five points better: within the noise, the default stays
+        *both("b", "lr-x0.5", [50.0] * 3, [50.0] * 3), *both("b", "", [55.0] * 3, [55.0] * 3),
+        *both("b", "lr-x2", [60.0] * 3, [60.0] * 3),
+        # c: a scenario missing -> undecided
+        *both("c", "lr-x0.5", [50.0] * 3, [50.0] * 3), *both("c", "", [50.0] * 3, [50.0] * 3),
+        fake_run("c", "lr-x2", "cut-in", [50.0] * 3),
     ]  # fmt: skip
     choice = choose(runs, ["cut-in", "cut-out"])
-    assert choice["a"]["chosen"] == 0.5 and choice["a"]["scores"][1.0] == 55.0
-    assert choice["b"]["chosen"] is None
-    runs.append(fake_run("b", "lr-x2", "cut-out", [50.0]))
-    assert choose(runs, ["cut-in", "cut-out"])["b"]["chosen"] == 1.0  # a three-way tie
+    assert choice["a"]["chosen"] == 0.5 and choice["a"]["scores"][1.0] == 20.0
+    assert choice["b"]["chosen"] == 1.0 and choice["b"]["scores"][2.0] > choice["b"]["scores"][1.0]
+    assert choice["c"]["chosen"] is None
+    # the standard error of a 55 % score over 2 x 60 episodes: about 4.5 points
+    assert 4.0 < choice["b"]["standard_errors"][1.0] < 5.0
+    runs.append(fake_run("c", "lr-x2", "cut-out", [50.0] * 3))
+    assert choose(runs, ["cut-in", "cut-out"])["c"]["chosen"] == 1.0  # a three-way tie
     text = tuning_markdown(runs, ["cut-in", "cut-out"], Path("results/tune/runs"))
-    assert "| a | lr 0.001 | x0.5 | 60.0 | 60.0 | 60.0 | **yes** |" in text
-    assert "differs from the default for: a (x0.5)" in text
+    assert "| a | lr 0.001 | x0.5 | 100.0 | 100.0 | 100.0 ± 1.1 | **yes** |" in text
+    assert "differs from the default for: a (x0.5)" in text and "b (x" not in text
 
 
 def test_tune_command_trains_each_scale_and_writes_the_sweep_table(tmp_path):
