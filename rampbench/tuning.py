@@ -199,8 +199,14 @@ def tuning_markdown(runs: list[Run], scenarios: Iterable[str], root: Path) -> st
             + ", ".join(f"{m} (x{choice[m]['chosen']:g})" for m in off_default)
             + ". The defaults stay until a commit changes them; runs record their rates."
         )
-    if choice and not undecided and not off_default:
-        lines.append("Every method's default learning rates were chosen.")
+    defaults = [m for m, e in choice.items() if e["chosen"] == 1.0]
+    if defaults:
+        lines.append(f"Default learning rates chosen for: {', '.join(sorted(defaults))}.")
+    from rampbench.agents import available_methods
+
+    absent = [m for m, cls in available_methods().items() if cls.trainable and m not in choice]
+    if absent:
+        lines.append(f"No finished sweep run yet: {', '.join(absent)}.")
     return "\n".join(lines) + "\n"
 
 
