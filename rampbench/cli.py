@@ -471,6 +471,17 @@ def _run_grid(
     return results
 
 
+def _scenarios(text: str) -> list[str]:
+    """One scenario, or every one for 'all'."""
+    from rampbench.scenarios import SCENARIOS
+
+    if text == "all":
+        return list(SCENARIOS)
+    if text not in SCENARIOS:
+        fail(f"unknown scenario {text!r}; choose from {', '.join(SCENARIOS)}, all")
+    return [text]
+
+
 def _seeds(text: str) -> list[int]:
     try:
         seeds = [int(s) for s in text.split(",") if s.strip()]
@@ -498,7 +509,6 @@ def ablate(
     """Train and evaluate the full method and its ablation variants."""
     from rampbench.config import PROFILES
     from rampbench.jobs import training_grid
-    from rampbench.scenarios import SCENARIOS
     from rampbench.variants import PAPER_ABLATIONS, VARIANTS
 
     if profile not in PROFILES:
@@ -509,9 +519,7 @@ def ablate(
     unknown = [v for v in names if v not in VARIANTS]
     if unknown:
         fail(f"unknown variant {unknown[0]!r}; choose from {', '.join(VARIANTS)}")
-    scenarios = list(SCENARIOS) if scenario == "all" else [scenario]
-    if any(s not in SCENARIOS for s in scenarios):
-        fail(f"unknown scenario {scenario!r}; choose from {', '.join(SCENARIOS)}, all")
+    scenarios = _scenarios(scenario)
     seed_list = _seeds(seeds) if seeds else list(PROFILES[profile].seeds)
     jobs = training_grid(scenarios, [method], ["", *names], seed_list, profile)
     _run_grid(jobs, Path("results") / profile if out_dir is None else out_dir, workers,
@@ -534,7 +542,6 @@ def tune(
     each scenario, then the report with tuning.md (criterion: late validation success)."""
     from rampbench.agents import available_methods
     from rampbench.config import PROFILES
-    from rampbench.scenarios import SCENARIOS
     from rampbench.tuning import tuning_grid
 
     if profile not in PROFILES:
@@ -545,9 +552,7 @@ def tune(
     if unknown or not names:
         fail(f"unknown learning method {unknown[0] if unknown else methods!r}; "
              f"choose from {', '.join(learners)}, all")  # fmt: skip
-    scenarios = list(SCENARIOS) if scenario == "all" else [scenario]
-    if any(s not in SCENARIOS for s in scenarios):
-        fail(f"unknown scenario {scenario!r}; choose from {', '.join(SCENARIOS)}, all")
+    scenarios = _scenarios(scenario)
     root = Path("results") / profile if out_dir is None else out_dir
     results = _run_grid(tuning_grid(names, scenarios, profile), root, workers, backend, address)
     if any(r.ok for r in results):
