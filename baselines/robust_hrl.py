@@ -90,7 +90,7 @@ class RobustHRL(TorchStateMixin, Method):
             "lstm": 256,  # ours: the authors' code uses 512 or 256
             "input_noise": 0.1,
             "gamma": 0.99,  # ours (see module docstring)
-            "lr": 5e-4,
+            "lr": 2.5e-4,  # ours: 5e-4 halved by the learning-rate sweep (results/tune)
             "batch_size": 64,
             "buffer_size": 50_000,
             "learning_starts": 500,

@@ -195,19 +195,55 @@ def tuning_markdown(runs: list[Run], scenarios: Iterable[str], root: Path) -> st
         )
     if off_default:
         lines.append(
-            "Chosen scale differs from the default for: "
+            "Chosen scale differs from the swept default for: "
             + ", ".join(f"{m} (x{choice[m]['chosen']:g})" for m in off_default)
-            + ". The defaults stay until a commit changes them; runs record their rates."
+            + ". The sweep does not change defaults; a commit does, and runs record their rates."
         )
     defaults = [m for m, e in choice.items() if e["chosen"] == 1.0]
     if defaults:
         lines.append(f"Default learning rates chosen for: {', '.join(sorted(defaults))}.")
+    decided = sorted(m for m, e in choice.items() if e["chosen"] is not None)
+    if decided:
+        lines += ["", "The defaults in this code (`default_config`) against the choice:", ""]
+        for m in decided:
+            adopted = adopted_in_defaults(m, choice[m])
+            current = ", ".join(f"{k} {v:g}" for k, v in current_learning_rates(m).items())
+            state = {True: "the chosen rates", False: "**not** the chosen rates",
+                     None: "method not installed"}[adopted]  # fmt: skip
+            lines.append(f"- {m}: {current or '–'} — {state}.")
     from rampbench.agents import available_methods
 
     absent = [m for m, cls in available_methods().items() if cls.trainable and m not in choice]
     if absent:
-        lines.append(f"No finished sweep run yet: {', '.join(absent)}.")
+        lines += ["", f"No finished sweep run yet: {', '.join(absent)}."]
     return "\n".join(lines) + "\n"
+
+
+def chosen_learning_rates(entry: dict) -> dict[str, float]:
+    """The learning rates the choice stands for: the swept x1 rates times the chosen scale."""
+    return {k: v * entry["chosen"] for k, v in entry["learning_rates"].items()}
+
+
+def current_learning_rates(method: str) -> dict[str, float]:
+    """The method's learning rates in this code's ``default_config`` ({} if not installed)."""
+    from rampbench.agents import available_methods
+
+    cls = available_methods().get(method)
+    if cls is None:
+        return {}
+    cfg = cls.default_config()
+    return {k: float(cfg[k]) for k in learning_rate_keys(cfg)}
+
+
+def adopted_in_defaults(method: str, entry: dict) -> bool | None:
+    """Whether this code's defaults are the chosen rates (None: undecided or not installed)."""
+    current = current_learning_rates(method)
+    if entry["chosen"] is None or not current:
+        return None
+    chosen = chosen_learning_rates(entry)
+    return current.keys() == chosen.keys() and all(
+        math.isclose(current[k], chosen[k], rel_tol=1e-9) for k in chosen
+    )
 
 
 def tuning_json(runs: list[Run], scenarios: Iterable[str]) -> str:
@@ -216,6 +252,8 @@ def tuning_json(runs: list[Run], scenarios: Iterable[str]) -> str:
         method: {
             "chosen_scale": e["chosen"],
             "learning_rates_at_x1": e["learning_rates"],
+            "current_default_learning_rates": current_learning_rates(method),
+            "adopted_in_defaults": adopted_in_defaults(method, e),
             "scores": {f"{s:g}": _number(v) for s, v in e["scores"].items()},
             "standard_errors": {f"{s:g}": _number(v) for s, v in e["standard_errors"].items()},
             "margin_standard_errors": MARGIN_SE,

@@ -16,9 +16,11 @@ from rampbench.report import Run
 from rampbench.training import build_method
 from rampbench.tuning import (
     LR_SCALES,
+    adopted_in_defaults,
     choose,
     criterion,
     criterion_episodes,
+    current_learning_rates,
     tuning_grid,
     tuning_markdown,
 )
@@ -63,9 +65,11 @@ def test_the_grid_holds_every_method_scale_and_scenario():
     assert [j.method for j in jobs[::per_method]] == LEARNERS  # method by method
 
 
-def fake_run(method: str, variant: str, scenario: str, late: list[float], early=100.0) -> Run:
+def fake_run(
+    method: str, variant: str, scenario: str, late: list[float], early=100.0, rates=None
+) -> Run:
     """A finished run of 300 episodes whose validations are ``early`` in the first half
-    and ``late`` after."""
+    and ``late`` after; ``rates``: its learning rates at x1 (default lr 1e-3)."""
     validation = [
         {"episode": 50.0, "success_rate": early},
         {"episode": 150.0, "success_rate": early},
@@ -74,6 +78,9 @@ def fake_run(method: str, variant: str, scenario: str, late: list[float], early=
     config = {"method": method, "variant": variant, "scenario": scenario, "seed": 0,
               "episodes": 300, "profile": "tune", "validation": {"every": 50, "episodes": 20},
               "method_config": {"lr": 1e-3, "gamma": 0.99}}  # fmt: skip
+    scale = {"lr-x0.5": 0.5, "lr-x2": 2.0}.get(variant, 1.0)
+    if rates is not None:
+        config["method_config"] = {"gamma": 0.99, **{k: v * scale for k, v in rates.items()}}
     return Run(path=Path("x"), config=config, train=[], eval=[], validation=validation, done=True)
 
 
@@ -86,10 +93,12 @@ def test_criterion_counts_its_late_validation_episodes():
     assert criterion_episodes(fake_run("m", "", "cut-in", [20.0, 40.0, 60.0])) == 60
 
 
-def both(method: str, variant: str, cut_in: list[float], cut_out: list[float]) -> list[Run]:
+def both(
+    method: str, variant: str, cut_in: list[float], cut_out: list[float], rates=None
+) -> list[Run]:
     return [
-        fake_run(method, variant, "cut-in", cut_in),
-        fake_run(method, variant, "cut-out", cut_out),
+        fake_run(method, variant, "cut-in", cut_in, rates=rates),
+        fake_run(method, variant, "cut-out", cut_out, rates=rates),
     ]
 
 
@@ -115,7 +124,30 @@ def test_a_scale_replaces_the_default_only_when_clearly_better():
     assert choose(runs, ["cut-in", "cut-out"])["c"]["chosen"] == 1.0  # a three-way tie
     text = tuning_markdown(runs, ["cut-in", "cut-out"], Path("results/tune/runs"))
     assert "| a | lr 0.001 | x0.5 | 100.0 | 100.0 | 100.0 ± 1.1 | **yes** |" in text
-    assert "differs from the default for: a (x0.5)" in text and "b (x" not in text
+    assert "differs from the swept default for: a (x0.5)" in text and "b (x" not in text
+
+
+def sweep_of(method: str, rates: dict, winner: str) -> list[Run]:
+    """A decided sweep of ``method`` swept from ``rates`` at x1, won clearly by ``winner``."""
+    return [run for variant in ("lr-x0.5", "", "lr-x2")
+            for run in both(method, variant, [100.0 if variant == winner else 10.0] * 3,
+                            [100.0 if variant == winner else 10.0] * 3, rates=rates)]  # fmt: skip
+
+
+def test_the_table_says_whether_this_codes_defaults_are_the_chosen_rates():
+    current = current_learning_rates("hids-drl")
+    assert current and all(v > 0 for v in current.values())
+    # swept from twice today's rates and won by x0.5: today's defaults are the choice
+    halved = choose(sweep_of("hids-drl", {k: 2 * v for k, v in current.items()}, "lr-x0.5"),
+                    ["cut-in", "cut-out"])["hids-drl"]  # fmt: skip
+    assert halved["chosen"] == 0.5 and adopted_in_defaults("hids-drl", halved) is True
+    # swept from today's rates and won by x2: not adopted
+    runs = sweep_of("hids-drl", current, "lr-x2")
+    doubled = choose(runs, ["cut-in", "cut-out"])["hids-drl"]
+    assert doubled["chosen"] == 2.0 and adopted_in_defaults("hids-drl", doubled) is False
+    text = tuning_markdown(runs, ["cut-in", "cut-out"], Path("results/tune/runs"))
+    assert "- hids-drl: " in text and "**not** the chosen rates" in text
+    assert adopted_in_defaults("not-a-method", doubled) is None
 
 
 def test_tune_command_trains_each_scale_and_writes_the_sweep_table(tmp_path):
