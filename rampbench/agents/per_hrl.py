@@ -94,7 +94,9 @@ class PERHRL(TorchStateMixin, Method):
             "gat_dim": 32,
             "hidden": 64,
             "gamma": 0.99,  # 60 decisions per episode: 0.99^50 = 0.6 keeps the goal in view
-            "lr": 2.5e-4,  # 5e-4 in our first paper runs, which collapsed late (ours)
+            # ours: 5e-4, halved once after our first paper runs collapsed late and once
+            # more by the same-budget learning-rate sweep (results/tune)
+            "lr": 1.25e-4,
             "batch_size": 64,
             "buffer_size": 50_000,
             "learning_starts": 500,  # decisions before the first update
