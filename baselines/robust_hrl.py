@@ -41,9 +41,10 @@ from rampbench.agents.common import (
     seed_torch,
     speed_of,
     time_left,
+    upper_mask,
 )
 from rampbench.agents.replay import ReplayBuffer
-from rampbench.control.planner import decode, encode
+from rampbench.control.planner import LANE_CHANGE, decode, encode
 
 STATE_DIM = 15  # ego speed, ego lane offset to the goal, 3 vehicles x 4; time left
 
@@ -135,6 +136,7 @@ class RobustHRL(TorchStateMixin, Method):
                 "reward_option": ((), "float32"),
                 "reward_planner": ((), "float32"),
                 "done": ((), "float32"),
+                "next_change_ok": ((), "float32"),  # lane change feasible at s'
             },
             prioritized=False,
             seed=seed,
@@ -164,11 +166,11 @@ class RobustHRL(TorchStateMixin, Method):
     def reset(self) -> None:
         self.history.clear()
 
-    def _q(self, seq: np.ndarray) -> tuple[int, int]:
+    def _q(self, seq: np.ndarray, allowed: np.ndarray) -> tuple[int, int]:
         with torch.no_grad():
             s = torch.from_numpy(seq)[None]
             q_option = self.options(s)[0]
-            option = int(q_option.argmax())
+            option = int(np.argmax(np.where(allowed, q_option.numpy(), -np.inf)))
             onehot = F.one_hot(torch.tensor([option]), 2).float()
             planner_in = torch.cat([s, onehot[:, None, :].expand(-1, s.shape[1], -1)], dim=-1)
             q_planner = self.planner(planner_in)[0]
@@ -183,13 +185,15 @@ class RobustHRL(TorchStateMixin, Method):
         self.history.append(robust_state(obs))
         seq = self._sequence(self.history)
         self._last_seq = seq
+        allowed = upper_mask(obs)  # the scenario's feasible options
         if not deterministic:
             if self.rng.random() < self.epsilon:
-                return encode(int(self.rng.integers(2)), int(self.rng.integers(3)))
+                option = int(self.rng.choice(np.flatnonzero(allowed)))
+                return encode(option, int(self.rng.integers(3)))
             seq = seq + self.rng.normal(0.0, self.config["input_noise"], seq.shape).astype(
                 np.float32
             )  # training-time input noise, the paper's robustness device
-        choice = self._q(seq)
+        choice = self._q(seq, allowed)
         if not deterministic:
             self._values = None  # values of noisy inputs are not the policy's
         return encode(*choice)
@@ -228,6 +232,7 @@ class RobustHRL(TorchStateMixin, Method):
             seq=self._last_seq, next_seq=next_seq, option=option,
             waypoint=waypoint, reward_option=reward,
             reward_planner=self.hybrid_reward(obs, next_obs, reward), done=float(terminated),
+            next_change_ok=float(upper_mask(next_obs)[LANE_CHANGE]),
         )  # fmt: skip
         self.returns.add(reward, terminated or truncated)
         self.decisions += 1
@@ -256,7 +261,10 @@ class RobustHRL(TorchStateMixin, Method):
         q_o = self.options(seq)[rows, option]
         q_p = self._planner_q(self.planner, seq, option)[rows, waypoint]
         with torch.no_grad():
-            o_star = self.options(next_seq).argmax(dim=1)
+            next_options = self.options(next_seq)
+            infeasible = torch.zeros_like(next_options, dtype=torch.bool)
+            infeasible[:, LANE_CHANGE] = torch.from_numpy(b["next_change_ok"]) < 0.5
+            o_star = next_options.masked_fill(infeasible, float("-inf")).argmax(dim=1)
             y_o = (
                 torch.from_numpy(b["reward_option"])
                 + c["gamma"] * not_done * (self.options_target(next_seq)[rows, o_star])

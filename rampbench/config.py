@@ -7,6 +7,7 @@ from typing import Any, Literal
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from rampbench.scenarios import DENSITIES, SCENARIOS
+from rampbench.scenarios.reward import REWARD_VERSIONS
 from rampbench.sensing import MODES
 
 EVAL_SEED_START = 10_000  # evaluation seeds start here; training seeds stay below
@@ -23,11 +24,15 @@ class EnvSettings(BaseModel):
     density: str = "medium"
     obstacle: bool = False
     sensing: str = "kalman"
+    reward: str = "v2"  # eq. 7's version (rampbench.scenarios.reward)
 
-    @field_validator("scenario", "density", "sensing")
+    @field_validator("scenario", "density", "sensing", "reward")
     @classmethod
     def _known(cls, v: str, info) -> str:
-        choices = {"scenario": SCENARIOS, "density": DENSITIES, "sensing": MODES}[info.field_name]
+        choices = {
+            "scenario": SCENARIOS, "density": DENSITIES, "sensing": MODES,
+            "reward": REWARD_VERSIONS,
+        }[info.field_name]  # fmt: skip
         if v not in choices:
             raise ValueError(f"unknown {info.field_name} {v!r}; choose from {', '.join(choices)}")
         return v
@@ -38,6 +43,7 @@ class EnvSettings(BaseModel):
             "density": self.density,
             "obstacle": self.obstacle,
             "sensing": {"mode": self.sensing},
+            "reward": {"version": self.reward},
             "action_mode": action_mode,
         }
 

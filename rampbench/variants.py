@@ -39,6 +39,12 @@ VARIANTS: dict[str, dict] = {
         "env": {"sensing": "onboard"},
         "description": "onboard sensing only, 60 m, no intentions (ours)",
     },
+    "reward-v1": {
+        "method": {},
+        "env": {"reward": "v1"},
+        "description": "eq. 7's first weights: a crash -1.5 alone, speed impact on every "
+        "vehicle behind, unbounded (ours; any method)",
+    },
     "pad-first": {
         "method": {"history_padding": "first"},
         "env": {},

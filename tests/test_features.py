@@ -34,17 +34,72 @@ def test_static_field_by_hand_and_clipped():
 
 
 def test_kinematic_field_by_hand_and_direction():
+    k2 = C["k_k2"]
     car = np.array([[0.0, 0.0, 20.0, 0.0]])
     ahead, behind = np.array([[10.0, 0.0]]), np.array([[-10.0, 0.0]])
     e_ahead = sf.kinematic_field(ahead, car, np.array([1.0]), C)[0]
     e_behind = sf.kinematic_field(behind, car, np.array([1.0]), C)[0]
-    assert e_ahead == pytest.approx(10.0 / 10.0 * math.exp(0.05 * 20.0))
-    assert e_behind == pytest.approx(10.0 / 10.0 * math.exp(-0.05 * 20.0))
+    assert e_ahead == pytest.approx(10.0 / 10.0 * math.exp(k2 * 20.0))
+    assert e_behind == pytest.approx(10.0 / 10.0 * math.exp(-k2 * 20.0))
     side = sf.kinematic_field(np.array([[0.0, 10.0]]), car, np.array([1.0]), C)[0]
     assert side == pytest.approx(1.0)  # cos θ = 0
     far = sf.kinematic_field(np.array([[40.0, 0.0]]), car, np.array([1.0]), C)[0]
     assert far < e_ahead  # decreasing with distance
     assert np.isfinite(sf.kinematic_field(np.zeros((1, 2)), car, np.array([1.0]), C)).all()
+    # on the velocity relative to the ego: a car at the ego's speed adds its distance term
+    same = sf.kinematic_field(ahead, car, np.array([1.0]), C, np.array([20.0, 0.0]))[0]
+    assert same == pytest.approx(1.0)
+
+
+def _scene(goal: int, cars: list[tuple[float, float, float]], ego_speed: float = 25.0):
+    """A hand-made observation: the ego at a lane centre at ``ego_speed``, the goal one
+    lane toward ``goal`` (±1), ``cars`` as (dx, dy, vx)."""
+    env = make("cut-out")
+    obs, _ = env.reset(seed=0)
+    obs = {k: v.copy() for k, v in obs.items()}
+    ego = obs["ego"]
+    for name, value in (("speed", ego_speed), ("vx", ego_speed), ("vy", 0.0), ("lane_offset", 0.0),
+                        ("goal_direction", goal), ("lane_id", 1.0)):  # fmt: skip
+        ego[sf.EGO[name]] = value
+    obs["vehicles"][:] = 0.0
+    obs["mask"][:] = 0.0
+    obs["statics_mask"][:] = 0.0
+    for i, (dx, dy, vx) in enumerate(cars):
+        obs["vehicles"][i, :4] = (dx, dy, vx, 0.0)
+        obs["vehicles"][i, 6] = 1.0 + round(dy / 4.0)
+        obs["mask"][i] = 1.0
+    return obs
+
+
+def _named(features: np.ndarray) -> dict[str, float]:
+    return dict(zip(sf.FIELD_FEATURES, features.tolist(), strict=True))
+
+
+def test_field_a_car_alongside_in_the_target_lane_outweighs_an_open_gap():
+    alongside = _named(sf.field_features(_scene(+1, [(0.0, 4.0, 25.0)])))
+    open_gap = _named(sf.field_features(_scene(+1, [(40.0, 4.0, 25.0), (-60.0, 4.0, 25.0)])))
+    for key in ("E_target_alongside", *(f"E_change_{c}_{t}s" for c in sf.CLASSES
+                                        for t in (1, 2, 3))):  # fmt: skip
+        assert alongside[key] > open_gap[key], key
+
+
+def test_field_a_closing_leader_scores_above_a_same_speed_one():
+    closing = _named(sf.field_features(_scene(+1, [(20.0, 0.0, 15.0)])))
+    same = _named(sf.field_features(_scene(+1, [(20.0, 0.0, 25.0)])))
+    assert closing["E_k_ego"] > same["E_k_ego"]
+    for c in sf.CLASSES:
+        assert closing[f"E_keep_{c}_2s"] > same[f"E_keep_{c}_2s"]
+
+
+def test_field_tells_left_from_right():
+    """A car beside the ego toward the goal and the same car on the other side give
+    different features; a mirrored goal mirrors them."""
+    toward = sf.field_features(_scene(+1, [(0.0, 4.0, 25.0)]))
+    away = sf.field_features(_scene(+1, [(0.0, -4.0, 25.0)]))
+    assert not np.allclose(toward, away)
+    a, b = _named(toward), _named(away)
+    assert a["E_target_alongside"] > b["E_target_alongside"]
+    assert b["E_other_alongside"] > a["E_other_alongside"]
 
 
 def test_field_features_and_grid_on_a_scene():
@@ -76,24 +131,53 @@ def test_gat_masks_padded_nodes():
 
 
 def test_gat_equals_the_direct_form_of_the_layer():
-    """The layer pulls a and aggregates in the input space; it must stay the textbook
-    GAT: project every node, score pairs, softmax over valid nodes, sum projections."""
+    """GATv2: e_ij = a · LeakyReLU(W_q h_i + W_k h_j), softmax over valid j, Σ α W_k h_j."""
     torch.manual_seed(1)
     layer = GraphAttention(8, 4, heads=3)
     x, mask = torch.randn(6, 7, 8), (torch.rand(6, 7) > 0.4).float()
     mask[:, 0] = 1.0
-    h = layer.proj(x).view(6, 7, 3, 4)  # W h_j of each head
-    src, dst = (h * layer.a_src).sum(-1), (h * layer.a_dst).sum(-1)  # (B, M, H)
-    e = torch.nn.functional.leaky_relu(src.transpose(1, 2)[..., :, None]
-                                       + dst.transpose(1, 2)[..., None, :], 0.2)  # fmt: skip
+    q = layer.query(x).view(6, 7, 3, 4)
+    k = layer.key(x).view(6, 7, 3, 4)
+    e = torch.zeros(6, 3, 7, 7)
+    for i in range(7):
+        for j in range(7):
+            pair = torch.nn.functional.leaky_relu(q[:, i] + k[:, j], 0.2)  # (B, H, D)
+            e[:, :, i, j] = (pair * layer.attend).sum(-1)
     e = e.masked_fill(mask[:, None, None, :] < 0.5, float("-inf"))
     attn = torch.softmax(e, dim=-1)
-    direct = torch.nn.functional.elu(torch.einsum("bhij,bjhd->bihd", attn, h).reshape(6, 7, 12))
+    direct = torch.nn.functional.elu(torch.einsum("bhij,bjhd->bihd", attn, k).reshape(6, 7, 12))
     out, got_attn = layer(x, mask)
     torch.testing.assert_close(got_attn, attn)
     torch.testing.assert_close(out, direct)
     ego, _ = layer(x, mask, queries=1)
     torch.testing.assert_close(ego[:, 0], direct[:, 0])
+
+
+def test_gat_attention_depends_on_the_query():
+    """Unlike GAT's static attention, two queries may rank the same neighbours
+    differently: the ranking of the ego depends on what the neighbours are relative to it."""
+    torch.manual_seed(2)
+    layer = GraphAttention(4, 8, heads=1)
+    x = torch.randn(64, 6, 4)
+    _, attn = layer(x, torch.ones(64, 6))
+    ranks = attn[:, 0].argsort(dim=-1)  # (B, Q, M) orderings per query
+    assert (ranks != ranks[:, :1]).any()
+
+
+def test_node_features_are_relative_to_the_ego():
+    from rampbench.features.observation import NODE_FEATURES, node_features
+
+    obs = _scene(+1, [(12.0, 4.0, 20.0), (-30.0, 0.0, 30.0)])
+    nodes = node_features(obs)
+    col = {n: i for i, n in enumerate(NODE_FEATURES)}
+    lead, lag = nodes[1], nodes[2]
+    assert lead[col["lane_target"]] == 1 and lead[col["lane_same"]] == 0
+    assert lag[col["lane_same"]] == 1
+    assert lead[col["gap"]] == pytest.approx((12.0 - 5.0) / 20.0)
+    assert lead[col["dvx"]] == pytest.approx(-0.5)  # 5 m/s slower than the ego
+    assert lead[col["ttc"]] == pytest.approx(7.0 / 5.0 / 10.0)  # 7 m closing at 5 m/s
+    assert lag[col["ttc"]] == pytest.approx(25.0 / 5.0 / 10.0)
+    assert np.all(nodes[3:] == 0)  # padding
 
 
 @pytest.mark.parametrize("switch", ["use_gat", "use_safety_field", "use_lstm"])

@@ -148,6 +148,15 @@ def lane_neighbours(obs: dict, lane: int) -> tuple[np.ndarray | None, np.ndarray
     return lead, lag
 
 
+def upper_mask(obs: dict) -> np.ndarray:
+    """Feasible upper actions {keep, change} from the scenario's flat ``action_mask``
+    (both where an observation has none)."""
+    flat = obs.get("action_mask")
+    if flat is None:
+        return np.ones(2, dtype=bool)
+    return np.asarray(flat).reshape(2, -1).max(axis=1) > 0.5
+
+
 def speed_of(row: np.ndarray | None) -> float:
     return float(np.hypot(row[2], row[3])) if row is not None else 0.0
 

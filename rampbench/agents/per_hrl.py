@@ -13,7 +13,10 @@ open are ours and marked so:
   target updates; ε linear from ``eps_start`` to ``eps_end`` over ``eps_fraction`` of
   the training episodes; β of PER from ``beta_start`` to 1 over training;
 * the history is ``seq_len`` decision steps (2 s at 2 Hz), padded at an episode's start
-  with zeros (``history_padding``; ``"first"`` repeats the first frame instead).
+  with zeros (``history_padding``; ``"first"`` repeats the first frame instead);
+* infeasible actions are masked (the scenario's ``action_mask``: no lane change where
+  none toward the goal is possible): when acting, greedy and random alike, and in the
+  next state's argmax of both targets.
 """
 
 from __future__ import annotations
@@ -32,9 +35,10 @@ from rampbench.agents.common import (
     history_sequence,
     linear_epsilon,
     seed_torch,
+    upper_mask,
 )
 from rampbench.agents.replay import ReplayBuffer
-from rampbench.control.planner import LOWER_ACTIONS, UPPER_ACTIONS, decode, encode
+from rampbench.control.planner import LANE_CHANGE, LOWER_ACTIONS, UPPER_ACTIONS, decode, encode
 from rampbench.features.encoder import Encoder
 from rampbench.features.observation import feature_dim, featurize
 
@@ -129,6 +133,7 @@ class PERHRL(TorchStateMixin, Method):
                 "lower": ((), "int64"),
                 "reward": ((), "float32"),
                 "done": ((), "float32"),
+                "next_change_ok": ((), "float32"),  # lane change feasible at s'
             },
             prioritized=c["prioritized"],
             alpha=c["alpha"],
@@ -168,11 +173,13 @@ class PERHRL(TorchStateMixin, Method):
         seq = self._sequence(self.history)
         self._last_seq = seq
         self._values = None
+        allowed = upper_mask(obs)
         if not deterministic and self.rng.random() < self.epsilon:
-            return encode(int(self.rng.integers(N_UPPER)), int(self.rng.integers(N_LOWER)))
+            upper = int(self.rng.choice(np.flatnonzero(allowed)))
+            return encode(upper, int(self.rng.integers(N_LOWER)))
         with torch.no_grad():
             q_upper, q_lower = self.net(torch.from_numpy(seq)[None])
-        upper = int(q_upper[0].argmax())
+        upper = int(np.argmax(np.where(allowed, q_upper[0].numpy(), -np.inf)))
         lower = int(q_lower[0, upper].argmax())
         self._values = {"upper": float(q_upper[0, upper]), "lower": float(q_lower[0, upper, lower])}
         return encode(upper, lower)
@@ -190,6 +197,7 @@ class PERHRL(TorchStateMixin, Method):
         self.replay.add(
             seq=self._last_seq, next_seq=next_seq, upper=upper, lower=lower,
             reward=reward, done=float(terminated),  # a truncation (if configured) bootstraps
+            next_change_ok=float(upper_mask(next_obs)[LANE_CHANGE]),
         )  # fmt: skip
         self.decisions += 1
         c = self.config
@@ -215,7 +223,9 @@ class PERHRL(TorchStateMixin, Method):
         with torch.no_grad():
             next_upper_online, next_lower_online = self.net(next_seq)
             next_upper_target, next_lower_target = self.target(next_seq)
-            u_star = next_upper_online.argmax(dim=1)
+            infeasible = torch.zeros_like(next_upper_online, dtype=torch.bool)
+            infeasible[:, LANE_CHANGE] = torch.from_numpy(b["next_change_ok"]) < 0.5
+            u_star = next_upper_online.masked_fill(infeasible, float("-inf")).argmax(dim=1)
             l_star = next_lower_online[rows, u_star].argmax(dim=1)
             y_u = reward + c["gamma"] * not_done * next_upper_target[rows, u_star]
             y_l = reward + c["gamma"] * not_done * next_lower_target[rows, u_star, l_star]

@@ -39,12 +39,19 @@ class PIDVehicle(ControlledVehicle):
             output_limit=(-config["max_deceleration"], config["max_acceleration"]),
         )
         self.dt = 0.1
+        self.headway = 1.5
+        # set every simulation step by the scenario from the ego's sensed view
+        # (rampbench.control.following): the most acceleration car following allows
+        self.acceleration_ceiling = float("inf")
 
-    def set_command(self, target_lane_index, lookahead: float, target_speed: float) -> None:
+    def set_command(
+        self, target_lane_index, lookahead: float, target_speed: float, headway: float = 1.5
+    ) -> None:
         """Set what the loops track until the next decision."""
         self.target_lane_index = target_lane_index
         self.lookahead = float(lookahead)
         self.target_speed = float(target_speed)
+        self.headway = float(headway)
 
     def waypoint(self) -> np.ndarray:
         lane = self.road.network.get_lane(self.target_lane_index)
@@ -66,6 +73,9 @@ class PIDVehicle(ControlledVehicle):
             np.clip(np.arctan(2 * np.tan(slip)), -self.MAX_STEERING_ANGLE, self.MAX_STEERING_ANGLE)
         )
         acceleration = self.speed_pid(self.target_speed - self.speed, self.dt)
+        acceleration = max(
+            min(acceleration, self.acceleration_ceiling), -self.config["max_deceleration"]
+        )
         # Never reverse: brake at most to a standstill within one step.
         acceleration = max(acceleration, -self.speed / self.dt)
         self.action = {"steering": steering, "acceleration": float(acceleration)}

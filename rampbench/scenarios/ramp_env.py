@@ -24,21 +24,27 @@ from highway_env.road.lane import LineType
 from highway_env.road.road import LaneIndex
 from highway_env.vehicle.objects import Obstacle
 
-from rampbench.control.planner import N_ACTIONS, Command, WaypointPlanner
+from rampbench.control.following import acceleration_ceiling
+from rampbench.control.following import default_config as following_config
+from rampbench.control.planner import (
+    N_ACTIONS,
+    Command,
+    WaypointPlanner,
+    action_mask,
+    local_lane_speed,
+)
 from rampbench.control.planner import default_config as planner_config
 from rampbench.control.vehicle import PIDVehicle
 from rampbench.control.vehicle import default_config as pid_config
 from rampbench.metrics import OUTCOMES
 from rampbench.scenarios.geometry import BUILDERS, Layout
+from rampbench.scenarios.reward import REWARD_COMPONENTS, EpisodeReward
+from rampbench.scenarios.reward import default_config as reward_config
 from rampbench.scenarios.trace import Trace
 from rampbench.scenarios.traffic import StationaryVehicle, Traffic
 from rampbench.sensing import N_STATE, Sensor, TruthFrame
 from rampbench.sensing import default_config as sensing_config
 
-REWARD_COMPONENTS = (
-    "lc_success", "lc_fail", "goal_success", "goal_fail", "collision", "efficiency",
-    "speed_impact",
-)  # fmt: skip
 EGO_FEATURES = (
     "x", "y", "vx", "vy", "ax", "ay", "lane_id", "speed", "heading", "lane_offset",
     "target_lane_id", "to_zone_start", "to_zone_end", "lanes_to_goal", "time_left",
@@ -123,16 +129,9 @@ class RampEnv(AbstractEnv):
                 },
                 "sensing": sensing_config(),
                 "planner": planner_config(),
+                "following": following_config(),
                 "pid": pid_config(),
-                "reward": {
-                    "lc_success": 0.5,
-                    "lc_fail": -0.2,
-                    "goal_success": 1.0,
-                    "goal_fail": -1.0,
-                    "collision": -1.5,
-                    "efficiency": 0.5,
-                    "speed_impact": 0.1,  # per m/s of speed lost by the vehicles behind
-                },
+                "reward": reward_config(),
                 "record_trace": True,
                 "neighbour_vehicles_connected_lanes": True,
                 "screen_width": 1000,
@@ -169,6 +168,8 @@ class RampEnv(AbstractEnv):
                 "ego": box(-np.inf, np.inf, (len(EGO_FEATURES),), np.float32),
                 "statics": box(-np.inf, np.inf, (N_STATICS, 3), np.float32),
                 "statics_mask": box(0.0, 1.0, (N_STATICS,), np.float32),
+                # feasible hierarchical actions (1 = allowed), as info["action_mask"]
+                "action_mask": box(0.0, 1.0, (N_ACTIONS,), np.float32),
             }
         )
         if self.config["action_mode"] == "hierarchical":
@@ -205,6 +206,8 @@ class RampEnv(AbstractEnv):
         self._lc_start: int | None = None
         self._lc_started: dict | None = None  # the gaps a lane change started into
         self._events = {k: 0.0 for k in REWARD_COMPONENTS}
+        self._episode_reward = EpisodeReward(self.config["reward"])
+        self._reward_parts = dict.fromkeys(REWARD_COMPONENTS, 0.0)
         self._lane_changes = 0
         self._sense_and_record(prime=True)
         obs = self._observe()
@@ -290,6 +293,7 @@ class RampEnv(AbstractEnv):
         frames = int(cfg["simulation_frequency"] // cfg["policy_frequency"])
         dt = 1.0 / cfg["simulation_frequency"]
         for _ in range(frames):
+            self._follow()
             self.road.act()
             self.road.step(dt)
             self.steps += 1
@@ -319,13 +323,65 @@ class RampEnv(AbstractEnv):
     def _command(self, action) -> Command:
         speed_limit = self._speed_limit()
         if self.config["action_mode"] == "hierarchical":
-            return self.planner.command(int(action), self.vehicle.speed, speed_limit)
+            return self.planner.command(
+                int(action), self.vehicle.speed, speed_limit, self._target_lane_speed()
+            )
         a = np.asarray(action, dtype=float).reshape(-1)
         return Command(
             change_lane=bool(a[0] > 0.5),
             lookahead_m=float(np.clip(a[1], 5.0, 100.0)),
             target_speed=float(np.clip(a[2], 0.0, speed_limit)),
+            headway_s=float(self.planner.config["command_headway_s"]),
         )
+
+    def _sensed_view(self) -> dict[str, np.ndarray]:
+        """The ego's sensed traffic now, per track: x and y relative to the ego, lane id,
+        the lane it announces over V2V (its target lane) and speed."""
+        _, states, intents = self.sensor.estimates(self.time, prune=False)
+        lanes = np.round(states[:, 6]).astype(int)
+        return {
+            "rel_x": states[:, 0] - float(self.vehicle.position[0]),
+            "rel_y": states[:, 1] - float(self.vehicle.position[1]),
+            "lane": lanes,
+            "announced": lanes + np.round(intents).astype(int),
+            "speed": np.hypot(states[:, 2], states[:, 3]),
+        }
+
+    def _goal_lane(self) -> int | None:
+        """The lane one step toward the goal, if the ego is not in a goal lane."""
+        lay = self.layout
+        lane_id = lay.lane_ids[self.vehicle.lane_index]
+        return None if lane_id in lay.goal_lanes else lane_id + lay.goal_direction
+
+    def _target_lane_speed(self) -> float | None:
+        target = self._goal_lane()
+        if target is None:
+            return None
+        view = self._sensed_view()
+        return local_lane_speed(
+            view["rel_x"], view["lane"], view["speed"], target,
+            self.planner.config["local_range_m"],
+        )  # fmt: skip
+
+    def _follow(self) -> None:
+        """Car following at the simulation rate, from the sensed view (control.following)."""
+        ego, lay = self.vehicle, self.layout
+        lane = lay.lane_ids[ego.lane_index]
+        target = lay.lane_ids[ego.target_lane_index]
+        dead_end = lay.dead_ends.get(lane)
+        # IDM's free-road term at the lane's limit: the PID already tracks the command's
+        # speed, car following only adds the leaders' and the lane end's constraints
+        ego.acceleration_ceiling = acceleration_ceiling(
+            float(ego.speed), self._speed_limit(), ego.headway, self._sensed_view(),
+            lane, target,
+            (dead_end - float(ego.position[0])) if dead_end is not None else None,
+            self.config["following"],
+        )  # fmt: skip
+
+    def action_mask(self) -> np.ndarray:
+        """Feasible hierarchical actions now: lane change only where one toward the goal
+        is possible (int8, gymnasium's convention)."""
+        return action_mask(self.lane_change_target() is not None)
 
     def lane_change_target(self) -> LaneIndex | None:
         """The lane one step toward the goal on the ego's current road, if a lane change
@@ -349,7 +405,7 @@ class RampEnv(AbstractEnv):
         ego = self.vehicle
         # A lane change where none is possible (or left) degrades to keeping the lane.
         target = (self.lane_change_target() if command.change_lane else None) or ego.lane_index
-        ego.set_command(target, command.lookahead_m, command.target_speed)
+        ego.set_command(target, command.lookahead_m, command.target_speed, command.headway_s)
 
     def _speed_limit(self) -> float:
         limit = self.vehicle.lane.speed_limit
@@ -497,17 +553,23 @@ class RampEnv(AbstractEnv):
 
     # -- reward eq. 7 -----------------------------------------------------------------
     def _rear_speeds(self) -> dict[int, float]:
-        """Speeds of the vehicles up to 100 m behind the ego in its lane, by id."""
+        """Speeds of the vehicles up to 100 m behind the ego in its lane, by id (v2: the
+        nearest alone, the ego's follower)."""
         ego, lane_ids = self.vehicle, self.layout.lane_ids
         lane_id = lane_ids[ego.lane_index]
         x = ego.position[0]
-        return {
-            v.vid: v.speed
+        behind = {
+            v.vid: (x - v.position[0], v.speed)
             for v in self.road.vehicles
             if v is not ego
+            and not isinstance(v, StationaryVehicle)
             and lane_ids.get(v.lane_index) == lane_id
             and 0.0 < x - v.position[0] <= 100.0
         }
+        if self._episode_reward.follower_only and behind:
+            nearest = min(behind, key=lambda k: behind[k][0])
+            behind = {nearest: behind[nearest]}
+        return {k: speed for k, (_, speed) in behind.items()}
 
     def _speed_impact(self, before: dict[int, float]) -> None:
         after = {v.vid: v.speed for v in self.road.vehicles if v.vid in before}
@@ -517,16 +579,9 @@ class RampEnv(AbstractEnv):
             self._events["speed_impact"] = min(0.0, delta)
 
     def _reward(self) -> float:
-        w = self.config["reward"]
-        ev = self._events
-        if self._outcome == "success":
-            ev["goal_success"] = 1.0
-            ev["efficiency"] = 1.0 - self.time / self.config["duration"]
-        elif self._outcome == "collision":
-            ev["collision"] = 1.0
-        elif self._outcome in ("timeout", "off_road"):
-            ev["goal_fail"] = 1.0
-        self._reward_parts = {k: float(w[k] * ev[k]) for k in REWARD_COMPONENTS}
+        self._reward_parts = self._episode_reward.parts(
+            self._events, self._outcome, self.time / self.config["duration"]
+        )
         return float(sum(self._reward_parts.values()))
 
     # -- observation and info ---------------------------------------------------------
@@ -597,6 +652,7 @@ class RampEnv(AbstractEnv):
             "ego": ego_vec,
             "statics": statics,
             "statics_mask": statics_mask,
+            "action_mask": self.action_mask().astype(np.float32),
         }
 
     def _info(self) -> dict:
@@ -611,7 +667,8 @@ class RampEnv(AbstractEnv):
             "lane_changes": self._lane_changes,
             "changing_lane": self._lc_start is not None,
             "lane_change_start": self._lc_started,  # this decision's, else None
-            "rewards": dict(getattr(self, "_reward_parts", dict.fromkeys(REWARD_COMPONENTS, 0.0))),
+            "rewards": dict(self._reward_parts),
+            "action_mask": self.action_mask(),
             "scenario": self.layout.scenario,
         }
 

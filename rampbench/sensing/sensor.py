@@ -97,14 +97,18 @@ class Sensor:
             else:
                 track.update(m.t_sent, m.state[:6], m.state[6], m.target_lane)
 
-    def estimates(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """World-frame estimates at ``t`` of every live track: (ids, states (n, 7), intents)."""
+    def estimates(self, t: float, prune: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """World-frame estimates at ``t`` of every live track: (ids, states (n, 7), intents).
+
+        ``prune=False`` skips silent tracks without dropping them, so that a look between
+        decisions (the car-following loop's) leaves the tracks as they were."""
         max_age = self.config["max_track_age_s"]
         ids, rows, intents = [], [], []
         if self.mode == "raw":
             for vid, (ts, state, intent) in list(self.last.items()):
                 if t - ts > max_age:
-                    del self.last[vid]
+                    if prune:
+                        del self.last[vid]
                     continue
                 ids.append(vid)
                 rows.append(state)
@@ -112,7 +116,8 @@ class Sensor:
         else:
             for vid, track in list(self.tracks.items()):
                 if t - track.t_last_message > max_age:
-                    del self.tracks[vid]
+                    if prune:
+                        del self.tracks[vid]
                     continue
                 ids.append(vid)
                 rows.append(np.append(track.state_at(t), track.lane))
