@@ -75,8 +75,12 @@ def test_learning_step_lowers_loss_on_a_fixed_batch(cls):
     env, agent = _make(cls)
     _collect(env, agent)
     replays = [v for k, v in vars(agent).items() if "replay" in k]
+    rng = np.random.default_rng(0)
     for replay in replays:  # freeze one batch: sample() keeps returning it
         fixed = replay.sample(8)
+        for key in fixed[2]:  # rewards of unit scale, so the fit is above the input noise
+            if key.startswith("reward"):
+                fixed[2][key] = rng.normal(0.0, 1.0, fixed[2][key].shape).astype(np.float32)
         replay.sample = lambda *a, fixed=fixed, **k: fixed
     first = agent.learn()["loss"]
     for _ in range(60):

@@ -3,8 +3,11 @@
 import numpy as np
 import pytest
 from highway_env.road.lane import StraightLane
+from highway_env.vehicle.kinematics import Vehicle
 
 from rampbench.control import PIDVehicle, WaypointPlanner, decode, encode
+from rampbench.control.following import acceleration_ceiling
+from rampbench.control.following import default_config as following_config
 from rampbench.control.planner import LANE_CHANGE, LANE_KEEP, SAFE
 from rampbench.scenarios.fast_road import FastRoad, FastRoadNetwork
 
@@ -56,11 +59,107 @@ def test_speed_tracking_error_below_05_in_free_flow():
 def test_planner_classes():
     planner = WaypointPlanner()
     for upper in (LANE_KEEP, LANE_CHANGE):
-        cmds = [planner.command(encode(upper, lower), 20.0, 30.0) for lower in range(3)]
-        # danger -> moderate -> safe: shorter lookahead, lower target speed
+        cmds = [planner.command(encode(upper, lower), 20.0, 30.0, 22.0) for lower in range(3)]
+        # danger -> moderate -> safe: shorter lookahead, lower desired speed, longer headway
         assert cmds[0].lookahead_m > cmds[1].lookahead_m > cmds[2].lookahead_m
         assert cmds[0].target_speed > cmds[1].target_speed > cmds[2].target_speed
+        assert cmds[0].headway_s < cmds[1].headway_s < cmds[2].headway_s
         assert all(c.change_lane == (upper == LANE_CHANGE) for c in cmds)
+        assert cmds[1].target_speed == 22.0  # moderate: the target lane's pace
     assert decode(encode(LANE_CHANGE, SAFE)) == (LANE_CHANGE, SAFE)
-    stop = planner.command(encode(LANE_KEEP, SAFE), 2.0, 30.0)
-    assert stop.target_speed == 0.0  # "wait" slows to a standstill, never reverses
+    stop = planner.command(encode(LANE_KEEP, SAFE), 2.0, 30.0, 4.0)
+    assert stop.target_speed == 0.0  # "drop back" slows to a standstill, never reverses
+    free = planner.command(encode(LANE_KEEP, 1), 20.0, 30.0, None)
+    assert free.target_speed == 30.0  # no target lane or nobody in it: the speed limit
+
+
+def test_action_mask_masks_lane_change_only():
+    from rampbench.control.planner import CHANGE_ACTIONS, N_ACTIONS, action_mask
+
+    assert action_mask(True).tolist() == [1] * N_ACTIONS
+    closed = action_mask(False)
+    assert closed.dtype == np.int8 and closed.sum() == N_ACTIONS - len(CHANGE_ACTIONS)
+    assert all(decode(a)[0] == LANE_CHANGE for a in np.flatnonzero(closed == 0))
+
+
+class _ScriptedLeader(Vehicle):
+    """A leader that cruises, then brakes at ``decel`` from ``t_brake`` to ``v_end``."""
+
+    def __init__(self, road, position, speed, t_brake, decel, v_end):
+        super().__init__(road, position, 0.0, speed)
+        self.t, self.t_brake, self.decel, self.v_end = 0.0, t_brake, decel, v_end
+
+    def act(self, action=None):
+        braking = self.t >= self.t_brake and self.speed > self.v_end
+        self.action = {"steering": 0.0, "acceleration": -self.decel if braking else 0.0}
+
+    def step(self, dt):
+        super().step(dt)
+        self.speed = max(self.speed, 0.0)
+        self.t += dt
+
+
+@pytest.mark.parametrize("headway_class", [0, 1, 2])
+def test_lane_keep_behind_a_braking_leader_never_rear_ends(headway_class):
+    """200 seeded episodes per class: a leader at about the ego's speed, between the
+    class's headway and 60 m ahead, brakes at 2-6 m/s² (the traffic's hardest) to
+    0-15 m/s at a random time; the ego sees it 0.2 s late with
+    0.5 m / 0.3 m/s noise (worse than the Kalman-filtered V2V view) and keeps its lane
+    through car following alone, desired speed the speed limit."""
+    cfg = following_config()
+    planner = WaypointPlanner()
+    cmd_headway = [planner.command(encode(LANE_KEEP, k), 20.0, 30.0).headway_s for k in range(3)]
+    min_gap = np.inf
+    for seed in range(200):
+        rng = np.random.default_rng(seed)
+        road = _two_lane_road()
+        v0 = float(rng.uniform(15.0, 30.0))
+        ego = PIDVehicle(road, [10.0, 0.0], 0.0, v0)
+        start_gap = rng.uniform(max(10.0, cmd_headway[headway_class] * v0), 60.0)
+        leader = _ScriptedLeader(
+            road, [15.0 + start_gap, 0.0], v0 + float(rng.uniform(-3.0, 3.0)),
+            float(rng.uniform(0.0, 8.0)), float(rng.uniform(2.0, 6.0)),
+            float(rng.uniform(0.0, 15.0)),
+        )  # fmt: skip
+        road.vehicles += [ego, leader]
+        cmd = planner.command(encode(LANE_KEEP, headway_class), v0, 30.0, None)
+        ego.set_command(("a", "b", 0), cmd.lookahead_m, 30.0, cmd.headway_s)
+        history = []
+        for _ in range(200):  # 20 s
+            history.append((leader.position[0], leader.speed))
+            seen_x, seen_v = history[max(0, len(history) - 3)]  # 0.2 s late
+            view = {
+                "rel_x": np.array([seen_x + rng.normal(0, 0.5) - ego.position[0]]),
+                "rel_y": np.zeros(1),
+                "lane": np.zeros(1, int),
+                "announced": np.zeros(1, int),
+                "speed": np.array([max(0.0, seen_v + rng.normal(0, 0.3))]),
+            }
+            ego.acceleration_ceiling = acceleration_ceiling(
+                ego.speed, 30.0, ego.headway, view, 0, 0, None, cfg
+            )
+            road.act()
+            road.step(0.1)
+            gap = leader.position[0] - ego.position[0] - 5.0
+            min_gap = min(min_gap, gap)
+            assert gap > 0.0 and not ego.crashed, f"seed {seed}: rear-end"
+    assert min_gap < 10.0  # the scenarios were tight enough to test something
+
+
+def test_car_following_stops_before_a_lane_end():
+    cfg = following_config()
+    road = _two_lane_road()
+    ego = PIDVehicle(road, [10.0, 0.0], 0.0, 25.0)
+    road.vehicles.append(ego)
+    ego.set_command(("a", "b", 0), 30.0, 30.0)
+    end_x = 200.0
+    empty = {k: np.zeros(0) for k in ("rel_x", "rel_y", "speed")}
+    empty |= {"lane": np.zeros(0, int), "announced": np.zeros(0, int)}
+    for _ in range(300):
+        ego.acceleration_ceiling = acceleration_ceiling(
+            ego.speed, 30.0, 1.5, empty, 0, 0, end_x - ego.position[0], cfg
+        )
+        road.act()
+        road.step(0.1)
+    assert ego.speed < 0.1
+    assert end_x - cfg["stop_margin_m"] - 3.0 < ego.position[0] + ego.LENGTH / 2 < end_x

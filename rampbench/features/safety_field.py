@@ -57,7 +57,7 @@ def default_config() -> dict:
         "R": 1.0,  # road condition factor R_l = R_s = R_k (dry road)
         "k_l": 2.0,
         "k_s": 1.0,
-        "k_k1": 1.0,
+        "k_k1": 2.0,
         "k_k2": 0.1,  # [s/m] on the closing speed: x2.7 toward a car closing at 10 m/s
         "vehicle_area": 10.0,  # M_k = 5 m x 2 m
         "min_distance": 1.0,  # [m]
