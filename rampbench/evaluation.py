@@ -15,6 +15,7 @@ import numpy as np
 from rampbench import metrics
 from rampbench.agents.base import Method
 from rampbench.config import EvalSettings
+from rampbench.control.planner import PLANNER_VERSION
 from rampbench.scenarios import ENV_IDS, REWARD_COMPONENTS, RampEnv, make
 from rampbench.scenarios.trace import Trace
 
@@ -59,7 +60,11 @@ def run_episode(
     trace = env.trace
     row: dict = {"seed": seed, "outcome": info["outcome"], "reason": info["reason"]}
     if trace is not None:
-        row.update(metrics.episode_metrics(trace.ego(), trace.others(), info["outcome"]))
+        row.update(
+            metrics.episode_metrics(
+                trace.ego(), trace.others(), info["outcome"], trace.counterfactual()
+            )
+        )
     row["reward"] = total
     row.update({f"reward_{k}": v for k, v in parts.items()})
     row["decisions"] = decisions
@@ -69,7 +74,11 @@ def run_episode(
 def write_trace(trace: Trace, path: Path) -> None:
     """A trace as two CSV files (ego and neighbours), written atomically."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    for suffix, table in (("ego", trace.ego()), ("others", trace.others())):
+    tables = [("ego", trace.ego()), ("others", trace.others())]
+    counterfactual = trace.counterfactual()
+    if counterfactual is not None:
+        tables.append(("counterfactual", counterfactual))
+    for suffix, table in tables:
         target = path.with_name(f"{path.name}_{suffix}.csv")
         tmp = target.with_suffix(".csv.tmp")
         keys = list(table)
@@ -120,7 +129,10 @@ def evaluate(
     """Greedy episodes on seeds ``settings.seed ...``; returns (rows, summary);
     ``variant`` is recorded in the summary (the caller has applied it)."""
     commit = git_commit()  # the code as it is when the evaluation starts
-    env = make_env(settings.env, method.action_mode, env_extra)
+    # evaluation measures the counterfactual ΔV (training logs keep the observed one)
+    env = make_env(
+        settings.env, method.action_mode, {"counterfactual_dv": True, **(env_extra or {})}
+    )
     rows: list[dict] = []
     sink = CsvRows(out_dir / "eval_episodes.csv") if out_dir is not None else None
     try:
@@ -192,12 +204,20 @@ def summary(
         "off_road_rate": agg["off_road_rate"],
         "speed_impact_kmh": agg["speed_impact_kmh"],
         "episodes_with_dv": int(agg["episodes_with_dv"]),
+        "speed_impact_observed_kmh": agg["speed_impact_observed_kmh"],
+        "episodes_with_observed_dv": int(agg["episodes_with_observed_dv"]),
+        "merge_speed_deficit_kmh": agg["merge_speed_deficit_kmh"],
+        "lane_changes_with_dv": int(agg["lane_changes_with_dv"]),
+        "lane_changes_nobody_behind": int(agg["lane_changes_nobody_behind"]),
+        "episodes_without_lane_change": int(agg["episodes_without_lane_change"]),
         "mean_speed_kmh": agg["mean_speed_kmh"],
         "lane_changes_per_episode": agg["lane_changes_per_episode"],
         "time_to_goal_s": agg["time_to_goal_s"],
         "min_ttc_s": agg["min_ttc_s"],
         "max_abs_jerk": agg["max_abs_jerk"],
         "reward": agg["reward"],
+        "planner_version": PLANNER_VERSION,
+        "reward_version": settings.env.reward,
         "density": settings.env.density,
         "obstacle": settings.env.obstacle,
         "sensing": settings.env.sensing,

@@ -3,12 +3,21 @@
 Definitions (DESIGN.md):
 
 * outcome: exactly one of ``success``, ``collision``, ``timeout``, ``off_road``;
-* ``speed_impact_kmh`` (ΔV): for each completed lane change of the ego into a target lane,
-  the mean speed of the vehicles in that lane within 100 m behind the ego over the 5 s
-  after the change completes, minus their mean speed over the 2 s before it starts
-  (speeds pooled over vehicles and simulation steps of each window); the episode's ΔV is
-  the mean over its lane changes with both windows populated; NaN when there is none.
-  Negative: the target lane slowed down;
+* ``speed_impact_kmh`` (ΔV, counterfactual, the headline): for each completed lane
+  change, the mean over the after-window samples — the moving vehicles of the target
+  lane up to 100 m behind the ego, at each simulation step of the 5 s after the change
+  completes — of their real speed minus their speed in the same traffic copied at the
+  change's start without the ego (:mod:`rampbench.scenarios.counterfactual`); a change
+  with nobody behind scores 0 and is counted (``lane_changes_nobody_behind``); the
+  episode's ΔV is the mean over its changes, NaN without one. Negative: the ego slowed
+  the target lane;
+* ``speed_impact_observed_kmh``: the first definition — the after-window's pooled mean
+  speed minus the target lane's over the 2 s before the change starts (background
+  traffic included). Parked vehicles are never counted; a lane that begins beside the
+  ego (cut-out's deceleration lane) has nobody behind in it before the change, so its
+  before window takes the after-window vehicles' own speeds over those 2 s;
+* ``merge_speed_deficit_kmh``: the target lane's speed before the change (as above)
+  minus the ego's when it completes;
 * ``lane_changes``: completed lane changes (started when the commanded lane differs
   from the current one; completed when the ego is in the commanded lane within
   ``LANE_CHANGE_TOLERANCE_M`` of its centre line; aborted when the command changes first);
@@ -72,50 +81,104 @@ def lane_change_events(
     return events
 
 
-def _window_mean_speed(
-    t: np.ndarray,
-    ego_x: np.ndarray,
-    others: dict[str, np.ndarray],
-    lane: int,
-    t0: float,
-    t1: float,
-    include_t0: bool,
-) -> float:
-    """Pooled mean speed of vehicles in ``lane`` up to 100 m behind the ego, t in window."""
-    # The "before" window is [t0, t1) (it ends as the change starts), "after" is (t0, t1].
-    in_window = ((t >= t0) & (t < t1)) if include_t0 else ((t > t0) & (t <= t1))
-    steps = np.flatnonzero(in_window)
+def _behind(
+    t: np.ndarray, ego_x: np.ndarray, others: dict[str, np.ndarray], lane: int, window
+) -> np.ndarray:
+    """Indices of the rows of ``others`` in ``lane``, moving (not parked), up to 100 m
+    behind the ego, at the ego steps where ``window(t)`` holds."""
+    steps = np.flatnonzero(window(t))
     if len(steps) == 0 or len(others["t"]) == 0:
-        return math.nan
+        return np.zeros(0, dtype=int)
     ego_x_at = dict(zip(np.round(t[steps], 6), ego_x[steps], strict=True))
     ot = np.round(others["t"], 6)
-    keep = np.isin(ot, list(ego_x_at)) & (others["lane_id"] == lane)
-    if not keep.any():
-        return math.nan
-    ex = np.array([ego_x_at[v] for v in ot[keep]])
-    behind = ex - others["x"][keep]
-    sel = (behind > 0) & (behind <= SPEED_IMPACT_BEHIND_M)
-    if not sel.any():
-        return math.nan
-    return float(np.mean(others["speed"][keep][sel]))
+    moving = others["static"] < 0.5 if "static" in others else np.ones(len(ot), bool)
+    keep = np.flatnonzero(np.isin(ot, list(ego_x_at)) & (others["lane_id"] == lane) & moving)
+    if len(keep) == 0:
+        return keep
+    behind = np.array([ego_x_at[v] for v in ot[keep]]) - others["x"][keep]
+    return keep[(behind > 0) & (behind <= SPEED_IMPACT_BEHIND_M)]
+
+
+def _before_speed(
+    ego: dict[str, np.ndarray], others: dict[str, np.ndarray], ev: LaneChange
+) -> float:
+    """The target lane's speed over the 2 s before a change [m/s]: its moving vehicles up
+    to 100 m behind the ego, pooled over vehicles and steps. A lane that begins beside
+    the ego (cut-out's deceleration lane) has nobody behind in it yet: then the speeds,
+    over the same 2 s and wherever they were, of the vehicles that are behind the ego in
+    it during the 5 s after the change. NaN when neither has anyone."""
+    t, x = ego["t"], ego["x"]
+    t_start, t_end = float(t[ev.start]), float(t[ev.end])
+    in_before = lambda tt: (tt >= t_start - SPEED_IMPACT_BEFORE_S) & (tt < t_start)  # noqa: E731
+    rows = _behind(t, x, others, ev.to_lane, in_before)
+    if len(rows):
+        return float(np.mean(others["speed"][rows]))
+    after = _behind(t, x, others, ev.to_lane, lambda tt: (tt > t_end)
+                    & (tt <= t_end + SPEED_IMPACT_AFTER_S))  # fmt: skip
+    ids = np.unique(others["vid"][after])
+    ot = others["t"]
+    same = np.isin(others["vid"], ids) & (ot >= t_start - SPEED_IMPACT_BEFORE_S) & (ot < t_start)
+    return float(np.mean(others["speed"][same])) if same.any() else math.nan
+
+
+def _after_rows(ego: dict[str, np.ndarray], others: dict[str, np.ndarray], ev: LaneChange):
+    t_end = float(ego["t"][ev.end])
+    return _behind(ego["t"], ego["x"], others, ev.to_lane,
+                   lambda tt: (tt > t_end) & (tt <= t_end + SPEED_IMPACT_AFTER_S))  # fmt: skip
 
 
 def speed_impact_per_change(
     ego: dict[str, np.ndarray], others: dict[str, np.ndarray], events: list[LaneChange]
 ) -> list[float]:
-    """ΔV [km/h] of each lane change (NaN where a window has no vehicle)."""
-    t, x = ego["t"], ego["x"]
+    """Observed ΔV [km/h] of each lane change: after-window mean minus before-window
+    mean (NaN where a window has nobody)."""
     out = []
     for ev in events:
-        t_start, t_end = float(t[ev.start]), float(t[ev.end])
-        before = _window_mean_speed(
-            t, x, others, ev.to_lane, t_start - SPEED_IMPACT_BEFORE_S, t_start, include_t0=True
-        )
-        after = _window_mean_speed(
-            t, x, others, ev.to_lane, t_end, t_end + SPEED_IMPACT_AFTER_S, include_t0=False
-        )
-        out.append((after - before) * KMH)
+        after = _after_rows(ego, others, ev)
+        after_speed = float(np.mean(others["speed"][after])) if len(after) else math.nan
+        out.append((after_speed - _before_speed(ego, others, ev)) * KMH)
     return out
+
+
+def counterfactual_impact_per_change(
+    ego: dict[str, np.ndarray],
+    others: dict[str, np.ndarray],
+    counterfactual: dict[str, np.ndarray] | None,
+    events: list[LaneChange],
+) -> list[tuple[float, bool]]:
+    """(counterfactual ΔV [km/h], nobody behind) of each lane change: the mean over the
+    after-window samples (moving target-lane vehicles up to 100 m behind the ego, the 5 s
+    after the change completes) of real minus counterfactual speed of the same vehicle at
+    the same time. Nobody behind scores 0 (and says so); NaN without a counterfactual."""
+    out: list[tuple[float, bool]] = []
+    for ev in events:
+        t0 = round(float(ego["t"][ev.start]), 6)
+        if counterfactual is None:
+            out.append((math.nan, False))
+            continue
+        mine = np.round(counterfactual["t0"], 6) == t0
+        if not mine.any():
+            out.append((math.nan, False))
+            continue
+        cf = {(round(float(a), 6), int(v)): s for a, v, s in zip(
+            counterfactual["t"][mine], counterfactual["vid"][mine],
+            counterfactual["speed"][mine], strict=True)}  # fmt: skip
+        rows = _after_rows(ego, others, ev)
+        diffs = []
+        for r in rows:
+            key = (round(float(others["t"][r]), 6), int(others["vid"][r]))
+            if key in cf:  # a vehicle the ego's presence brought in has no counterpart
+                diffs.append(float(others["speed"][r]) - float(cf[key]))
+        out.append((float(np.mean(diffs)) * KMH, False) if diffs else (0.0, True))
+    return out
+
+
+def merge_speed_deficit_per_change(
+    ego: dict[str, np.ndarray], others: dict[str, np.ndarray], events: list[LaneChange]
+) -> list[float]:
+    """Target-lane speed before each change minus the ego's speed when it completes
+    [km/h] (NaN where the lane had nobody): what drives ΔV."""
+    return [(_before_speed(ego, others, ev) - float(ego["speed"][ev.end])) * KMH for ev in events]
 
 
 def min_ttc(
@@ -138,21 +201,36 @@ def max_abs_jerk(t: np.ndarray, accel: np.ndarray) -> float:
     return float(np.max(np.abs(np.diff(accel) / np.diff(t))))
 
 
+def _mean(values) -> float:
+    kept = [v for v in values if not math.isnan(v)]
+    return float(np.mean(kept)) if kept else math.nan
+
+
 def episode_metrics(
-    ego: dict[str, np.ndarray], others: dict[str, np.ndarray], outcome: str
+    ego: dict[str, np.ndarray],
+    others: dict[str, np.ndarray],
+    outcome: str,
+    counterfactual: dict[str, np.ndarray] | None = None,
 ) -> dict[str, float]:
-    """All per-episode metrics of one finished episode."""
+    """All per-episode metrics of one finished episode (``counterfactual``: the trace's
+    traffic without the ego; without it the counterfactual ΔV is NaN)."""
     if outcome not in OUTCOMES:
         raise ValueError(f"unknown outcome {outcome!r}")
     events = lane_change_events(ego["lane_id"], ego["target_lane_id"], ego["lat_to_target"])
-    dv = [v for v in speed_impact_per_change(ego, others, events) if not math.isnan(v)]
+    observed = speed_impact_per_change(ego, others, events)
+    cf = counterfactual_impact_per_change(ego, others, counterfactual, events)
+    scored = [v for v, _ in cf if not math.isnan(v)]
     duration = float(ego["t"][-1] - ego["t"][0]) if len(ego["t"]) else 0.0
     row: dict[str, float] = {name: float(outcome == name) for name in OUTCOMES}
     row.update(
         {
-            "speed_impact_kmh": float(np.mean(dv)) if dv else math.nan,
+            "speed_impact_kmh": float(np.mean(scored)) if scored else math.nan,
+            "speed_impact_observed_kmh": _mean(observed),
+            "merge_speed_deficit_kmh": _mean(merge_speed_deficit_per_change(ego, others, events)),
             "lane_changes": float(len(events)),
-            "lane_changes_with_dv": float(len(dv)),
+            "lane_changes_with_dv": float(len(scored)),
+            "lane_changes_nobody_behind": float(sum(nobody for _, nobody in cf)),
+            "lane_changes_with_observed_dv": float(sum(not math.isnan(v) for v in observed)),
             "mean_speed_kmh": float(np.mean(ego["speed"]) * KMH) if len(ego["speed"]) else 0.0,
             "time_to_goal_s": float(ego["t"][-1]) if outcome == "success" else math.nan,
             "duration_s": duration,
@@ -182,13 +260,20 @@ def summarize(rows: list[dict[str, float]]) -> dict[str, float]:
     for name in OUTCOMES:
         out[f"{name}_rate"] = 100.0 * sum(r[name] for r in rows) / n
     for key in (
-        "speed_impact_kmh", "mean_speed_kmh", "time_to_goal_s", "min_ttc_s", "max_abs_jerk",
-        "reward",
+        "speed_impact_kmh", "speed_impact_observed_kmh", "merge_speed_deficit_kmh",
+        "mean_speed_kmh", "time_to_goal_s", "min_ttc_s", "max_abs_jerk", "reward",
     ):  # fmt: skip
         if any(key in r for r in rows):
             out[key] = nanmean(r.get(key, math.nan) for r in rows)
     out["lane_changes_per_episode"] = nanmean(r["lane_changes"] for r in rows)
+    # the counts behind every ΔV: nothing is dropped silently
     out["episodes_with_dv"] = float(sum(not math.isnan(r["speed_impact_kmh"]) for r in rows))
+    out["episodes_with_observed_dv"] = float(
+        sum(not math.isnan(r.get("speed_impact_observed_kmh", math.nan)) for r in rows)
+    )
+    out["episodes_without_lane_change"] = float(sum(r["lane_changes"] == 0 for r in rows))
+    for key in ("lane_changes_with_dv", "lane_changes_nobody_behind"):
+        out[key] = float(sum(r.get(key, 0.0) for r in rows))
     return out
 
 

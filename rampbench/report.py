@@ -326,6 +326,8 @@ STATS = {
     "off_road": "off_road_rate", "dv": "speed_impact_kmh", "mean_speed": "mean_speed_kmh",
     "lane_changes": "lane_changes_per_episode", "time_to_goal": "time_to_goal_s",
     "min_ttc": "min_ttc_s", "max_jerk": "max_abs_jerk",
+    "dv_observed": "speed_impact_observed_kmh", "merge_deficit": "merge_speed_deficit_kmh",
+    "dv_episodes": "episodes_with_dv",
 }  # fmt: skip
 
 
@@ -425,6 +427,13 @@ def _cell(row: dict, key: str, digits: int = 1) -> str:
     return f"{mean:.{digits}f} [{lo:.{digits}f}, {hi:.{digits}f}]"
 
 
+def _dv_n(row: dict) -> str:
+    """`` (n = …)``: the episodes with a scored ΔV, summed over seeds (nothing dropped
+    silently); empty where none was counted (evaluations before the counts existed)."""
+    counts = [v for v in row.get("dv_episodes", []) if not math.isnan(v)]
+    return f" (n = {int(sum(counts))})" if counts else ""
+
+
 def _n(row: dict) -> str:
     if row["kind"] == "reference":
         return "ref"
@@ -454,6 +463,11 @@ def provenance(runs: list[Run], references: list[Evaluation], root: Path) -> lis
     commits = sorted({str(r.config.get("git_commit", "?")) for r in done}
                      | {str(e.settings.get("git_commit", "?")) for e in references}
                      | {str(c.get("git_commit", "?")) for c in condition_summaries})  # fmt: skip
+    shared = sorted(
+        {_shared_parts_of_run(r.config) for r in runs}
+        | {(str(e.settings.get("planner_version", 1)), str(e.settings.get("reward_version", "v1")))
+           for e in references}
+    )  # fmt: skip
     expected = [expected_runs(p) for p in profiles if p in ("smoke", "quick", "paper")]
     of = f" of the {sum(expected)} in the {'/'.join(profiles)} grid" if expected else ""
     n_conditions = sum(len(r.conditions) for r in done)
@@ -474,17 +488,34 @@ def provenance(runs: list[Run], references: list[Evaluation], root: Path) -> lis
         f"10000; under the conditions: {join(condition_eps)}; references: {join(ref_eps)} "
         "episodes each.",
         f"- highway-env {join(versions)}; commits of the runs and evaluations: {join(commits)}.",
+        "- Shared parts (planner version, eq.-7 version): "
+        + join(f"planner {p} / reward {w}" for p, w in shared)
+        + ".",
     ]
+
+
+def _shared_parts_of_run(config: dict) -> tuple[str, str]:
+    """(planner version, reward version) a run was trained with: recorded in its
+    environment config since planner 2 (whose config has car following); older runs
+    had planner 1 and eq. 7 v1."""
+    env = config.get("env_config", {})
+    planner = env.get("planner_version", 2 if "following" in env else 1)
+    reward = config.get("env_settings", {}).get("reward", "v1")
+    return str(planner), str(reward)
 
 
 TABLE_NOTE = (
     "Ours: mean over training seeds, with its 95 % bootstrap interval over seeds when "
     "there are two or more (n = seeds). References (ref): one evaluation, success with its "
     "95 % Wilson interval. A dash: not run yet. Paper: as printed (its Tables II and IV "
-    "disagree on the full model: 97.0 vs 96.8 %, −2.8 vs −3.1 km/h). ΔV: mean speed "
-    "change of the vehicles behind the ego in the target lane over a completed lane "
-    "change. Our scenarios are highway-env, not CARLA Town04: the columns measure related "
-    "but different tasks."
+    "disagree on the full model: 97.0 vs 96.8 %, −2.8 vs −3.1 km/h). ΔV: what the ego's "
+    "completed lane changes did to the target lane — the speed of its vehicles up to "
+    "100 m behind the ego over the 5 s after each change, minus their speed in the same "
+    "traffic run without the ego (counterfactual; n = episodes with a scored change). "
+    "The extended tables add the observed ΔV (after minus before, background included) "
+    "and the merge deficit (target-lane speed before the change minus the ego's when it "
+    "completes). Our scenarios are highway-env, not CARLA Town04: the columns measure "
+    "related but different tasks."
 )
 
 
@@ -509,8 +540,8 @@ def tables_markdown(runs: list[Run], references: list[Evaluation], root: Path) -
         for r in [r for r in rows if r["table"] == table]:
             lines.append(
                 f"| {r['method']} | {_n(r)} | {_cell(r, 'success')} |"
-                f" {_fmt(r['paper_success'])} | {_cell(r, 'dv')} | {_fmt(r['paper_dv'])} |"
-                f" {_cell(r, 'collision')} | {_cell(r, 'timeout')} |"
+                f" {_fmt(r['paper_success'])} | {_cell(r, 'dv')}{_dv_n(r)} |"
+                f" {_fmt(r['paper_dv'])} | {_cell(r, 'collision')} | {_cell(r, 'timeout')} |"
             )
     ext = extended_rows(runs, references)
     for scenario in sorted({r["scenario"] for r in ext}):
@@ -525,15 +556,18 @@ def tables_markdown(runs: list[Run], references: list[Evaluation], root: Path) -
             "min TTC capped at 20 s.",
             "",
             "| method | n | episodes | success % | IQM success % | collision % | timeout % |"
-            " off-road % | ΔV km/h | mean speed km/h | lane changes | time to goal s |"
-            " min TTC s | max jerk m/s³ | P(PER-HRL better) |",
-            "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+            " off-road % | ΔV km/h (n) | ΔV observed km/h | merge deficit km/h |"
+            " mean speed km/h | lane changes | time to goal s | min TTC s | max jerk m/s³ |"
+            " P(PER-HRL better) |",
+            "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
         ]
         for r in [r for r in ext if r["scenario"] == scenario]:
             lines.append(
                 f"| {r['method']} | {_n(r)} | {r['episodes']} | {_cell(r, 'success')} |"
                 f" {_fmt(r['iqm_success'])} | {_cell(r, 'collision')} |"
-                f" {_cell(r, 'timeout')} | {_cell(r, 'off_road')} | {_cell(r, 'dv')} |"
+                f" {_cell(r, 'timeout')} | {_cell(r, 'off_road')} |"
+                f" {_cell(r, 'dv')}{_dv_n(r)} | {_cell(r, 'dv_observed')} |"
+                f" {_cell(r, 'merge_deficit')} |"
                 f" {_cell(r, 'mean_speed')} | {_cell(r, 'lane_changes', 2)} |"
                 f" {_cell(r, 'time_to_goal')} | {_cell(r, 'min_ttc', 2)} |"
                 f" {_cell(r, 'max_jerk')} | {_fmt(r['p_full_better'], 2)} |"

@@ -64,16 +64,80 @@ def test_speed_impact_by_hand():
     # before: t in [0, 2): A at 20; after: t in (3, 8]: A at 16 -> -4 m/s = -14.4 km/h
     assert m.speed_impact_per_change(ego, others, events) == [pytest.approx(-14.4)]
     row = m.episode_metrics(ego, others, "success")
-    assert row["speed_impact_kmh"] == pytest.approx(-14.4)
+    assert row["speed_impact_observed_kmh"] == pytest.approx(-14.4)
+    assert math.isnan(row["speed_impact_kmh"])  # no counterfactual traffic recorded
     assert row["lane_changes"] == 1
+    # deficit: the lane's 20 m/s before minus the ego's recorded 20 m/s at completion
+    assert row["merge_speed_deficit_kmh"] == pytest.approx(0.0)
+    slow = dict(ego, speed=np.full(len(ego["t"]), 15.0))
+    assert m.episode_metrics(slow, others, "success")["merge_speed_deficit_kmh"] == pytest.approx(
+        18.0
+    )
+
+
+def _counterfactual(others, braking_kmh: float):
+    """The same traffic without the ego: A keeps 20 m/s, that is, it braked by
+    ``braking_kmh`` in reality only because of the ego's change (started at t=2)."""
+    sel = others["t"] >= 2.0
+    speed = np.where(others["vid"][sel] == 1, 20.0, others["speed"][sel])
+    return {"t0": np.full(sel.sum(), 2.0), "t": others["t"][sel], "vid": others["vid"][sel],
+            "x": others["x"][sel], "lane_id": others["lane_id"][sel], "speed": speed}  # fmt: skip
+
+
+def test_counterfactual_speed_impact_equals_the_braking_it_caused():
+    ego, others = _merge_trace()
+    row = m.episode_metrics(ego, others, "success", _counterfactual(others, 14.4))
+    assert row["speed_impact_kmh"] == pytest.approx(-14.4)  # real 16 vs 20 without the ego
+    assert row["lane_changes_with_dv"] == 1 and row["lane_changes_nobody_behind"] == 0
+
+
+def test_counterfactual_background_is_not_the_ego():
+    """A vehicle that slows as much without the ego (background) scores 0."""
+    ego, others = _merge_trace()
+    cf = _counterfactual(others, 0.0)
+    cf["speed"] = np.where(cf["vid"] == 1, np.where(cf["t"] < 2.0, 20.0, 16.0), cf["speed"])
+    row = m.episode_metrics(ego, others, "success", cf)
+    assert row["speed_impact_kmh"] == pytest.approx(0.0)
+    assert row["speed_impact_observed_kmh"] == pytest.approx(-14.4)  # observed counts it
+
+
+def test_counterfactual_nobody_behind_scores_zero_and_is_counted():
+    ego, others = _merge_trace()
+    ahead = {k: v[others["vid"] == 2] for k, v in others.items()}
+    row = m.episode_metrics(ego, ahead, "success", _counterfactual(ahead, 0.0))
+    assert row["speed_impact_kmh"] == 0.0 and row["lane_changes_nobody_behind"] == 1
+
+
+def test_parked_vehicles_are_not_counted():
+    ego, others = _merge_trace()
+    parked = {k: v[others["vid"] == 1].copy() for k, v in others.items()}
+    parked["vid"][:] = 9
+    parked["speed"][:] = 0.0
+    parked["x"] = np.interp(parked["t"], ego["t"], ego["x"]) - 40.0
+    both = {k: np.concatenate([others[k], parked[k]]) for k in others}
+    both["static"] = np.concatenate([np.zeros(len(others["t"])), np.ones(len(parked["t"]))])
+    events = m.lane_change_events(ego["lane_id"], ego["target_lane_id"], ego["lat_to_target"])
+    assert m.speed_impact_per_change(ego, both, events) == [pytest.approx(-14.4)]
+
+
+def test_a_lane_that_begins_beside_the_ego_is_scored():
+    """Nobody is behind the ego in the target lane before the change (the lane begins
+    there): the before window takes the after-window vehicles' own earlier speeds."""
+    ego, others = _merge_trace()
+    late = others["lane_id"].copy()
+    late[(others["vid"] == 1) & (others["t"] < 2.0)] = 2  # A joins lane 1 only later
+    shifted = dict(others, lane_id=late)
+    events = m.lane_change_events(ego["lane_id"], ego["target_lane_id"], ego["lat_to_target"])
+    assert m.speed_impact_per_change(ego, shifted, events) == [pytest.approx(-14.4)]
 
 
 def test_speed_impact_nan_without_lane_change_or_followers():
     ego, others = _merge_trace()
     no_change = dict(ego, target_lane_id=ego["lane_id"].copy())
-    assert math.isnan(m.episode_metrics(no_change, others, "timeout")["speed_impact_kmh"])
+    row = m.episode_metrics(no_change, others, "timeout", _counterfactual(others, 0.0))
+    assert math.isnan(row["speed_impact_kmh"]) and math.isnan(row["speed_impact_observed_kmh"])
     empty = {k: v[others["vid"] == 2] for k, v in others.items()}  # only the vehicle ahead
-    assert math.isnan(m.episode_metrics(ego, empty, "success")["speed_impact_kmh"])
+    assert math.isnan(m.episode_metrics(ego, empty, "success")["speed_impact_observed_kmh"])
 
 
 def test_min_ttc_and_jerk_by_hand():
@@ -107,6 +171,7 @@ def test_aggregates():
     s = m.summarize(rows)
     assert s["success_rate"] == 50.0 and s["collision_rate"] == 50.0
     assert s["speed_impact_kmh"] == -2.0 and s["episodes_with_dv"] == 1
+    assert s["episodes_without_lane_change"] == 1
     assert m.iqm(range(1, 9)) == 4.5
     assert m.probability_of_improvement([1, 2], [1]) == 0.75
     lo, hi = m.bootstrap_ci([1.0, 2.0, 3.0, 4.0])

@@ -28,6 +28,7 @@ from rampbench.control.following import acceleration_ceiling
 from rampbench.control.following import default_config as following_config
 from rampbench.control.planner import (
     N_ACTIONS,
+    PLANNER_VERSION,
     Command,
     WaypointPlanner,
     action_mask,
@@ -36,7 +37,8 @@ from rampbench.control.planner import (
 from rampbench.control.planner import default_config as planner_config
 from rampbench.control.vehicle import PIDVehicle
 from rampbench.control.vehicle import default_config as pid_config
-from rampbench.metrics import OUTCOMES
+from rampbench.metrics import OUTCOMES, SPEED_IMPACT_AFTER_S
+from rampbench.scenarios.counterfactual import Counterfactual
 from rampbench.scenarios.geometry import BUILDERS, Layout
 from rampbench.scenarios.reward import REWARD_COMPONENTS, EpisodeReward
 from rampbench.scenarios.reward import default_config as reward_config
@@ -128,11 +130,15 @@ class RampEnv(AbstractEnv):
                     "exit_vehicle_prob": 0.5,  # cut-out: a vehicle on the deceleration lane
                 },
                 "sensing": sensing_config(),
+                "planner_version": PLANNER_VERSION,  # recorded; only the current one runs
                 "planner": planner_config(),
                 "following": following_config(),
                 "pid": pid_config(),
                 "reward": reward_config(),
                 "record_trace": True,
+                # the traffic without the ego, copied at each lane change's start and run
+                # alongside to 5 s after it (the counterfactual ΔV); evaluation turns it on
+                "counterfactual_dv": False,
                 "neighbour_vehicles_connected_lanes": True,
                 "screen_width": 1000,
                 "screen_height": 220,
@@ -205,6 +211,8 @@ class RampEnv(AbstractEnv):
         self._merged_x: float | None = None
         self._lc_start: int | None = None
         self._lc_started: dict | None = None  # the gaps a lane change started into
+        self._forks: list[Counterfactual] = []  # one per lane change, until 5 s after it
+        self._static_ids = [v.vid for v in self.road.vehicles if isinstance(v, StationaryVehicle)]
         self._events = {k: 0.0 for k in REWARD_COMPONENTS}
         self._episode_reward = EpisodeReward(self.config["reward"])
         self._reward_parts = dict.fromkeys(REWARD_COMPONENTS, 0.0)
@@ -298,13 +306,23 @@ class RampEnv(AbstractEnv):
             self.road.step(dt)
             self.steps += 1
             self.time = self.steps * dt
+            for fork in self._forks:
+                fork.step(dt)
             self._track_lane_change()
+            self._record_forks()
             self._sense_and_record()
             self._outcome = self._check_outcome()
             if self._outcome is not None:
                 break
         if self._outcome is None:
             self.traffic.maintain(float(self.vehicle.position[0]))
+            for fork in self._forks:
+                fork.maintain(float(self.vehicle.position[0]))
+        else:  # the episode ended within 5 s of completed changes: keep what they have
+            for fork in self._forks:
+                if fork.t_end is not None and self.trace is not None:
+                    self.trace.add_counterfactual(fork.table())
+            self._forks = []
         self._speed_impact(rear_before)
         obs = self._observe()
         reward = self._reward()
@@ -474,36 +492,60 @@ class RampEnv(AbstractEnv):
                     frame.states[:, 1],
                     frame.states[:, 6],
                     np.hypot(frame.states[:, 2], frame.states[:, 3]),
+                    np.isin(frame.ids, self._static_ids),
                 ]
             )
             if len(frame.ids)
-            else np.zeros((0, 5)),  # fmt: skip
+            else np.zeros((0, 6)),  # fmt: skip
         )
 
     def _track_lane_change(self) -> None:
         """Count lane changes toward the goal: started when the target lane differs from
-        the lane, completed within 0.5 m of the target centre line, aborted otherwise."""
+        the lane, completed within 0.5 m of the target centre line, aborted when the
+        target changes first (a re-targeted change starts anew at once, as
+        :func:`rampbench.metrics.lane_change_events` reads it)."""
         ego, lay = self.vehicle, self.layout
         lane_id = lay.lane_ids[ego.lane_index]
         target_id = lay.lane_ids[ego.target_lane_index]
-        changing = target_id != lane_id
-        if self._lc_start is None and changing:
-            self._lc_start = self.steps
-            self._lc_from = lane_id
-            self._lc_to = target_id
-            self._lc_started = self._target_lane_gaps()
-        elif self._lc_start is not None:
+        if self._lc_start is not None:
             if target_id == self._lc_to and lane_id == self._lc_to:
                 _, lat = ego.lane.local_coordinates(ego.position)
                 if abs(lat) < 0.5:
                     self._events["lc_success"] += 1.0
                     self._lane_changes += 1
                     self._lc_start = None
+                    if self._forks and self._forks[-1].t_end is None:
+                        self._forks[-1].t_end = round(self.time, 9)
                     if lay.scenario == "cut-in" and lane_id in lay.goal_lanes:
                         self._merged_x = float(ego.position[0])
-            elif target_id != self._lc_to:
-                self._events["lc_fail"] += 1.0
-                self._lc_start = None
+                return
+            if target_id == self._lc_to:
+                return
+            self._events["lc_fail"] += 1.0
+            self._lc_start = None
+            if self._forks and self._forks[-1].t_end is None:
+                self._forks.pop()  # an aborted change is not scored
+        if target_id != lane_id:
+            self._lc_start = self.steps
+            self._lc_from = lane_id
+            self._lc_to = target_id
+            self._lc_started = self._target_lane_gaps()
+            if self.config["counterfactual_dv"] and self.trace is not None:
+                self._forks.append(
+                    Counterfactual(self.road, self.traffic, ego, lay.lane_ids, round(self.time, 9))
+                )
+
+    def _record_forks(self) -> None:
+        """Keep each counterfactual's speeds until 5 s after its change completed."""
+        running = []
+        for fork in self._forks:
+            if fork.t_end is not None and self.time > fork.t_end + SPEED_IMPACT_AFTER_S + 1e-6:
+                if self.trace is not None:
+                    self.trace.add_counterfactual(fork.table())
+                continue
+            fork.record()
+            running.append(fork)
+        self._forks = running
 
     def _target_lane_gaps(self) -> dict:
         """The true bumper-to-bumper gaps and closing speeds to the leader and the follower

@@ -8,7 +8,8 @@ EGO_COLUMNS = (
     "t", "x", "y", "speed", "accel", "heading", "lane_id", "target_lane_id",
     "lat_to_target", "lead_gap", "lead_speed",
 )  # fmt: skip
-OTHER_COLUMNS = ("t", "vid", "x", "y", "lane_id", "speed")
+OTHER_COLUMNS = ("t", "vid", "x", "y", "lane_id", "speed", "static")  # static: parked
+CF_COLUMNS = ("t0", "t", "vid", "x", "lane_id", "speed")  # the traffic without the ego
 
 
 class Trace:
@@ -18,6 +19,7 @@ class Trace:
         self.radius = radius
         self._ego: list[tuple[float, ...]] = []
         self._others: list[np.ndarray] = []
+        self._counterfactual: list[np.ndarray] = []
 
     def record(self, ego_row: tuple[float, ...], others: np.ndarray) -> None:
         """``others`` has OTHER_COLUMNS without t; rows farther than ``radius`` are dropped."""
@@ -26,6 +28,18 @@ class Trace:
             near = np.abs(others[:, 1] - ego_row[1]) <= self.radius
             block = others[near]
             self._others.append(np.column_stack([np.full(len(block), ego_row[0]), block]))
+
+    def add_counterfactual(self, rows: np.ndarray) -> None:
+        """One lane change's counterfactual traffic (CF_COLUMNS), from its start to 5 s
+        after it completed (rampbench.scenarios.counterfactual)."""
+        self._counterfactual.append(rows)
+
+    def counterfactual(self) -> dict[str, np.ndarray] | None:
+        """None when the episode ran without counterfactual traffic."""
+        if not self._counterfactual:
+            return None
+        arr = np.concatenate(self._counterfactual)
+        return {c: arr[:, i] for i, c in enumerate(CF_COLUMNS)}
 
     def ego(self) -> dict[str, np.ndarray]:
         arr = np.asarray(self._ego, dtype=float).reshape(-1, len(EGO_COLUMNS))
