@@ -210,6 +210,7 @@ class RampEnv(AbstractEnv):
         self._reason = ""
         self._merged_x: float | None = None
         self._lc_start: int | None = None
+        self._lc_from = self._lc_to = -1  # lane ids of the change in progress
         self._lc_started: dict | None = None  # the gaps a lane change started into
         self._forks: list[Counterfactual] = []  # one per lane change, until 5 s after it
         self._static_ids = [v.vid for v in self.road.vehicles if isinstance(v, StationaryVehicle)]
