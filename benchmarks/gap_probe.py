@@ -38,7 +38,7 @@ def main() -> None:
     ):  # fmt: skip
         codes, labels, groups = collect(enc, rst, episodes=args.episodes)
         r = probe_auc(codes, labels, groups)
-        rows.append(f"| {name} | {r['auc']:.3f} | {r['train_auc']:.3f} | "
+        rows.append(f"| {name} | {r['auc']:.3f} | {r['train_auc']:.3f} | {r['l2']:g} | "
                     f"{int(r['states'])} | {int(r['positives'])} |")  # fmt: skip
     emit(
         [
@@ -48,10 +48,11 @@ def main() -> None:
             f" --episodes {args.episodes}`: random-reference episodes (seeds from 90 000) on "
             "both scenarios, the decisions where a lane change is feasible; label: a "
             "target-lane vehicle within 5 m bumper to bumper (ground truth); L2 logistic "
-            "regression, 30 % of the episodes held out.",
+            "regression, its L2 weight chosen by 3-fold cross-validation on the training "
+            "episodes, 30 % of the episodes held out.",
             "",
-            "| state | held-out AUC | train AUC | states | positives |",
-            "|---|---|---|---|---|",
+            "| state | held-out AUC | train AUC | L2 | states | positives |",
+            "|---|---|---|---|---|---|",
             *rows,
         ],
         args.out,

@@ -86,34 +86,59 @@ def roc_auc(scores: np.ndarray, labels: np.ndarray) -> float:
     return float((ranks[pos].sum() - pos.sum() * (pos.sum() + 1) / 2) / (pos.sum() * neg.sum()))
 
 
-def probe_auc(
-    codes: np.ndarray, labels: np.ndarray, groups: np.ndarray, test_share: float = 0.3
-) -> dict[str, float]:
-    """Fit an L2 logistic regression on the episodes of the first (1 - test_share) and
-    score the rest: ``{"auc", "train_auc", "states", "positives"}``."""
-    cut = np.quantile(np.unique(groups), 1.0 - test_share)
-    train, test = groups <= cut, groups > cut
-    mean, std = codes[train].mean(0), codes[train].std(0) + 1e-6
-    x = torch.from_numpy((codes - mean) / std)
-    y = torch.from_numpy(labels.astype(np.float32))
+def _fit(x: torch.Tensor, y: torch.Tensor, l2: float) -> torch.nn.Linear:
     torch.manual_seed(0)
     linear = torch.nn.Linear(x.shape[1], 1)
     opt = torch.optim.LBFGS(linear.parameters(), max_iter=200, line_search_fn="strong_wolfe")
-    xt, yt = x[torch.from_numpy(train)], y[torch.from_numpy(train)]
 
     def closure():
         opt.zero_grad()
-        loss = torch.nn.functional.binary_cross_entropy_with_logits(linear(xt)[:, 0], yt)
-        loss = loss + 1e-3 * linear.weight.pow(2).sum()
+        loss = torch.nn.functional.binary_cross_entropy_with_logits(linear(x)[:, 0], y)
+        loss = loss + l2 * linear.weight.pow(2).sum()
         loss.backward()
         return loss
 
     opt.step(closure)
+    return linear
+
+
+L2_GRID = (1e-4, 1e-3, 1e-2, 1e-1)
+
+
+def probe_auc(
+    codes: np.ndarray, labels: np.ndarray, groups: np.ndarray, test_share: float = 0.3
+) -> dict[str, float]:
+    """Fit an L2 logistic regression on the episodes of the first (1 - test_share) and
+    score the rest: ``{"auc", "train_auc", "l2", "states", "positives"}``. The L2 weight
+    is chosen from ``L2_GRID`` by 3-fold cross-validation over the training episodes
+    (the held-out episodes never choose anything)."""
+    episodes = np.unique(groups)
+    cut = np.quantile(episodes, 1.0 - test_share)
+    train, test = groups <= cut, groups > cut
+    mean, std = codes[train].mean(0), codes[train].std(0) + 1e-6
+    x = torch.from_numpy((codes - mean) / std)
+    y = torch.from_numpy(labels.astype(np.float32))
+    folds = np.array_split(episodes[episodes <= cut], 3)
+    best, best_auc = L2_GRID[0], -1.0
+    for l2 in L2_GRID:
+        aucs = []
+        for fold in folds:
+            val = np.isin(groups, fold)
+            fit = train & ~val
+            linear = _fit(x[torch.from_numpy(fit)], y[torch.from_numpy(fit)], l2)
+            with torch.no_grad():
+                scores = linear(x[torch.from_numpy(val)])[:, 0].numpy()
+            aucs.append(roc_auc(scores, labels[val]))
+        score = float(np.nanmean(aucs))
+        if score > best_auc:
+            best, best_auc = l2, score
+    linear = _fit(x[torch.from_numpy(train)], y[torch.from_numpy(train)], best)
     with torch.no_grad():
         scores = linear(x)[:, 0].numpy()
     return {
         "auc": roc_auc(scores[test], labels[test]),
         "train_auc": roc_auc(scores[train], labels[train]),
+        "l2": best,
         "states": float(len(labels)),
         "positives": float(labels.sum()),
     }
