@@ -34,21 +34,22 @@ def test_static_field_by_hand_and_clipped():
 
 
 def test_kinematic_field_by_hand_and_direction():
-    k2 = C["k_k2"]
+    k1, k2 = C["k_k1"], C["k_k2"]
+    base = C["vehicle_area"] * (1.0 / 10.0) ** k1  # M_k (1/d)^k1 at 10 m
     car = np.array([[0.0, 0.0, 20.0, 0.0]])
     ahead, behind = np.array([[10.0, 0.0]]), np.array([[-10.0, 0.0]])
     e_ahead = sf.kinematic_field(ahead, car, np.array([1.0]), C)[0]
     e_behind = sf.kinematic_field(behind, car, np.array([1.0]), C)[0]
-    assert e_ahead == pytest.approx(10.0 / 10.0 * math.exp(k2 * 20.0))
-    assert e_behind == pytest.approx(10.0 / 10.0 * math.exp(-k2 * 20.0))
+    assert e_ahead == pytest.approx(base * math.exp(k2 * 20.0))
+    assert e_behind == pytest.approx(base * math.exp(-k2 * 20.0))
     side = sf.kinematic_field(np.array([[0.0, 10.0]]), car, np.array([1.0]), C)[0]
-    assert side == pytest.approx(1.0)  # cos θ = 0
+    assert side == pytest.approx(base)  # cos θ = 0
     far = sf.kinematic_field(np.array([[40.0, 0.0]]), car, np.array([1.0]), C)[0]
     assert far < e_ahead  # decreasing with distance
     assert np.isfinite(sf.kinematic_field(np.zeros((1, 2)), car, np.array([1.0]), C)).all()
     # on the velocity relative to the ego: a car at the ego's speed adds its distance term
     same = sf.kinematic_field(ahead, car, np.array([1.0]), C, np.array([20.0, 0.0]))[0]
-    assert same == pytest.approx(1.0)
+    assert same == pytest.approx(base)
 
 
 def _scene(goal: int, cars: list[tuple[float, float, float]], ego_speed: float = 25.0):
