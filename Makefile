@@ -54,8 +54,10 @@ bench: setup
 	nice -n 10 $(BIN)/python benchmarks/scaling.py --out results/bench.md.new
 	nice -n 10 $(BIN)/python benchmarks/grid_workers.py --out results/bench.md.new
 	nice -n 10 $(BIN)/python benchmarks/fast_path_equivalence.py --out results/bench.md.new
-	$(BIN)/python benchmarks/estimate_reproduce.py --profile paper results/quick results/paper results/paper-time-limit-truncated results/paper-baselines-no-time-left --bare-episodes 6 --out results/bench.md.new
-	$(BIN)/python benchmarks/estimate_reproduce.py --profile quick results/quick --bare-episodes 6 --out results/bench.md.new
+	# the estimates time the committed runs of each root that exists (superseded roots left
+	# results/ with planner 1; see results/README.md)
+	$(if $(wildcard results/paper/runs),$(BIN)/python benchmarks/estimate_reproduce.py --profile paper $(wildcard results/quick results/paper) --bare-episodes 6 --out results/bench.md.new)
+	$(if $(wildcard results/quick/runs),$(BIN)/python benchmarks/estimate_reproduce.py --profile quick results/quick --bare-episodes 6 --out results/bench.md.new)
 	mv results/bench.md.new results/bench.md
 
 # The whole job grid of the profile, then the report. Resumable: complete run folders
