@@ -57,7 +57,7 @@ def collect(
     for scenario in scenarios:
         env = make(scenario, {"record_trace": False})
         policy = RandomMethod(env.observation_space, env.action_space, seed=seed)
-        for i in range(episodes):
+        for _ in range(episodes):
             obs, _ = env.reset(seed=seed + k)
             reset()
             done = False
@@ -71,7 +71,6 @@ def collect(
                 obs, _, terminated, truncated, _ = env.step(policy.act(obs))
                 done = terminated or truncated
             k += 1
-            del i
     return np.asarray(codes, np.float32), np.asarray(labels), np.asarray(groups)
 
 
