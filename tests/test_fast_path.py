@@ -38,7 +38,7 @@ def test_neighbours_and_lane_lookup_match_stock(scenario):
 def test_collision_prefilter_matches_stock():
     """Same crash flags after one step with fast and stock collision checks."""
     for scenario in ("cut-in", "cut-out"):
-        env = make(scenario, {"density": "high"})
+        env = make(scenario, {"density": "high", "traffic_core": "objects"})
         for seed in range(3):
             env.reset(seed=seed)
             for v in env.road.vehicles[1:4]:  # force overlaps
@@ -48,7 +48,7 @@ def test_collision_prefilter_matches_stock():
 
             twin = copy.deepcopy(road)
             road.step(0.1)
-            twin.fast = False
+            twin.fast, twin.core = False, None
             twin.step(0.1)
             assert [v.crashed for v in road.vehicles] == [v.crashed for v in twin.vehicles]
             assert any(v.crashed for v in road.vehicles)
@@ -63,7 +63,7 @@ def test_fast_idm_vehicles_drive_exactly_like_stock(scenario, monkeypatch):
     from rampbench.scenarios import traffic
 
     def states():
-        env = make(scenario, {"density": "high"})
+        env = make(scenario, {"density": "high", "traffic_core": "objects"})
         rng = np.random.default_rng(5)
         out, classes = [], set()
         for seed in (3, 4):

@@ -93,6 +93,10 @@ class FastRoad(Road):
     def __init__(self, *args, fast: bool = True, **kwargs) -> None:
         super().__init__(*args, **kwargs)
         self.fast = fast
+        # the compiled traffic core (scenarios.compiled_road), set by the scenario's
+        # Traffic; None: highway-env's per-object act and step
+        self.core = None
+        self.core_state = None  # its arrays between steps
         self.steps = 0
         self._cache_key: tuple[int, int] | None = None
         self._objs: list = []
@@ -105,6 +109,7 @@ class FastRoad(Road):
     def invalidate(self) -> None:
         """Forget cached positions (vehicles were added, removed or moved by hand)."""
         self._cache_key = None
+        self.core_state = None
 
     def _refresh(self) -> None:
         key = (self.steps, len(self.vehicles) + len(self.objects))
@@ -181,7 +186,17 @@ class FastRoad(Road):
         return v_front, v_rear
 
     # -- dynamics and collisions -----------------------------------------------------
+    def act(self) -> None:
+        if self.core is not None:
+            self.core.act(self)
+        else:
+            super().act()
+
     def step(self, dt: float) -> None:
+        if self.core is not None:
+            self.core.step(self, dt)
+            self.steps += 1
+            return
         if not self.fast:
             super().step(dt)
             self.steps += 1

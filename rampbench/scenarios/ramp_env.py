@@ -91,7 +91,11 @@ class RampEnv(AbstractEnv):
                 "time_limit_terminal": True,
                 "density": "medium",  # low / medium / high, or vehicles per km per lane
                 "obstacle": False,  # a stationary vehicle in the target lane in the zone
-                "fast": True,  # rampbench's lane lookup, neighbour cache, collision pre-check
+                # False: stock highway-env objects throughout (the reference)
+                "fast": True,
+                # with fast: "compiled" traffic (numba kernels, scenarios.traffic_core) or
+                # "objects" (highway-env objects, cheaper lane lookup / neighbours / collisions)
+                "traffic_core": "compiled",
                 "action_mode": "hierarchical",  # Discrete(6), or "command": Box
                 "lanes": 2 if cls.SCENARIO == "cut-in" else 3,
                 "main_speed_limit": 30.0,

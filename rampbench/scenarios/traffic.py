@@ -13,7 +13,9 @@ from highway_env import utils
 from highway_env.vehicle.behavior import IDMVehicle
 from highway_env.vehicle.kinematics import Vehicle
 
+from rampbench.scenarios.compiled_road import CompiledTraffic
 from rampbench.scenarios.geometry import Layout
+from rampbench.scenarios.traffic_core import IDM, MERGING
 
 DENSITIES = {"low": 10.0, "medium": 20.0, "high": 30.0}
 
@@ -131,6 +133,18 @@ class FastMergingVehicle(MergingVehicle, FastIDMVehicle):
     """:class:`MergingVehicle` on :class:`FastIDMVehicle`'s arithmetic."""
 
 
+TRAFFIC_CORES = ("compiled", "objects")
+
+
+def compiled_traffic(network) -> CompiledTraffic:
+    """The compiled core for a road network (one per network: forks share it)."""
+    core = getattr(network, "_compiled_traffic", None)
+    if core is None:
+        core = CompiledTraffic(network, {FastIDMVehicle: IDM, FastMergingVehicle: MERGING})
+        network._compiled_traffic = core
+    return core
+
+
 class Traffic:
     """Spawns, removes and numbers the non-ego vehicles of one episode."""
 
@@ -138,6 +152,11 @@ class Traffic:
         fast = bool(config.get("fast", True))
         self.idm_class: type[IDMVehicle] = FastIDMVehicle if fast else IDMVehicle
         self.merging_class: type[IDMVehicle] = FastMergingVehicle if fast else MergingVehicle
+        core = config.get("traffic_core", "compiled")
+        if core not in TRAFFIC_CORES:
+            raise ValueError(f"traffic_core: one of {TRAFFIC_CORES}, not {core!r}")
+        if fast and core == "compiled":
+            road.core = compiled_traffic(road.network)
         self.road = road
         self.layout = layout
         self.rng = rng

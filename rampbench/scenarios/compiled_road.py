@@ -1,0 +1,274 @@
+"""The Python side of the compiled traffic core (:mod:`rampbench.scenarios.traffic_core`).
+
+Each simulation step the road's objects are gathered into arrays, the kernels run the
+IDM/MOBIL decisions, the kinematics, the lane lookup and the collision test for every
+traffic vehicle, and the results are written back into the highway-env objects. The
+objects stay the one source of truth between steps, so everything else — the ego's PID
+vehicle, sensing, traces, rendering, the counterfactual copies — reads and writes them
+as before. Vehicles the kernels do not model (the ego, parked vehicles) keep their own
+``act`` and ``step``, called in their place in the road's order.
+
+``follow_road`` at a lane's end stays in Python (``RoadNetwork.next_lane``), resolved
+before the kernel runs and applied in each vehicle's turn, so the order of decisions is
+the stock one.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from highway_env.road.lane import SineLane, StraightLane
+from highway_env.road.road import RoadNetwork
+from highway_env.vehicle.behavior import IDMVehicle
+from highway_env.vehicle.controller import ControlledVehicle
+from highway_env.vehicle.kinematics import Vehicle
+from highway_env.vehicle.objects import Landmark, Obstacle
+
+from rampbench.scenarios import traffic_core as k
+
+
+class LaneTable:
+    """The network's lanes as arrays, in its iteration order."""
+
+    def __init__(self, network: RoadNetwork) -> None:
+        keys, lanes = [], []
+        for _from, to_dict in network.graph.items():
+            for _to, road_lanes in to_dict.items():
+                for _id, lane in enumerate(road_lanes):
+                    keys.append((_from, _to, _id))
+                    lanes.append(lane)
+        self.keys = keys
+        self.lanes = lanes
+        self.index = {key: i for i, key in enumerate(keys)}
+        n = len(lanes)
+        lf = np.zeros((n, k.N_LF))
+        li = np.zeros((n, k.N_LI), dtype=np.int64)
+        search = np.full((n, k.MAX_SEARCH), -1, dtype=np.int64)
+        offsets = np.zeros((n, k.MAX_SEARCH))
+        roads = {key[:2]: r for r, key in enumerate(dict.fromkeys(key[:2] for key in keys))}
+        for i, (key, lane) in enumerate(zip(keys, lanes, strict=True)):
+            if not isinstance(lane, StraightLane):  # SineLane is a StraightLane
+                raise NotImplementedError(f"compiled traffic: no {type(lane).__name__}")
+            sine = isinstance(lane, SineLane)
+            limit = np.nan if lane.speed_limit is None else lane.speed_limit
+            lf[i] = (
+                lane.start[0], lane.start[1], lane.direction[0], lane.direction[1],
+                lane.direction_lateral[0], lane.direction_lateral[1], lane.heading,
+                lane.length, lane.width, lane.amplitude if sine else 0.0,
+                lane.pulsation if sine else 0.0, lane.phase if sine else 0.0, limit,
+            )  # fmt: skip
+            _from, _to, _id = key
+            count = len(network.graph[_from][_to])
+            side_a = self.index[(_from, _to, _id - 1)] if _id > 0 else -1
+            side_b = self.index[(_from, _to, _id + 1)] if _id < count - 1 else -1
+            found = [(i, 0.0)] + _connected(network, key, lane)
+            if len(found) > k.MAX_SEARCH:
+                raise NotImplementedError("compiled traffic: too many connected lanes")
+            for j, (lane_key, offset) in enumerate(found):
+                search[i, j] = lane_key if isinstance(lane_key, int) else self.index[lane_key]
+                offsets[i, j] = offset
+            li[i] = (int(sine), int(lane.forbidden), roads[key[:2]], side_a, side_b, len(found))
+        self.lf, self.li, self.search, self.offsets = lf, li, search, offsets
+
+
+def _connected(network: RoadNetwork, key, lane) -> list[tuple[tuple, float]]:
+    """Road.neighbour_vehicles' connected next / previous lanes and their offsets."""
+    _from, _to, _id = key
+    found = []
+    for _next, next_lanes in network.graph.get(_to, {}).items():
+        if _id < len(next_lanes):
+            found.append(((_to, _next, _id), lane.length))
+        elif next_lanes:
+            found.append(((_to, _next, 0), lane.length))
+    for _prev, to_dict in network.graph.items():
+        if _from in to_dict:
+            prev_lanes = to_dict[_from]
+            j = _id if _id < len(prev_lanes) else 0
+            if prev_lanes:
+                found.append(((_prev, _from, j), -prev_lanes[j].length))
+    return found
+
+
+def _constants() -> np.ndarray:
+    c = np.zeros(k.N_C)
+    c[k.C_COMFORT_ACC_MAX] = IDMVehicle.COMFORT_ACC_MAX
+    c[k.C_COMFORT_ACC_MIN] = IDMVehicle.COMFORT_ACC_MIN
+    c[k.C_DISTANCE_WANTED] = IDMVehicle.DISTANCE_WANTED
+    c[k.C_TIME_WANTED] = IDMVehicle.TIME_WANTED
+    c[k.C_ACC_MAX] = IDMVehicle.ACC_MAX
+    c[k.C_TAU_PURSUIT] = ControlledVehicle.TAU_PURSUIT
+    c[k.C_KP_LATERAL] = ControlledVehicle.KP_LATERAL
+    c[k.C_KP_HEADING] = ControlledVehicle.KP_HEADING
+    c[k.C_MAX_STEERING] = ControlledVehicle.MAX_STEERING_ANGLE
+    c[k.C_MAX_SPEED] = Vehicle.MAX_SPEED
+    c[k.C_MIN_SPEED] = Vehicle.MIN_SPEED
+    return c
+
+
+CONSTANTS = _constants()
+
+
+class CompiledTraffic:
+    """Runs ``Road.act`` and ``Road.step`` of one road through the kernels.
+
+    ``kinds`` maps the vehicle classes the kernels model to their kind (exact classes:
+    a subclass may override what the kernel computes)."""
+
+    def __init__(self, network: RoadNetwork, kinds: dict[type, int]) -> None:
+        self.network = network
+        self.kinds = kinds
+        self.table = LaneTable(network)
+
+    def __deepcopy__(self, memo) -> CompiledTraffic:
+        # holds no per-episode state: a copied road (a counterfactual) shares it
+        return self
+
+    # -- gather / scatter ---------------------------------------------------------------
+    def _static(self, v) -> tuple[list[float], list[int]]:
+        """The columns that never change for one object (cached on the object)."""
+        cached = getattr(v, "_core_static", None)
+        if cached is not None:
+            return cached
+        kind = self.kinds.get(type(v), k.PYTHON)
+        if kind != k.PYTHON and v.route:
+            raise NotImplementedError("compiled traffic: vehicles with a route")
+        if isinstance(v, Landmark) or not v.solid:
+            raise NotImplementedError("compiled traffic: non-solid objects")
+        floats = [0.0] * k.N_EF
+        ints = [0] * k.N_EI
+        floats[k.DELTA] = float(getattr(v, "DELTA", IDMVehicle.DELTA))
+        floats[k.LENGTH], floats[k.WIDTH] = float(v.LENGTH), float(v.WIDTH)
+        floats[k.DIAGONAL] = float(v.diagonal)
+        floats[k.BRAKE_IMPOSED] = float(getattr(v, "LANE_CHANGE_MAX_BRAKING_IMPOSED", 0.0))
+        floats[k.LC_DELAY] = float(getattr(v, "LANE_CHANGE_DELAY", 0.0))
+        floats[k.MIN_ACC_GAIN] = float(getattr(v, "LANE_CHANGE_MIN_ACC_GAIN", 0.0))
+        floats[k.POLITENESS] = float(getattr(v, "POLITENESS", 0.0))
+        ints[k.KIND] = kind
+        ints[k.IS_VEHICLE] = int(isinstance(v, Vehicle))
+        ints[k.IS_CONTROLLED] = int(isinstance(v, ControlledVehicle))
+        ints[k.SOLID] = int(v.solid)
+        ints[k.IS_OBSTACLE] = int(isinstance(v, Obstacle))
+        ints[k.CHECK_COLLISIONS] = int(v.check_collisions)
+        ints[k.COLLIDABLE] = int(v.collidable)
+        ints[k.LANE_CHANGE] = int(getattr(v, "enable_lane_change", False))
+        v._core_static = (floats, ints)
+        return v._core_static
+
+    def _row(self, v, ef_row: np.ndarray, ei_row: np.ndarray) -> None:
+        """Write one object's state into its rows."""
+        floats, ints = self._static(v)
+        floats[k.X], floats[k.Y] = v.position
+        floats[k.HEADING] = v.heading
+        floats[k.SPEED] = v.speed
+        floats[k.TARGET_SPEED] = getattr(v, "target_speed", 0.0) or 0.0
+        floats[k.TIMER] = getattr(v, "timer", 0.0)
+        action = getattr(v, "action", None)
+        if isinstance(action, dict):
+            floats[k.STEER] = action.get("steering", 0.0)
+            floats[k.ACC] = action.get("acceleration", 0.0)
+        impact = v.impact
+        if impact is not None:
+            floats[k.IMPACT_X], floats[k.IMPACT_Y] = impact
+        index = self.table.index
+        ints[k.HAS_IMPACT] = int(impact is not None)
+        ints[k.LANE] = index.get(v.lane_index, -1) if ints[k.IS_VEHICLE] else -1
+        target = getattr(v, "target_lane_index", None)
+        ints[k.TARGET_LANE] = index.get(target, -1) if target is not None else -1
+        ints[k.CRASHED] = int(v.crashed)
+        ef_row[:] = floats
+        ei_row[:] = ints
+
+    def _state(self, road) -> _RoadState:
+        """The road's arrays: kept from the last step while the road holds the same
+        objects and nobody moved them (``FastRoad.invalidate``), else gathered anew; the
+        rows of vehicles with their own ``step`` (the ego) are always read again."""
+        entities = road.vehicles + road.objects
+        state = road.core_state
+        if (
+            state is None
+            or len(state.entities) != len(entities)
+            or any(a is not b for a, b in zip(state.entities, entities, strict=True))
+        ):
+            n = len(entities)
+            ef = np.zeros((n, k.N_EF))
+            ei = np.zeros((n, k.N_EI), dtype=np.int64)
+            for row, v in enumerate(entities):
+                self._row(v, ef[row], ei[row])
+            own = [row for row in range(len(road.vehicles)) if ei[row, k.KIND] == k.PYTHON]
+            state = _RoadState(entities, len(road.vehicles), ef, ei, own)
+            road.core_state = state
+        else:
+            for row in state.own:
+                self._row(entities[row], state.ef[row], state.ei[row])
+        return state
+
+    # -- Road.act / Road.step -----------------------------------------------------------
+    def act(self, road) -> None:
+        state = self._state(road)
+        entities, ef, ei, n_vehicles = state.entities, state.ef, state.ei, state.n_vehicles
+        t = self.table
+        ei[:, k.NEXT_TARGET] = k.NO_TARGET
+        # follow_road: the next lane where a target lane ends (RoadNetwork.next_lane)
+        for i in np.flatnonzero(k.after_end(ef, ei, t.lf, t.li, n_vehicles)):
+            v = entities[i]
+            nxt = road.network.next_lane(
+                t.keys[ei[i, k.TARGET_LANE]], route=v.route, position=v.position,
+                np_random=road.np_random,
+            )  # fmt: skip
+            ei[i, k.NEXT_TARGET] = t.index[nxt]
+        lo = 0
+        for i in [*state.own, n_vehicles]:
+            if lo < i:
+                k.act(ef, ei, t.lf, t.li, CONSTANTS, t.search, t.offsets, n_vehicles, lo, i)
+            if i < n_vehicles:  # a vehicle with its own act, in its place in the order
+                v = entities[i]
+                v.act()
+                target = getattr(v, "target_lane_index", None)
+                ei[i, k.TARGET_LANE] = t.index.get(target, -1) if target is not None else -1
+            lo = i + 1
+        # the decisions reach the objects with the step (Road.act is always followed by
+        # Road.step), so they are written back once
+
+    def step(self, road, dt: float) -> None:
+        state = self._state(road)
+        for row in state.own:
+            state.entities[row].step(dt)
+        for row in state.own:
+            self._row(state.entities[row], state.ef[row], state.ei[row])
+        entities, ef, ei, n_vehicles = state.entities, state.ef, state.ei, state.n_vehicles
+        t = self.table
+        k.step(ef, ei, t.lf, t.li, CONSTANTS, n_vehicles, dt)
+        k.collide(ef, ei, n_vehicles, dt)
+        keys, lanes = t.keys, t.lanes
+        fl = ef.tolist()
+        il = ei.tolist()
+        for row, (v, floats, ints) in enumerate(zip(entities, fl, il, strict=True)):
+            v.crashed = bool(ints[k.CRASHED])
+            if row >= n_vehicles:  # objects only ever get crashed
+                continue
+            v.impact = (
+                np.array([floats[k.IMPACT_X], floats[k.IMPACT_Y]]) if ints[k.HAS_IMPACT] else None
+            )
+            if ints[k.KIND] == k.PYTHON:
+                continue
+            position = v.position
+            position[0], position[1] = floats[k.X], floats[k.Y]
+            v.heading = floats[k.HEADING]
+            v.speed = floats[k.SPEED]
+            v.timer = floats[k.TIMER]
+            v.action = {"steering": floats[k.STEER], "acceleration": floats[k.ACC]}
+            lane = ints[k.LANE]
+            v.lane_index, v.lane = keys[lane], lanes[lane]
+            v.target_lane_index = keys[ints[k.TARGET_LANE]]
+
+
+@dataclass
+class _RoadState:
+    """One road's entities and their arrays between steps."""
+
+    entities: list
+    n_vehicles: int
+    ef: np.ndarray
+    ei: np.ndarray
+    own: list[int]  # rows of vehicles with their own act / step

@@ -1,0 +1,459 @@
+"""Compiled traffic: highway-env's IDM/MOBIL vehicles, kinematic bicycle, lane lookup,
+neighbour search and collision test as numba kernels over arrays.
+
+Every function below is a line-for-line port of the highway-env 1.12.1 code it names,
+in the same order of operations, so the trajectories are those of the stock objects up
+to the last bits of the transcendental functions (numpy may use SIMD versions, numba
+calls libm). The Python side (:mod:`rampbench.scenarios.compiled_road`) gathers the
+road's objects into these arrays, calls the kernels and writes the results back.
+
+Entities are the road's vehicles, then its objects (highway-env's ``vehicles +
+objects`` order, which decides ties in the neighbour search and the order of
+collision impacts). Lanes are the network's lanes in its iteration order, which
+decides ties in the closest-lane lookup.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+# -- entity columns -----------------------------------------------------------------
+# float columns of ``ef``
+X, Y, HEADING, SPEED, TARGET_SPEED, DELTA, TIMER, STEER, ACC = range(9)
+LENGTH, WIDTH, DIAGONAL, IMPACT_X, IMPACT_Y = range(9, 14)
+BRAKE_IMPOSED, LC_DELAY, MIN_ACC_GAIN, POLITENESS = range(14, 18)
+N_EF = 18
+# int columns of ``ei``
+LANE, TARGET_LANE, KIND, IS_VEHICLE, IS_CONTROLLED, CRASHED, HAS_IMPACT = range(7)
+NEXT_TARGET, SOLID, IS_OBSTACLE, CHECK_COLLISIONS, COLLIDABLE, LANE_CHANGE = range(7, 13)
+N_EI = 13
+# KIND: who moves the entity
+PYTHON, IDM, MERGING = 0, 1, 2  # python: its own act/step (the ego, parked vehicles)
+NO_TARGET = -2  # NEXT_TARGET: follow_road keeps the target lane
+
+# -- lane columns ---------------------------------------------------------------------
+SX, SY, DX, DY, LX, LY, L_HEADING, L_LENGTH, L_WIDTH, AMP, PULS, PHASE, LIMIT = range(13)
+N_LF = 13
+SINE, FORBIDDEN, ROAD, SIDE_A, SIDE_B, N_SEARCH = range(6)
+N_LI = 6
+MAX_SEARCH = 8
+VEHICLE_LENGTH = 5.0  # AbstractLane.VEHICLE_LENGTH
+
+# -- constants ``c`` (IDMVehicle / ControlledVehicle / Vehicle class attributes) -----
+(
+    C_COMFORT_ACC_MAX, C_COMFORT_ACC_MIN, C_DISTANCE_WANTED, C_TIME_WANTED, C_ACC_MAX,
+    C_TAU_PURSUIT, C_KP_LATERAL, C_KP_HEADING, C_MAX_STEERING, C_MAX_SPEED, C_MIN_SPEED,
+) = range(11)  # fmt: skip
+N_C = 11
+
+
+@njit(cache=True)
+def _clip(x, lo, hi):
+    return lo if x < lo else hi if x > hi else x
+
+
+@njit(cache=True)
+def _not_zero(x, eps=1e-2):
+    if abs(x) > eps:
+        return x
+    if x >= 0:
+        return eps
+    return -eps
+
+
+@njit(cache=True)
+def _wrap_to_pi(x):
+    return ((x + np.pi) % (2 * np.pi)) - np.pi
+
+
+# -- lanes (highway_env.road.lane) ------------------------------------------------------
+@njit(cache=True)
+def local_coordinates(lf, li, lane, x, y):
+    """StraightLane / SineLane.local_coordinates."""
+    dx = x - lf[lane, SX]
+    dy = y - lf[lane, SY]
+    s = dx * lf[lane, DX] + dy * lf[lane, DY]
+    r = dx * lf[lane, LX] + dy * lf[lane, LY]
+    if li[lane, SINE]:
+        r = r - lf[lane, AMP] * np.sin(lf[lane, PULS] * s + lf[lane, PHASE])
+    return s, r
+
+
+@njit(cache=True)
+def heading_at(lf, li, lane, s):
+    h = lf[lane, L_HEADING]
+    if li[lane, SINE]:
+        h = h + np.arctan(
+            lf[lane, AMP] * lf[lane, PULS] * np.cos(lf[lane, PULS] * s + lf[lane, PHASE])
+        )
+    return h
+
+
+@njit(cache=True)
+def closest_lane(lf, li, x, y, heading):
+    """RoadNetwork.get_closest_lane_index with a heading: the first lane of least
+    ``distance_with_heading``."""
+    best, best_d = -1, np.inf
+    for lane in range(lf.shape[0]):
+        s, r = local_coordinates(lf, li, lane, x, y)
+        angle = abs(_wrap_to_pi(heading - heading_at(lf, li, lane, s)))
+        d = abs(r) + max(s - lf[lane, L_LENGTH], 0.0) + max(0.0 - s, 0.0) + 1.0 * angle
+        if d < best_d:
+            best, best_d = lane, d
+    return best
+
+
+@njit(cache=True)
+def _lane_distance(ef, ei, lf, li, a, b):
+    """Vehicle.lane_distance_to: b's coordinate minus a's, on a's lane."""
+    lane = ei[a, LANE]
+    sb, _ = local_coordinates(lf, li, lane, ef[b, X], ef[b, Y])
+    sa, _ = local_coordinates(lf, li, lane, ef[a, X], ef[a, Y])
+    return sb - sa
+
+
+# -- Road.neighbour_vehicles (neighbour_vehicles_connected_lanes=True) -------------------
+@njit(cache=True)
+def neighbours(ef, ei, lf, li, search, offsets, me, lane):
+    s, _ = local_coordinates(lf, li, lane, ef[me, X], ef[me, Y])
+    s_front = s_rear = 0.0
+    front = rear = -1
+    for v in range(ef.shape[0]):
+        if v == me:
+            continue
+        for k in range(li[lane, N_SEARCH]):
+            sl = search[lane, k]
+            s_v, lat_v = local_coordinates(lf, li, sl, ef[v, X], ef[v, Y])
+            on = abs(lat_v) <= lf[sl, L_WIDTH] / 2 + 1.0 and (
+                -VEHICLE_LENGTH <= s_v < lf[sl, L_LENGTH] + VEHICLE_LENGTH
+            )
+            if not on:
+                continue
+            s_v += offsets[lane, k]
+            if s <= s_v and (front < 0 or s_v <= s_front):
+                s_front, front = s_v, v
+            if s_v < s and (rear < 0 or s_v > s_rear):
+                s_rear, rear = s_v, v
+    return front, rear
+
+
+# -- IDMVehicle ---------------------------------------------------------------------------
+@njit(cache=True)
+def desired_gap(ef, c, ego, front):
+    ab = -c[C_COMFORT_ACC_MAX] * c[C_COMFORT_ACC_MIN]
+    ch, sh = np.cos(ef[ego, HEADING]), np.sin(ef[ego, HEADING])
+    cf, sf = np.cos(ef[front, HEADING]), np.sin(ef[front, HEADING])
+    dv = (ef[ego, SPEED] * ch - ef[front, SPEED] * cf) * ch + (
+        ef[ego, SPEED] * sh - ef[front, SPEED] * sf
+    ) * sh
+    speed = ef[ego, SPEED]
+    return c[C_DISTANCE_WANTED] + speed * c[C_TIME_WANTED] + speed * dv / (2 * np.sqrt(ab))
+
+
+@njit(cache=True)
+def idm_acceleration(ef, ei, lf, li, c, me, ego, front):
+    """IDMVehicle.acceleration of ``me``'s model for vehicle ``ego`` behind ``front``."""
+    if ego < 0 or not ei[ego, IS_VEHICLE]:
+        return 0.0
+    target = ef[ego, TARGET_SPEED]
+    lane = ei[ego, LANE]
+    if lane >= 0 and not np.isnan(lf[lane, LIMIT]):
+        target = _clip(target, 0.0, lf[lane, LIMIT])
+    ratio = max(ef[ego, SPEED], 0.0) / abs(_not_zero(target))
+    acceleration = c[C_COMFORT_ACC_MAX] * (1 - ratio ** ef[me, DELTA])
+    if front >= 0:
+        d = _lane_distance(ef, ei, lf, li, ego, front)
+        gap = desired_gap(ef, c, ego, front) / _not_zero(d)
+        acceleration -= c[C_COMFORT_ACC_MAX] * (gap * gap)
+    return acceleration
+
+
+@njit(cache=True)
+def _reachable(ef, lf, li, lane, me):
+    """AbstractLane.is_reachable_from."""
+    if li[lane, FORBIDDEN]:
+        return False
+    s, r = local_coordinates(lf, li, lane, ef[me, X], ef[me, Y])
+    return abs(r) <= 2 * lf[lane, L_WIDTH] and 0 <= s < lf[lane, L_LENGTH] + VEHICLE_LENGTH
+
+
+@njit(cache=True)
+def mobil(ef, ei, lf, li, c, search, offsets, me, lane):
+    """IDMVehicle.mobil for a vehicle without a route."""
+    new_pre, new_fol = neighbours(ef, ei, lf, li, search, offsets, me, lane)
+    new_fol_a = idm_acceleration(ef, ei, lf, li, c, me, new_fol, new_pre)
+    new_fol_pred_a = idm_acceleration(ef, ei, lf, li, c, me, new_fol, me)
+    if new_fol_pred_a < -ef[me, BRAKE_IMPOSED]:
+        return False
+    old_pre, old_fol = neighbours(ef, ei, lf, li, search, offsets, me, ei[me, LANE])
+    self_pred_a = idm_acceleration(ef, ei, lf, li, c, me, me, new_pre)
+    self_a = idm_acceleration(ef, ei, lf, li, c, me, me, old_pre)
+    old_fol_a = idm_acceleration(ef, ei, lf, li, c, me, old_fol, me)
+    old_fol_pred_a = idm_acceleration(ef, ei, lf, li, c, me, old_fol, old_pre)
+    jerk = self_pred_a - self_a + ef[me, POLITENESS] * (
+        new_fol_pred_a - new_fol_a + old_fol_pred_a - old_fol_a
+    )
+    return not jerk < ef[me, MIN_ACC_GAIN]
+
+
+@njit(cache=True)
+def _side_lanes(li, lane):
+    return li[lane, SIDE_A], li[lane, SIDE_B]
+
+
+@njit(cache=True)
+def change_lane_policy(ef, ei, lf, li, c, search, offsets, n_vehicles, me):
+    """IDMVehicle.change_lane_policy."""
+    lane, target = ei[me, LANE], ei[me, TARGET_LANE]
+    if lane != target:
+        # on the right road but in the wrong lane: abort if someone else is already
+        # changing into the same lane too close
+        if li[lane, ROAD] == li[target, ROAD]:
+            for v in range(n_vehicles):
+                if (
+                    v != me
+                    and ei[v, LANE] != target
+                    and ei[v, IS_CONTROLLED]
+                    and ei[v, TARGET_LANE] == target
+                ):
+                    d = _lane_distance(ef, ei, lf, li, me, v)
+                    d_star = desired_gap(ef, c, me, v)
+                    if 0 < d < d_star:
+                        ei[me, TARGET_LANE] = lane
+                        break
+        return
+    if not ef[me, LC_DELAY] < ef[me, TIMER]:  # utils.do_every
+        return
+    ef[me, TIMER] = 0.0
+    for side in _side_lanes(li, lane):
+        if side < 0 or not _reachable(ef, lf, li, side, me):
+            continue
+        if abs(ef[me, SPEED]) < 1:
+            continue
+        if mobil(ef, ei, lf, li, c, search, offsets, me, side):
+            ei[me, TARGET_LANE] = side
+
+
+@njit(cache=True)
+def merging_lane_policy(ef, ei, lf, li, c, search, offsets, n_vehicles, me):
+    """rampbench's MergingVehicle.change_lane_policy: mandatory on a forbidden lane."""
+    lane = ei[me, LANE]
+    if lane != ei[me, TARGET_LANE] or not li[lane, FORBIDDEN]:
+        change_lane_policy(ef, ei, lf, li, c, search, offsets, n_vehicles, me)
+        return
+    limit = -ef[me, BRAKE_IMPOSED]
+    for side in _side_lanes(li, lane):
+        if side < 0:
+            continue
+        new_front, new_rear = neighbours(ef, ei, lf, li, search, offsets, me, side)
+        braking = idm_acceleration(ef, ei, lf, li, c, me, new_rear, me)
+        own = idm_acceleration(ef, ei, lf, li, c, me, me, new_front)
+        if braking >= limit and own >= limit:
+            ei[me, TARGET_LANE] = side
+            return
+
+
+@njit(cache=True)
+def steering_control(ef, lf, li, c, me, target):
+    """ControlledVehicle.steering_control (as FastIDMVehicle computes it)."""
+    s, r = local_coordinates(lf, li, target, ef[me, X], ef[me, Y])
+    speed = ef[me, SPEED]
+    future_heading = heading_at(lf, li, target, s + speed * c[C_TAU_PURSUIT])
+    lateral_speed_command = -c[C_KP_LATERAL] * r
+    heading_command = np.arcsin(_clip(lateral_speed_command / _not_zero(speed), -1.0, 1.0))
+    heading_ref = future_heading + _clip(heading_command, -np.pi / 4, np.pi / 4)
+    heading_rate_command = c[C_KP_HEADING] * _wrap_to_pi(heading_ref - ef[me, HEADING])
+    slip = np.arcsin(
+        _clip(ef[me, LENGTH] / 2 / _not_zero(speed) * heading_rate_command, -1.0, 1.0)
+    )
+    steering = np.arctan(2 * np.tan(slip))
+    return _clip(steering, -c[C_MAX_STEERING], c[C_MAX_STEERING])
+
+
+@njit(cache=True)
+def act(ef, ei, lf, li, c, search, offsets, n_vehicles, lo, hi):
+    """IDMVehicle.act for the compiled vehicles among ``lo .. hi-1``, in order (a vehicle
+    sees the lane decisions of those before it, as in Road.act)."""
+    for me in range(lo, hi):
+        kind = ei[me, KIND]
+        if kind == PYTHON or ei[me, CRASHED]:
+            continue
+        if ei[me, NEXT_TARGET] != NO_TARGET:  # follow_road, resolved in Python
+            ei[me, TARGET_LANE] = ei[me, NEXT_TARGET]
+        if ei[me, LANE_CHANGE]:
+            if kind == MERGING:
+                merging_lane_policy(ef, ei, lf, li, c, search, offsets, n_vehicles, me)
+            else:
+                change_lane_policy(ef, ei, lf, li, c, search, offsets, n_vehicles, me)
+        target = ei[me, TARGET_LANE]
+        steering = steering_control(ef, lf, li, c, me, target)
+        steering = _clip(steering, -c[C_MAX_STEERING], c[C_MAX_STEERING])
+        front, _ = neighbours(ef, ei, lf, li, search, offsets, me, ei[me, LANE])
+        acceleration = idm_acceleration(ef, ei, lf, li, c, me, me, front)
+        if ei[me, LANE] != target:
+            front, _ = neighbours(ef, ei, lf, li, search, offsets, me, target)
+            acceleration = min(acceleration, idm_acceleration(ef, ei, lf, li, c, me, me, front))
+        ef[me, STEER] = steering
+        ef[me, ACC] = _clip(acceleration, -c[C_ACC_MAX], c[C_ACC_MAX])
+
+
+@njit(cache=True)
+def after_end(ef, ei, lf, li, n_vehicles):
+    """Compiled vehicles whose target lane ends here (ControlledVehicle.follow_road)."""
+    flags = np.zeros(n_vehicles, dtype=np.bool_)
+    for me in range(n_vehicles):
+        if ei[me, KIND] != PYTHON and not ei[me, CRASHED]:
+            lane = ei[me, TARGET_LANE]
+            s, _ = local_coordinates(lf, li, lane, ef[me, X], ef[me, Y])
+            flags[me] = s > lf[lane, L_LENGTH] - VEHICLE_LENGTH / 2
+    return flags
+
+
+@njit(cache=True)
+def step(ef, ei, lf, li, c, n_vehicles, dt):
+    """IDMVehicle.step (timer, then Vehicle.step) for every compiled vehicle."""
+    for me in range(n_vehicles):
+        if ei[me, KIND] == PYTHON:
+            continue
+        ef[me, TIMER] += dt
+        # Vehicle.clip_actions
+        if ei[me, CRASHED]:
+            ef[me, STEER] = 0.0
+            ef[me, ACC] = -1.0 * ef[me, SPEED]
+        speed = ef[me, SPEED]
+        if speed > c[C_MAX_SPEED]:
+            ef[me, ACC] = min(ef[me, ACC], 1.0 * (c[C_MAX_SPEED] - speed))
+        elif speed < c[C_MIN_SPEED]:
+            ef[me, ACC] = max(ef[me, ACC], 1.0 * (c[C_MIN_SPEED] - speed))
+        beta = np.arctan(1 / 2 * np.tan(ef[me, STEER]))
+        heading = ef[me, HEADING]
+        ef[me, X] += speed * np.cos(heading + beta) * dt
+        ef[me, Y] += speed * np.sin(heading + beta) * dt
+        if ei[me, HAS_IMPACT]:
+            ef[me, X] += ef[me, IMPACT_X]
+            ef[me, Y] += ef[me, IMPACT_Y]
+            ei[me, CRASHED] = 1
+            ei[me, HAS_IMPACT] = 0
+        ef[me, HEADING] = heading + speed * np.sin(beta) / (ef[me, LENGTH] / 2) * dt
+        ef[me, SPEED] = speed + ef[me, ACC] * dt
+        ei[me, LANE] = closest_lane(lf, li, ef[me, X], ef[me, Y], ef[me, HEADING])
+
+
+# -- collisions (RoadObject.handle_collisions, utils.are_polygons_intersecting) ----------
+@njit(cache=True)
+def _polygon(ef, e):
+    half_l, half_w = ef[e, LENGTH] / 2, ef[e, WIDTH] / 2
+    c, s = np.cos(ef[e, HEADING]), np.sin(ef[e, HEADING])
+    local = ((-half_l, -half_w), (-half_l, half_w), (half_l, half_w), (half_l, -half_w))
+    points = np.empty((5, 2))
+    for k in range(4):
+        px, py = local[k]
+        points[k, 0] = c * px + -s * py + ef[e, X]
+        points[k, 1] = s * px + c * py + ef[e, Y]
+    points[4] = points[0]
+    return points
+
+
+@njit(cache=True)
+def _project(points, nx, ny):
+    lo = hi = points[0, 0] * nx + points[0, 1] * ny
+    for k in range(1, points.shape[0]):
+        p = points[k, 0] * nx + points[k, 1] * ny
+        if p < lo:
+            lo = p
+        if p > hi:
+            hi = p
+    return lo, hi
+
+
+@njit(cache=True)
+def _interval_distance(min_a, max_a, min_b, max_b):
+    return min_b - max_a if min_a < min_b else min_a - max_b
+
+
+@njit(cache=True)
+def polygons_intersecting(a, b, dax, day, dbx, dby):
+    """utils.are_polygons_intersecting: (intersecting, will intersect, translation)."""
+    intersecting = will_intersect = True
+    min_distance = np.inf
+    ax_ = ay_ = 0.0
+    for poly in (a, b):
+        stop = False
+        for k in range(poly.shape[0] - 1):
+            nx = -poly[k + 1, 1] + poly[k, 1]
+            ny = poly[k + 1, 0] - poly[k, 0]
+            norm = np.sqrt(nx * nx + ny * ny)
+            nx /= norm
+            ny /= norm
+            min_a, max_a = _project(a, nx, ny)
+            min_b, max_b = _project(b, nx, ny)
+            if _interval_distance(min_a, max_a, min_b, max_b) > 0:
+                intersecting = False
+            velocity_projection = nx * (dax - dbx) + ny * (day - dby)
+            if velocity_projection < 0:
+                min_a += velocity_projection
+            else:
+                max_a += velocity_projection
+            distance = _interval_distance(min_a, max_a, min_b, max_b)
+            if distance > 0:
+                will_intersect = False
+            if not intersecting and not will_intersect:
+                stop = True
+                break
+            if abs(distance) < min_distance:
+                min_distance = abs(distance)
+                cdx = (a[0, 0] + a[1, 0] + a[2, 0] + a[3, 0]) / 4 - (
+                    b[0, 0] + b[1, 0] + b[2, 0] + b[3, 0]
+                ) / 4
+                cdy = (a[0, 1] + a[1, 1] + a[2, 1] + a[3, 1]) / 4 - (
+                    b[0, 1] + b[1, 1] + b[2, 1] + b[3, 1]
+                ) / 4
+                if cdx * nx + cdy * ny > 0:
+                    ax_, ay_ = nx, ny
+                else:
+                    ax_, ay_ = -nx, -ny
+        if stop:
+            break
+    return intersecting, will_intersect, min_distance * ax_, min_distance * ay_
+
+
+@njit(cache=True)
+def _handle_collision(ef, ei, a, b, dt):
+    if not (ei[a, CHECK_COLLISIONS] or ei[b, CHECK_COLLISIONS]):
+        return
+    if not (ei[a, COLLIDABLE] and ei[b, COLLIDABLE]):
+        return
+    dx, dy = ef[b, X] - ef[a, X], ef[b, Y] - ef[a, Y]
+    if np.sqrt(dx * dx + dy * dy) > (ef[a, DIAGONAL] + ef[b, DIAGONAL]) / 2 + ef[a, SPEED] * dt:
+        return
+    # (speed * direction) * dt, the order of Vehicle.velocity * dt
+    sa, sb = ef[a, SPEED], ef[b, SPEED]
+    intersecting, will, tx, ty = polygons_intersecting(
+        _polygon(ef, a), _polygon(ef, b),
+        sa * np.cos(ef[a, HEADING]) * dt, sa * np.sin(ef[a, HEADING]) * dt,
+        sb * np.cos(ef[b, HEADING]) * dt, sb * np.sin(ef[b, HEADING]) * dt,
+    )  # fmt: skip
+    solid = ei[a, SOLID] and ei[b, SOLID]
+    if will and solid:
+        if ei[b, IS_OBSTACLE]:
+            ef[a, IMPACT_X], ef[a, IMPACT_Y], ei[a, HAS_IMPACT] = tx, ty, 1
+        elif ei[a, IS_OBSTACLE]:
+            ef[b, IMPACT_X], ef[b, IMPACT_Y], ei[b, HAS_IMPACT] = tx, ty, 1
+        else:
+            ef[a, IMPACT_X], ef[a, IMPACT_Y], ei[a, HAS_IMPACT] = tx / 2, ty / 2, 1
+            ef[b, IMPACT_X], ef[b, IMPACT_Y], ei[b, HAS_IMPACT] = -tx / 2, -ty / 2, 1
+    if intersecting and solid:
+        ei[a, CRASHED] = 1
+        ei[b, CRASHED] = 1
+
+
+@njit(cache=True)
+def collide(ef, ei, n_vehicles, dt):
+    """Road.step's collision pass: each vehicle against later vehicles, then objects."""
+    n = ef.shape[0]
+    for a in range(n_vehicles):
+        for b in range(a + 1, n_vehicles):
+            _handle_collision(ef, ei, a, b, dt)
+        for b in range(n_vehicles, n):
+            _handle_collision(ef, ei, a, b, dt)
