@@ -24,9 +24,7 @@ def _trajectory(scenario: str, seed: int, decisions: int, **config) -> list[dict
     for _ in range(decisions):
         action = int(rng.choice(np.flatnonzero(info["action_mask"])))
         _, _, terminated, truncated, info = env.step(action)
-        out.append(
-            {v.vid: (*v.position, v.heading, v.speed, v.crashed) for v in env.road.vehicles}
-        )
+        out.append({v.vid: (*v.position, v.heading, v.speed, v.crashed) for v in env.road.vehicles})
         if terminated or truncated:
             break
     return out
@@ -117,7 +115,10 @@ def test_forks_share_the_core_but_not_the_state():
     assert all(a is b for a, b in zip(twin.core_state.entities, twin.vehicles, strict=False))
     for v, x in zip(road.vehicles, before, strict=True):
         np.testing.assert_array_equal(v.position, x)
-    assert any((a.position != b.position).any() for a, b in zip(road.vehicles, twin.vehicles))
+    moved = [
+        (a.position != b.position).any() for a, b in zip(road.vehicles, twin.vehicles, strict=True)
+    ]
+    assert any(moved)
 
 
 def test_kernels_compile_once_and_load_from_the_cache_in_a_new_process():

@@ -210,13 +210,13 @@ class CompiledTraffic:
         t = self.table
         ei[:, k.NEXT_TARGET] = k.NO_TARGET
         # follow_road: the next lane where a target lane ends (RoadNetwork.next_lane)
-        for i in np.flatnonzero(k.after_end(ef, ei, t.lf, t.li, n_vehicles)):
-            v = entities[i]
+        for ending in np.flatnonzero(k.after_end(ef, ei, t.lf, t.li, n_vehicles)).tolist():
+            v = entities[ending]
             nxt = road.network.next_lane(
-                t.keys[ei[i, k.TARGET_LANE]], route=v.route, position=v.position,
+                t.keys[ei[ending, k.TARGET_LANE]], route=v.route, position=v.position,
                 np_random=road.np_random,
             )  # fmt: skip
-            ei[i, k.NEXT_TARGET] = t.index[nxt]
+            ei[ending, k.NEXT_TARGET] = t.index[nxt]
         lo = 0
         for i in [*state.own, n_vehicles]:
             if lo < i:

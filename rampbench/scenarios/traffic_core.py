@@ -191,8 +191,10 @@ def mobil(ef, ei, lf, li, c, search, offsets, me, lane):
     self_a = idm_acceleration(ef, ei, lf, li, c, me, me, old_pre)
     old_fol_a = idm_acceleration(ef, ei, lf, li, c, me, old_fol, me)
     old_fol_pred_a = idm_acceleration(ef, ei, lf, li, c, me, old_fol, old_pre)
-    jerk = self_pred_a - self_a + ef[me, POLITENESS] * (
-        new_fol_pred_a - new_fol_a + old_fol_pred_a - old_fol_a
+    jerk = (
+        self_pred_a
+        - self_a
+        + ef[me, POLITENESS] * (new_fol_pred_a - new_fol_a + old_fol_pred_a - old_fol_a)
     )
     return not jerk < ef[me, MIN_ACC_GAIN]
 
@@ -264,9 +266,7 @@ def steering_control(ef, lf, li, c, me, target):
     heading_command = np.arcsin(_clip(lateral_speed_command / _not_zero(speed), -1.0, 1.0))
     heading_ref = future_heading + _clip(heading_command, -np.pi / 4, np.pi / 4)
     heading_rate_command = c[C_KP_HEADING] * _wrap_to_pi(heading_ref - ef[me, HEADING])
-    slip = np.arcsin(
-        _clip(ef[me, LENGTH] / 2 / _not_zero(speed) * heading_rate_command, -1.0, 1.0)
-    )
+    slip = np.arcsin(_clip(ef[me, LENGTH] / 2 / _not_zero(speed) * heading_rate_command, -1.0, 1.0))
     steering = np.arctan(2 * np.tan(slip))
     return _clip(steering, -c[C_MAX_STEERING], c[C_MAX_STEERING])
 
