@@ -60,7 +60,7 @@ def test_channel_latency_range_and_seeded_loss():
         got = []
         for k in range(20):
             s.sense(_frame(k / 10, 10.0), np.zeros(2))
-            got.append(s.tracks[1].t_last_message if 1 in s.tracks else -1)
+            got.append(s.tracks.last_message(1))
         return got
 
     assert received(3) == received(3)
@@ -89,3 +89,40 @@ def test_observation_is_ego_relative_nearest_first():
     d = np.hypot(veh[:n, 0], veh[:n, 1])
     assert np.all(np.diff(d) >= -1e-4)
     assert np.all(veh[n:] == 0)
+
+
+@pytest.mark.parametrize("scenario", ["cut-in", "cut-out"])
+def test_batched_filters_equal_filterpy(scenario):
+    """The array filters (default) against one filterpy KalmanFilter per vehicle, on the
+    same messages (seeded loss and latency, vehicles entering and leaving range): the
+    same tracks, estimates within 1e-9 at every simulation step."""
+    env = make(scenario, {"sensing": {"filter": "filterpy"}})
+    env.reset(seed=8)
+    frames = []
+    for _ in range(30):
+        env.step(1)
+        frames.append((env._last_frame, env.vehicle.position.copy()))
+
+    def estimates(kind):
+        sensor = Sensor({"filter": kind}, np.random.default_rng(2))
+        sensor.prime(*frames[0])
+        out = []
+        for k, (frame, ego) in enumerate(frames[1:]):
+            sensor.sense(frame, ego)
+            out.append(sensor.estimates(frame.t, prune=k % 5 == 4))
+        return out
+
+    checked = 0
+    for (ids_a, est_a, int_a), (ids_b, est_b, int_b) in zip(
+        estimates("batched"), estimates("filterpy"), strict=True
+    ):
+        assert ids_a.tolist() == ids_b.tolist()
+        np.testing.assert_allclose(est_a, est_b, atol=1e-9, rtol=0)
+        np.testing.assert_array_equal(int_a, int_b)
+        checked += len(ids_a)
+    assert checked > 200
+
+
+def test_unknown_filter_is_refused():
+    with pytest.raises(ValueError, match="filter"):
+        Sensor({"filter": "ukf"}, np.random.default_rng(0))

@@ -109,6 +109,7 @@ def test_forks_share_the_core_but_not_the_state():
     road.step(0.1)
     twin = copy.deepcopy(road)
     assert twin.core is road.core is compiled_traffic(road.network)
+    assert road.core_state is not None and twin.core_state is None
     before = [v.position.copy() for v in road.vehicles]
     twin.act()
     twin.step(0.1)

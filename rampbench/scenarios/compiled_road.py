@@ -119,6 +119,7 @@ class CompiledTraffic:
         self.network = network
         self.kinds = kinds
         self.table = LaneTable(network)
+        self._lane_ids: np.ndarray | None = None  # the scenario's lane id per table lane
 
     def __deepcopy__(self, memo) -> CompiledTraffic:
         # holds no per-episode state: a copied road (a counterfactual) shares it
@@ -131,7 +132,9 @@ class CompiledTraffic:
         if cached is not None:
             return cached
         kind = self.kinds.get(type(v), k.PYTHON)
-        if kind != k.PYTHON and v.route:
+        if kind == k.PYTHON and isinstance(v, Vehicle) and type(v).step is Vehicle.step:
+            kind = k.KINEMATIC
+        if kind in (k.IDM, k.MERGING) and v.route:
             raise NotImplementedError("compiled traffic: vehicles with a route")
         if isinstance(v, Landmark) or not v.solid:
             raise NotImplementedError("compiled traffic: non-solid objects")
@@ -180,9 +183,10 @@ class CompiledTraffic:
         ei_row[:] = ints
 
     def _state(self, road) -> _RoadState:
-        """The road's arrays: kept from the last step while the road holds the same
-        objects and nobody moved them (``FastRoad.invalidate``), else gathered anew; the
-        rows of vehicles with their own ``step`` (the ego) are always read again."""
+        """The road's arrays, kept from step to step. Rows of objects that stay are kept
+        when vehicles enter or leave; ``FastRoad.invalidate`` (objects moved by hand)
+        drops them all. Rows of vehicles with their own ``act`` (the ego) are read again
+        every time."""
         entities = road.vehicles + road.objects
         state = road.core_state
         if (
@@ -193,15 +197,60 @@ class CompiledTraffic:
             n = len(entities)
             ef = np.zeros((n, k.N_EF))
             ei = np.zeros((n, k.N_EI), dtype=np.int64)
+            # (the old state keeps its objects alive, so no new object has an old id)
+            kept = state.rows if state is not None else {}
             for row, v in enumerate(entities):
-                self._row(v, ef[row], ei[row])
-            own = [row for row in range(len(road.vehicles)) if ei[row, k.KIND] == k.PYTHON]
-            state = _RoadState(entities, len(road.vehicles), ef, ei, own)
+                old = kept.get(id(v))
+                if old is None:
+                    self._row(v, ef[row], ei[row])
+                else:
+                    ef[row], ei[row] = state.ef[old], state.ei[old]  # type: ignore[union-attr]
+            n_vehicles = len(road.vehicles)
+            own = [r for r in range(n_vehicles) if ei[r, k.KIND] in (k.PYTHON, k.KINEMATIC)]
+            rows = {id(v): row for row, v in enumerate(entities)}
+            state = _RoadState(entities, n_vehicles, ef, ei, own, rows)
             road.core_state = state
-        else:
-            for row in state.own:
-                self._row(entities[row], state.ef[row], state.ei[row])
+        for row in state.own:
+            self._row(entities[row], state.ef[row], state.ei[row])
         return state
+
+    def neighbour_vehicles(self, road, vehicle, lane_index):
+        """Road.neighbour_vehicles from the arrays of the last step, or None when the
+        road has none (moved by hand since, or ``vehicle`` is not on it)."""
+        state = road.core_state
+        me = None if state is None else state.rows.get(id(vehicle))
+        lane = self.table.index.get(lane_index)
+        if me is None or lane is None:
+            return None
+        t = self.table
+        front, rear = k.neighbours(state.ef, state.ei, t.lf, t.li, t.search, t.offsets, me, lane)
+        entities = state.entities
+        return (entities[front] if front >= 0 else None, entities[rear] if rear >= 0 else None)
+
+    def truth(self, road, skip, lane_ids: dict) -> tuple[np.ndarray, ...] | None:
+        """(vids, states [x, y, vx, vy, ax, ay, lane id], target lane ids) of every vehicle
+        on the road but ``skip``, from the arrays of the last step; None without them.
+        ``lane_ids`` maps lane indices to the scenario's lane ids (-1: none)."""
+        state = road.core_state
+        if state is None:
+            return None
+        if state.truth_rows is None:
+            rows = [r for r in range(state.n_vehicles) if state.entities[r] is not skip]
+            state.truth_rows = np.asarray(rows, dtype=np.int64)
+            state.vids = np.asarray([state.entities[r].vid for r in rows], dtype=int)
+        if self._lane_ids is None:
+            self._lane_ids = np.asarray([lane_ids.get(key, -1) for key in self.table.keys])
+        rows = state.truth_rows
+        ef, ei = state.ef[rows], state.ei[rows]
+        c, s = np.cos(ef[:, k.HEADING]), np.sin(ef[:, k.HEADING])
+        speed, acc = ef[:, k.SPEED], ef[:, k.ACC]
+        lane_id = self._lane_ids[ei[:, k.LANE]]
+        target = ei[:, k.TARGET_LANE]
+        target_id = np.where(target >= 0, self._lane_ids[target], lane_id)
+        states = np.column_stack(
+            [ef[:, k.X], ef[:, k.Y], speed * c, speed * s, acc * c, acc * s, lane_id]
+        ).astype(float)
+        return state.vids, states, target_id.astype(float)
 
     # -- Road.act / Road.step -----------------------------------------------------------
     def act(self, road) -> None:
@@ -224,19 +273,18 @@ class CompiledTraffic:
             if i < n_vehicles:  # a vehicle with its own act, in its place in the order
                 v = entities[i]
                 v.act()
-                target = getattr(v, "target_lane_index", None)
-                ei[i, k.TARGET_LANE] = t.index.get(target, -1) if target is not None else -1
+                self._row(v, ef[i], ei[i])
             lo = i + 1
         # the decisions reach the objects with the step (Road.act is always followed by
         # Road.step), so they are written back once
 
     def step(self, road, dt: float) -> None:
         state = self._state(road)
-        for row in state.own:
-            state.entities[row].step(dt)
-        for row in state.own:
-            self._row(state.entities[row], state.ef[row], state.ei[row])
         entities, ef, ei, n_vehicles = state.entities, state.ef, state.ei, state.n_vehicles
+        for row in state.own:
+            if ei[row, k.KIND] == k.PYTHON:
+                entities[row].step(dt)
+                self._row(entities[row], ef[row], ei[row])
         t = self.table
         k.step(ef, ei, t.lf, t.li, CONSTANTS, n_vehicles, dt)
         k.collide(ef, ei, n_vehicles, dt)
@@ -250,16 +298,21 @@ class CompiledTraffic:
             v.impact = (
                 np.array([floats[k.IMPACT_X], floats[k.IMPACT_Y]]) if ints[k.HAS_IMPACT] else None
             )
-            if ints[k.KIND] == k.PYTHON:
+            kind = ints[k.KIND]
+            if kind == k.PYTHON:
                 continue
             position = v.position
             position[0], position[1] = floats[k.X], floats[k.Y]
             v.heading = floats[k.HEADING]
             v.speed = floats[k.SPEED]
-            v.timer = floats[k.TIMER]
-            v.action = {"steering": floats[k.STEER], "acceleration": floats[k.ACC]}
             lane = ints[k.LANE]
             v.lane_index, v.lane = keys[lane], lanes[lane]
+            if kind == k.KINEMATIC:  # its own act made the action; the step clipped it
+                v.action["steering"] = floats[k.STEER]
+                v.action["acceleration"] = floats[k.ACC]
+                continue
+            v.timer = floats[k.TIMER]
+            v.action = {"steering": floats[k.STEER], "acceleration": floats[k.ACC]}
             v.target_lane_index = keys[ints[k.TARGET_LANE]]
 
 
@@ -272,3 +325,10 @@ class _RoadState:
     ef: np.ndarray
     ei: np.ndarray
     own: list[int]  # rows of vehicles with their own act / step
+    rows: dict[int, int]  # id(object) -> row
+    truth_rows: np.ndarray | None = None  # the rows and vehicle ids of CompiledTraffic.truth
+    vids: np.ndarray | None = None
+
+    def __deepcopy__(self, memo) -> None:
+        # a copied road gathers its own arrays (these are keyed on the originals' ids)
+        return None

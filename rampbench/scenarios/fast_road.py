@@ -19,11 +19,15 @@ equivalence test and ``benchmarks/scenario_speed.py`` use.
 from __future__ import annotations
 
 from bisect import bisect_left
+from typing import TYPE_CHECKING
 
 import numpy as np
 from highway_env.road.lane import AbstractLane, SineLane, StraightLane
 from highway_env.road.road import LaneIndex, Road, RoadNetwork
 from highway_env.vehicle.objects import Landmark
+
+if TYPE_CHECKING:
+    from rampbench.scenarios.compiled_road import CompiledTraffic
 
 # Padding of a lane's bounding box for the lane lookup [m]. A position outside every
 # padded box falls back to the full scan, so this only affects speed, never results
@@ -95,7 +99,7 @@ class FastRoad(Road):
         self.fast = fast
         # the compiled traffic core (scenarios.compiled_road), set by the scenario's
         # Traffic; None: highway-env's per-object act and step
-        self.core = None
+        self.core: CompiledTraffic | None = None
         self.core_state = None  # its arrays between steps
         self.steps = 0
         self._cache_key: tuple[int, int] | None = None
@@ -110,6 +114,11 @@ class FastRoad(Road):
         """Forget cached positions (vehicles were added, removed or moved by hand)."""
         self._cache_key = None
         self.core_state = None
+
+    def vehicles_changed(self) -> None:
+        """Vehicles were added or removed (none moved): the compiled core keeps the rows
+        of those that stay."""
+        self._cache_key = None
 
     def _refresh(self) -> None:
         key = (self.steps, len(self.vehicles) + len(self.objects))
@@ -177,6 +186,11 @@ class FastRoad(Road):
         lane_index = lane_index or vehicle.lane_index
         if not lane_index:
             return None, None
+        core = self._compiled()
+        if core is not None:
+            found = core.neighbour_vehicles(self, vehicle, lane_index)
+            if found is not None:
+                return found
         self._refresh()
         s = self.network.get_lane(lane_index).local_coordinates(vehicle.position)[0]
         coords, objs = self._sorted_on(lane_index)
@@ -186,15 +200,21 @@ class FastRoad(Road):
         return v_front, v_rear
 
     # -- dynamics and collisions -----------------------------------------------------
+    def _compiled(self) -> CompiledTraffic | None:
+        # recorded trajectories (drawn when rendering) come from the objects' own step
+        return None if self.record_history else self.core
+
     def act(self) -> None:
-        if self.core is not None:
-            self.core.act(self)
+        core = self._compiled()
+        if core is not None:
+            core.act(self)
         else:
             super().act()
 
     def step(self, dt: float) -> None:
-        if self.core is not None:
-            self.core.step(self, dt)
+        core = self._compiled()
+        if core is not None:
+            core.step(self, dt)
             self.steps += 1
             return
         if not self.fast:

@@ -437,6 +437,10 @@ class RampEnv(AbstractEnv):
     # -- per simulation step ----------------------------------------------------------
     def _truth(self) -> TruthFrame:
         lane_ids = self.layout.lane_ids
+        if self.road.core is not None:
+            arrays = self.road.core.truth(self.road, self.vehicle, lane_ids)
+            if arrays is not None:
+                return TruthFrame(self.time, *arrays)
         others = [v for v in self.road.vehicles if v is not self.vehicle]
         n = len(others)
         states = np.zeros((n, N_STATE))

@@ -245,4 +245,4 @@ class Traffic:
                 speed = desired if rear is None else min(desired, rear.speed)
                 self.spawn_idm(lane_index, where[1], desired, speed)
                 self._pending_gap[lane_id] = self._gap()
-        self.road.invalidate()
+        self.road.vehicles_changed()

@@ -28,8 +28,10 @@ N_EF = 18
 LANE, TARGET_LANE, KIND, IS_VEHICLE, IS_CONTROLLED, CRASHED, HAS_IMPACT = range(7)
 NEXT_TARGET, SOLID, IS_OBSTACLE, CHECK_COLLISIONS, COLLIDABLE, LANE_CHANGE = range(7, 13)
 N_EI = 13
-# KIND: who moves the entity
-PYTHON, IDM, MERGING = 0, 1, 2  # python: its own act/step (the ego, parked vehicles)
+# KIND: who moves the entity. PYTHON: its own act and step (parked vehicles); KINEMATIC:
+# its own act (the ego's controllers), highway-env's Vehicle.step here; IDM / MERGING:
+# act and step here
+PYTHON, IDM, MERGING, KINEMATIC = 0, 1, 2, 3
 NO_TARGET = -2  # NEXT_TARGET: follow_road keeps the target lane
 
 # -- lane columns ---------------------------------------------------------------------
@@ -277,7 +279,7 @@ def act(ef, ei, lf, li, c, search, offsets, n_vehicles, lo, hi):
     sees the lane decisions of those before it, as in Road.act)."""
     for me in range(lo, hi):
         kind = ei[me, KIND]
-        if kind == PYTHON or ei[me, CRASHED]:
+        if (kind != IDM and kind != MERGING) or ei[me, CRASHED]:
             continue
         if ei[me, NEXT_TARGET] != NO_TARGET:  # follow_road, resolved in Python
             ei[me, TARGET_LANE] = ei[me, NEXT_TARGET]
@@ -303,7 +305,7 @@ def after_end(ef, ei, lf, li, n_vehicles):
     """Compiled vehicles whose target lane ends here (ControlledVehicle.follow_road)."""
     flags = np.zeros(n_vehicles, dtype=np.bool_)
     for me in range(n_vehicles):
-        if ei[me, KIND] != PYTHON and not ei[me, CRASHED]:
+        if (ei[me, KIND] == IDM or ei[me, KIND] == MERGING) and not ei[me, CRASHED]:
             lane = ei[me, TARGET_LANE]
             s, _ = local_coordinates(lf, li, lane, ef[me, X], ef[me, Y])
             flags[me] = s > lf[lane, L_LENGTH] - VEHICLE_LENGTH / 2
@@ -312,11 +314,14 @@ def after_end(ef, ei, lf, li, n_vehicles):
 
 @njit(cache=True)
 def step(ef, ei, lf, li, c, n_vehicles, dt):
-    """IDMVehicle.step (timer, then Vehicle.step) for every compiled vehicle."""
+    """IDMVehicle.step (timer, then Vehicle.step) of every IDM / MERGING vehicle and
+    Vehicle.step of every KINEMATIC one."""
     for me in range(n_vehicles):
-        if ei[me, KIND] == PYTHON:
+        kind = ei[me, KIND]
+        if kind == PYTHON:
             continue
-        ef[me, TIMER] += dt
+        if kind != KINEMATIC:
+            ef[me, TIMER] += dt
         # Vehicle.clip_actions
         if ei[me, CRASHED]:
             ef[me, STEER] = 0.0

@@ -1,4 +1,11 @@
-"""One filterpy Kalman filter per tracked vehicle, constant-acceleration model."""
+"""Constant-acceleration Kalman filters of the tracked vehicles.
+
+:class:`KalmanBank` (the default, ``sensing.filter = "batched"``) holds every track's
+state and covariance in arrays and predicts / corrects all tracks of one V2V broadcast
+at once; :class:`FilterpyBank` keeps one filterpy ``KalmanFilter`` per vehicle, the
+reference the batched filters are tested against (equal within 1e-9). Both take the
+same calls from :class:`rampbench.sensing.sensor.Sensor`.
+"""
 
 from __future__ import annotations
 
@@ -6,6 +13,7 @@ from functools import lru_cache
 
 import numpy as np
 from filterpy.kalman import KalmanFilter
+from numba import njit
 
 # Filter state order: [x, vx, ax, y, vy, ay]; messages come as [x, y, vx, vy, ax, ay].
 _MEAS_TO_STATE = np.array([0, 3, 1, 4, 2, 5])
@@ -70,3 +78,183 @@ class Track:
             F, _ = _transition(dt, self.jerk_std)
             x = F @ x
         return _H @ x
+
+
+FILTERS = ("batched", "filterpy")
+
+
+class FilterpyBank:
+    """One :class:`Track` (filterpy) per vehicle."""
+
+    def __init__(self, sigma: np.ndarray, jerk_std: float) -> None:
+        self.sigma = sigma
+        self.jerk_std = jerk_std
+        self.tracks: dict[int, Track] = {}
+
+    def update(self, t: float, ids, z: np.ndarray, lanes, targets) -> None:
+        """Messages sent at ``t``: row i of ``z`` ([x, y, vx, vy, ax, ay]) from ``ids[i]``."""
+        for vid, zi, lane, target in zip(ids, z, lanes, targets, strict=True):
+            track = self.tracks.get(vid)
+            if track is None:
+                track = Track(t, zi, self.sigma, self.jerk_std, lane)
+                track.target_lane = target
+                self.tracks[vid] = track
+            else:
+                track.update(t, zi, lane, target)
+
+    def estimates(self, t: float, max_age: float, prune: bool):
+        """(ids, states [x, y, vx, vy, ax, ay, lane] at ``t``, target lanes) of live tracks."""
+        ids, rows, targets = [], [], []
+        for vid, track in list(self.tracks.items()):
+            if t - track.t_last_message > max_age:
+                if prune:
+                    del self.tracks[vid]
+                continue
+            ids.append(vid)
+            rows.append(np.append(track.state_at(t), track.lane))
+            targets.append(track.target_lane)
+        return ids, rows, targets
+
+    def last_message(self, vid: int) -> float | None:
+        track = self.tracks.get(vid)
+        return None if track is None else track.t_last_message
+
+
+@njit(cache=True)
+def _transition_into(F, Q, dt, jerk_std):
+    """F and Q of :func:`_transition` for one time step, written into ``F`` and ``Q``."""
+    F[:] = 0.0
+    Q[:] = 0.0
+    g = (dt**3 / 6, dt**2 / 2, dt)
+    for k in (0, 3):
+        for i in range(3):
+            F[k + i, k + i] = 1.0
+            for j in range(3):
+                Q[k + i, k + j] = (g[i] * g[j]) * jerk_std**2
+        F[k, k + 1] = dt
+        F[k + 1, k + 2] = dt
+        F[k, k + 2] = 0.5 * dt * dt
+
+
+@njit(cache=True)
+def _predict_update(x, P, clock, rows, t, z, R, perm, jerk_std):
+    """Track._advance to ``t``, then filterpy's KalmanFilter.update (Joseph form), for
+    the tracks ``rows`` with measurements ``z`` ([x, y, vx, vy, ax, ay] rows)."""
+    F = np.empty((6, 6))
+    Q = np.empty((6, 6))
+    eye = np.eye(6)
+    H = eye[perm]
+    for n in range(len(rows)):
+        r = rows[n]
+        dt = np.round(t - clock[r], 6)
+        if dt > 0:
+            _transition_into(F, Q, dt, jerk_std)
+            x[r] = F @ x[r]
+            P[r] = (F @ P[r]) @ F.T + Q
+            clock[r] = t
+        xr, Pr = x[r], P[r]
+        y = z[n] - H @ xr
+        PHT = Pr @ H.T
+        S = H @ PHT + R
+        K = PHT @ np.linalg.inv(S)
+        x[r] = xr + K @ y
+        I_KH = eye - K @ H
+        P[r] = (I_KH @ Pr) @ I_KH.T + (K @ R) @ K.T
+
+
+@njit(cache=True)
+def _predicted(x, clock, rows, t, jerk_std):
+    """Track.state_at for the tracks ``rows`` (filter state order)."""
+    out = np.empty((len(rows), 6))
+    F = np.empty((6, 6))
+    Q = np.empty((6, 6))
+    for n in range(len(rows)):
+        r = rows[n]
+        dt = np.round(t - clock[r], 6)
+        if dt > 0:
+            _transition_into(F, Q, dt, jerk_std)
+            out[n] = F @ x[r]
+        else:
+            out[n] = x[r]
+    return out
+
+
+class KalmanBank:
+    """All tracks' filters in arrays: filterpy's predict and (Joseph-form) update for
+    the vehicles of one broadcast in one compiled call."""
+
+    def __init__(self, sigma: np.ndarray, jerk_std: float) -> None:
+        self.jerk_std = jerk_std
+        self.R = np.diag(np.maximum(sigma, 1e-3) ** 2)
+        self.P0 = _H.T @ self.R @ _H
+        self.row: dict[int, int] = {}  # vehicle id -> row
+        cap = 8
+        self.ids = np.zeros(cap, dtype=np.int64)
+        self.x = np.zeros((cap, 6))
+        self.P = np.zeros((cap, 6, 6))
+        self.t = np.zeros(cap)
+        self.t_last = np.zeros(cap)
+        self.lane = np.zeros(cap)
+        self.target = np.zeros(cap)
+        self.n = 0
+
+    def _grow(self) -> None:
+        for name in ("ids", "x", "P", "t", "t_last", "lane", "target"):
+            a = getattr(self, name)
+            setattr(self, name, np.concatenate([a, np.zeros_like(a)]))
+
+    def _add(self, vid: int, t: float, z: np.ndarray, lane: float, target: float) -> None:
+        if self.n == len(self.ids):
+            self._grow()
+        r = self.n
+        self.row[vid] = r
+        self.ids[r], self.t[r], self.t_last[r] = vid, t, t
+        self.x[r] = _H.T @ z
+        self.P[r] = self.P0
+        self.lane[r], self.target[r] = lane, target
+        self.n += 1
+
+    def update(self, t: float, ids, z: np.ndarray, lanes, targets) -> None:
+        """Messages sent at ``t``: row i of ``z`` ([x, y, vx, vy, ax, ay]) from ``ids[i]``."""
+        old, old_i = [], []
+        for i, vid in enumerate(ids):
+            r = self.row.get(int(vid))
+            if r is None:
+                self._add(int(vid), t, z[i], lanes[i], targets[i])
+            elif not t < self.t[r] - 1e-9:  # an older message than the clock is dropped
+                old.append(r)
+                old_i.append(i)
+        if not old:
+            return
+        rows = np.asarray(old, dtype=np.int64)
+        zi = np.ascontiguousarray(z[np.asarray(old_i)], dtype=float)
+        _predict_update(self.x, self.P, self.t, rows, float(t), zi, self.R, _MEAS_TO_STATE,
+                        float(self.jerk_std))  # fmt: skip
+        self.t_last[rows] = t
+        self.lane[rows] = np.asarray(lanes, dtype=float)[old_i]
+        self.target[rows] = np.asarray(targets, dtype=float)[old_i]
+
+    def estimates(self, t: float, max_age: float, prune: bool):
+        """(ids, states [x, y, vx, vy, ax, ay, lane] at ``t``, target lanes) of live tracks."""
+        n = self.n
+        live = ~(t - self.t_last[:n] > max_age)
+        if prune and not live.all():
+            self._keep(live)
+            n, live = self.n, np.ones(self.n, dtype=bool)
+        rows = np.flatnonzero(live)
+        x = _predicted(self.x, self.t, rows, float(t), float(self.jerk_std))
+        states = np.concatenate([x[:, _MEAS_TO_STATE], self.lane[rows, None]], axis=1)
+        return self.ids[rows], states, self.target[rows]
+
+    def _keep(self, keep: np.ndarray) -> None:
+        rows = np.flatnonzero(keep)
+        m = len(rows)
+        for name in ("ids", "x", "P", "t", "t_last", "lane", "target"):
+            a = getattr(self, name)
+            a[:m] = a[rows]
+        self.n = m
+        self.row = {int(vid): r for r, vid in enumerate(self.ids[:m])}
+
+    def last_message(self, vid: int) -> float | None:
+        r = self.row.get(vid)
+        return None if r is None else float(self.t_last[r])

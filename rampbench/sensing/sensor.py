@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from rampbench.sensing.kalman import Track
+from rampbench.sensing.kalman import FILTERS, FilterpyBank, KalmanBank
 from rampbench.sensing.truth import N_STATE, TruthFrame
 from rampbench.sensing.v2v import V2VChannel
 
@@ -33,6 +33,7 @@ def default_config() -> dict:
         "noise_acc": 0.3,  # [m/s^2]
         "jerk_std": 2.0,  # process noise of the constant-acceleration model [m/s^3]
         "max_track_age_s": 1.0,  # a track without messages for longer is dropped
+        "filter": "batched",  # all tracks in arrays; "filterpy": one KalmanFilter each
     }
 
 
@@ -58,14 +59,22 @@ class Sensor:
             noise_vel=c["noise_vel"],
             noise_acc=c["noise_acc"],
         )
+        if c["filter"] not in FILTERS:
+            raise ValueError(f"unknown sensing filter {c['filter']!r}; choose from {FILTERS}")
         self.mode = mode
         self.n = int(c["max_neighbours"])
-        self.tracks: dict[int, Track] = {}
+        self.tracks = self._bank()
+        self._looked: tuple[float, tuple] | None = None  # (t, estimates) of the last look
         self.last: dict[int, tuple[float, np.ndarray, float]] = {}  # raw: (t, state, intent)
+
+    def _bank(self) -> KalmanBank | FilterpyBank:
+        bank = KalmanBank if self.config["filter"] == "batched" else FilterpyBank
+        return bank(self.channel.sigma, self.config["jerk_std"])
 
     def reset(self, t0: float = 0.0) -> None:
         self.channel.reset(t0)
-        self.tracks = {}
+        self.tracks = self._bank()
+        self._looked = None
         self.last = {}
 
     def prime(self, frame: TruthFrame, ego_xy: np.ndarray) -> None:
@@ -81,30 +90,41 @@ class Sensor:
 
     def sense(self, frame: TruthFrame, ego_xy: np.ndarray) -> None:
         """Called every simulation step: vehicles broadcast, arrived messages are used."""
+        self._looked = None
         self.channel.broadcast(frame, ego_xy)
-        for m in self.channel.deliver(frame.t):
+        for b in self.channel.deliver(frame.t):
             if self.mode == "raw":
-                prev = self.last.get(m.sender)
-                if prev is None or prev[0] <= m.t_sent:
-                    self.last[m.sender] = (m.t_sent, m.state, m.target_lane)
+                for vid, state, target in zip(
+                    b.senders.tolist(), b.states, b.target_lane.tolist(), strict=True
+                ):
+                    prev = self.last.get(vid)
+                    if prev is None or prev[0] <= b.t_sent:
+                        self.last[vid] = (b.t_sent, state, target)
                 continue
-            track = self.tracks.get(m.sender)
-            if track is None:
-                self.tracks[m.sender] = Track(
-                    m.t_sent, m.state[:6], self.channel.sigma, self.config["jerk_std"], m.state[6]
-                )
-                self.tracks[m.sender].target_lane = m.target_lane
-            else:
-                track.update(m.t_sent, m.state[:6], m.state[6], m.target_lane)
+            self.tracks.update(b.t_sent, b.senders, b.states[:, :6], b.states[:, 6], b.target_lane)
 
     def estimates(self, t: float, prune: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """World-frame estimates at ``t`` of every live track: (ids, states (n, 7), intents).
 
         ``prune=False`` skips silent tracks without dropping them, so that a look between
         decisions (the car-following loop's) leaves the tracks as they were."""
+        if not prune:
+            # a look between decisions (car following, the planner, the observation)
+            # changes nothing, so one per simulation step serves them all
+            if self._looked is not None and self._looked[0] == t:
+                return self._looked[1]
+            result = self._estimates(t, prune=False)
+            for a in result:
+                a.flags.writeable = False  # shared by every look of this step
+            self._looked = (t, result)
+            return result
+        self._looked = None
+        return self._estimates(t, prune=True)
+
+    def _estimates(self, t: float, prune: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         max_age = self.config["max_track_age_s"]
-        ids, rows, intents = [], [], []
         if self.mode == "raw":
+            ids, rows, intents = [], [], []
             for vid, (ts, state, intent) in list(self.last.items()):
                 if t - ts > max_age:
                     if prune:
@@ -114,15 +134,9 @@ class Sensor:
                 rows.append(state)
                 intents.append(intent - state[6])
         else:
-            for vid, track in list(self.tracks.items()):
-                if t - track.t_last_message > max_age:
-                    if prune:
-                        del self.tracks[vid]
-                    continue
-                ids.append(vid)
-                rows.append(np.append(track.state_at(t), track.lane))
-                intents.append(track.target_lane - track.lane)
-        if not rows:
+            ids, rows, targets = self.tracks.estimates(t, max_age, prune)
+            intents = [target - row[6] for target, row in zip(targets, rows, strict=True)]
+        if not len(ids):
             return np.zeros(0, dtype=int), np.zeros((0, N_STATE)), np.zeros(0)
         intents_arr = np.asarray(intents, dtype=float)
         if self.mode == "onboard":

@@ -11,13 +11,14 @@ from rampbench.sensing.truth import TruthFrame
 
 
 @dataclass(frozen=True)
-class Message:
-    """One broadcast: sender id, send time, measured state row, lane intention."""
+class Broadcast:
+    """The messages of one send slot that got through: sender ids, the send time, each
+    sender's measured state row and its lane intention."""
 
-    sender: int
     t_sent: float
-    state: np.ndarray
-    target_lane: float
+    senders: np.ndarray
+    states: np.ndarray  # (n, 7): [x, y, vx, vy, ax, ay, lane]
+    target_lane: np.ndarray
 
 
 class V2VChannel:
@@ -42,7 +43,7 @@ class V2VChannel:
         self.latency_s = latency_s
         self.loss_prob = loss_prob
         self.sigma = np.array([noise_pos, noise_pos, noise_vel, noise_vel, noise_acc, noise_acc])
-        self._queue: list[tuple[float, Message]] = []
+        self._queue: list[tuple[float, Broadcast]] = []
         self._next_send = 0.0
 
     def reset(self, t0: float = 0.0) -> None:
@@ -60,16 +61,22 @@ class V2VChannel:
         dist = np.hypot(frame.states[:, 0] - ego_xy[0], frame.states[:, 1] - ego_xy[1])
         noise = self.rng.normal(size=(n, 6)) * self.sigma
         lost = self.rng.random(n) < self.loss_prob
-        t_arrive = frame.t + self.latency_s
-        for i in np.flatnonzero((dist <= self.range_m) & ~lost):
-            state = frame.states[i].copy()
-            state[:6] += noise[i]
-            self._queue.append(
-                (t_arrive, Message(int(frame.ids[i]), frame.t, state, float(frame.target_lane[i])))
+        sent = np.flatnonzero((dist <= self.range_m) & ~lost)
+        if len(sent) == 0:
+            return
+        states = frame.states[sent].copy()
+        states[:, :6] += noise[sent]
+        self._queue.append(
+            (
+                frame.t + self.latency_s,
+                Broadcast(frame.t, frame.ids[sent].astype(np.int64), states,
+                          frame.target_lane[sent].astype(float)),
             )
+        )  # fmt: skip
 
-    def deliver(self, t: float) -> list[Message]:
-        """Messages that have arrived by time ``t``, in send order."""
-        arrived = [m for ta, m in self._queue if ta <= t + 1e-9]
-        self._queue = [(ta, m) for ta, m in self._queue if ta > t + 1e-9]
+    def deliver(self, t: float) -> list[Broadcast]:
+        """Broadcasts that have arrived by time ``t``, in send order."""
+        arrived = [b for ta, b in self._queue if ta <= t + 1e-9]
+        if arrived:
+            self._queue = [(ta, b) for ta, b in self._queue if ta > t + 1e-9]
         return arrived
