@@ -66,12 +66,12 @@ class PIDVehicle(ControlledVehicle):
         heading_error = utils.wrap_to_pi(np.arctan2(dy, dx) - self.heading)
         heading_rate = self.lateral_pid(float(heading_error), self.dt)
         # Heading rate -> steering through the kinematic bicycle model (as highway-env).
+        # (min / max: np.clip's value on scalars at a fraction of its cost)
         slip = np.arcsin(
-            np.clip(self.LENGTH / 2 / utils.not_zero(self.speed) * heading_rate, -1, 1)
+            min(max(self.LENGTH / 2 / utils.not_zero(self.speed) * heading_rate, -1), 1)
         )
-        steering = float(
-            np.clip(np.arctan(2 * np.tan(slip)), -self.MAX_STEERING_ANGLE, self.MAX_STEERING_ANGLE)
-        )
+        limit = self.MAX_STEERING_ANGLE
+        steering = float(min(max(np.arctan(2 * np.tan(slip)), -limit), limit))
         acceleration = self.speed_pid(self.target_speed - self.speed, self.dt)
         acceleration = max(
             min(acceleration, self.acceleration_ceiling), -self.config["max_deceleration"]

@@ -217,6 +217,7 @@ class RampEnv(AbstractEnv):
         self._lc_from = self._lc_to = -1  # lane ids of the change in progress
         self._lc_started: dict | None = None  # the gaps a lane change started into
         self._forks: list[Counterfactual] = []  # one per lane change, until 5 s after it
+        self._view: tuple[float, dict] | None = None  # the sensed view of one time
         self._static_ids = [v.vid for v in self.road.vehicles if isinstance(v, StationaryVehicle)]
         self._events = {k: 0.0 for k in REWARD_COMPONENTS}
         self._episode_reward = EpisodeReward(self.config["reward"])
@@ -362,13 +363,17 @@ class RampEnv(AbstractEnv):
         the lane it announces over V2V (its target lane) and speed."""
         _, states, intents = self.sensor.estimates(self.time, prune=False)
         lanes = np.round(states[:, 6]).astype(int)
-        return {
+        view = {
             "rel_x": states[:, 0] - float(self.vehicle.position[0]),
             "rel_y": states[:, 1] - float(self.vehicle.position[1]),
             "lane": lanes,
             "announced": lanes + np.round(intents).astype(int),
             "speed": np.hypot(states[:, 2], states[:, 3]),
         }
+        for a in view.values():
+            a.flags.writeable = False
+        self._view = (self.time, view)
+        return view
 
     def _goal_lane(self) -> int | None:
         """The lane one step toward the goal, if the ego is not in a goal lane."""
