@@ -53,7 +53,8 @@ bench: setup
 	nice -n 10 $(REPLAY_PYTHON) benchmarks/replay_speed.py --out results/bench.md.new
 	nice -n 10 $(BIN)/python benchmarks/scaling.py --out results/bench.md.new
 	nice -n 10 $(BIN)/python benchmarks/grid_workers.py --out results/bench.md.new
-	nice -n 10 $(BIN)/python benchmarks/fast_path_equivalence.py --out results/bench.md.new
+	nice -n 10 $(BIN)/python benchmarks/core_equivalence.py --out results/bench.md.new
+	nice -n 10 $(BIN)/python benchmarks/compile_time.py --out results/bench.md.new
 	# the estimates time the committed runs of each root that exists (superseded roots left
 	# results/ with planner 1; see results/README.md)
 	$(if $(wildcard results/paper/runs),$(BIN)/python benchmarks/estimate_reproduce.py --profile paper $(wildcard results/quick results/paper) --bare-episodes 6 --out results/bench.md.new)

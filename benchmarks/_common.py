@@ -31,3 +31,15 @@ def time_it(fn: Callable[[], object], repeats: int, inner: int) -> list[float]:
             fn()
         out.append((time.perf_counter() - t0) / inner * 1e6)
     return out
+
+
+# The simulation paths a benchmark compares (environment config overrides):
+# compiled: the default, the numba traffic core and the batched Kalman filters;
+# objects: the fast path before the core (highway-env objects with rampbench's cheaper
+#   lane lookup, neighbour search and collision pre-check; one filterpy filter per track);
+# stock: highway-env's own objects and methods throughout, filterpy filters.
+PATHS: dict[str, dict] = {
+    "compiled": {},
+    "objects": {"traffic_core": "objects", "sensing": {"filter": "filterpy"}},
+    "stock": {"fast": False, "sensing": {"filter": "filterpy"}},
+}

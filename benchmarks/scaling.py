@@ -1,8 +1,9 @@
 """How the cost grows: per-decision time vs number of vehicles, replay time vs size.
 
-Vehicles: rampbench's cut-in and cut-out with the traffic density raised from 5 to 45
-vehicles per km per lane (mean vehicle count reported), random policy, fast path on and
-off; ms per decision, Kalman sensing included. Replay: sample + combined-TD priority
+Vehicles: rampbench's cut-in and cut-out with the traffic density raised from 5 to 60
+vehicles per km per lane (mean vehicle count reported), random policy, the compiled core
+against the object fast path (``_common.PATHS``); ms per decision, Kalman sensing
+included, and the compiled path's cost per vehicle. Replay: sample + combined-TD priority
 update of a batch of 64 in a prioritized buffer of 10 k ... 1 M transitions.
 
     python benchmarks/scaling.py [--episodes 4] [--repeats 3] [--out results/bench.md]
@@ -14,17 +15,17 @@ import argparse
 import time
 
 import numpy as np
-from _common import emit, spread, time_it  # benchmarks run as scripts: python benchmarks/NAME.py
+from _common import PATHS, emit, spread, time_it  # benchmarks run as scripts
 
 from rampbench.agents.replay import ReplayBuffer
 from rampbench.scenarios import make
 
-DENSITIES = (5.0, 10.0, 20.0, 30.0, 45.0)  # veh/km/lane
+DENSITIES = (5.0, 10.0, 20.0, 30.0, 45.0, 60.0)  # veh/km/lane
 REPLAY_SIZES = (10_000, 100_000, 1_000_000)
 
 
-def ms_per_decision(scenario: str, density: float, fast: bool, episodes: int, seed: int):
-    env = make(scenario, {"density": density, "fast": fast})
+def ms_per_decision(scenario: str, density: float, path: str, episodes: int, seed: int):
+    env = make(scenario, {**PATHS[path], "density": density})
     rng = np.random.default_rng(seed)
     n, counts, t0 = 0, [], time.perf_counter()
     for ep in range(episodes):
@@ -75,22 +76,24 @@ def vehicle_section(episodes: int, repeats: int) -> list[str]:
         f"random policy, {episodes} episodes x {repeats} repeats; ms per decision"
         " (5 simulation steps + sensing), median (min-max)",
         "",
-        "| scenario | density veh/km/lane | mean vehicles | fast ms/decision |"
-        " fast off ms/decision | off/fast |",
-        "|---|---|---|---|---|---|",
+        "| scenario | density veh/km/lane | mean vehicles | compiled ms/decision |"
+        " object fast path ms/decision | fast path / compiled | compiled µs per vehicle |",
+        "|---|---|---|---|---|---|---|",
     ]
+    ms_per_decision("cut-in", 20.0, "compiled", 1, 0)  # compile / load once
     for scenario in ("cut-in", "cut-out"):
         for density in DENSITIES:
             fast, slow, ratio, count = [], [], [], 0.0
             for r in range(repeats):
-                f, count = ms_per_decision(scenario, density, True, episodes, 100 * r)
-                s, _ = ms_per_decision(scenario, density, False, episodes, 100 * r)
+                f, count = ms_per_decision(scenario, density, "compiled", episodes, 100 * r)
+                s, _ = ms_per_decision(scenario, density, "objects", episodes, 100 * r)
                 fast.append(f)
                 slow.append(s)
                 ratio.append(s / f)
+            per_vehicle = [1e3 * f / count for f in fast]
             lines.append(
                 f"| {scenario} | {density:.0f} | {count:.0f} | {spread(fast)} | {spread(slow)} |"
-                f" {spread(ratio)} |"
+                f" {spread(ratio)} | {spread(per_vehicle, 0)} |"
             )
             print(lines[-1], flush=True)
     return lines + [""]

@@ -3,8 +3,9 @@
 Stock reference: ``merge-generic-v0`` with the ego moved onto the ramp (as in
 ``highway-env-notes.md``), its Kinematics observation, DiscreteMetaAction, same
 simulation / policy frequencies, ``vehicles_count`` set to rampbench's mean vehicle
-count. rampbench is measured with its fast path on and off (the off path is stock
-highway-env's lane lookup, neighbour search and collision loop on rampbench's road).
+count. rampbench is measured on its three simulation paths (``_common.PATHS``): the
+compiled traffic core (the default), the object fast path it replaced, and stock
+highway-env objects on rampbench's road; sensing (V2V + Kalman) included in all.
 Random policies; each configuration runs ``--repeats`` times, interleaved, and the
 median and spread (min-max) are reported, ratios computed within one run.
 
@@ -22,7 +23,7 @@ from itertools import repeat
 
 import gymnasium as gym
 import numpy as np
-from _common import emit, spread  # benchmarks run as scripts: python benchmarks/NAME.py
+from _common import PATHS, emit, spread  # benchmarks run as scripts: python benchmarks/NAME.py
 from highway_env.envs.merge_env import MergeGenericEnv
 
 from rampbench.scenarios import make
@@ -65,8 +66,10 @@ def run_stock(vehicles: int, episodes: int, seed: int, sim_hz: int, policy_hz: i
     return decisions / dt, decisions * (sim_hz // policy_hz) / dt, len(env.road.vehicles)
 
 
-def run_rampbench(scenario: str, fast: bool, episodes: int, seed: int, density: str, sensing: str):
-    env = make(scenario, {"fast": fast, "density": density, "sensing": {"mode": sensing}})
+def run_rampbench(scenario: str, path: str, episodes: int, seed: int, density: str, sensing: str):
+    config = {**PATHS[path], "density": density}
+    config["sensing"] = {**config.get("sensing", {}), "mode": sensing}
+    env = make(scenario, config)
     rng = np.random.default_rng(seed)
     decisions = 0
     counts = []
@@ -102,31 +105,34 @@ def main() -> None:
         f" {args.episodes} episodes x {args.repeats} repeats, median (min-max);"
         f" rampbench sensing {args.sensing}",
         "",
-        "| scenario | density | vehicles | stock dec/s | rampbench fast dec/s |"
-        " rampbench slow dec/s | fast/stock | fast/slow | fast sim steps/s |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| scenario | density | vehicles | highway-env dec/s | stock objects dec/s |"
+        " object fast path dec/s | compiled dec/s | compiled / fast path |"
+        " compiled / highway-env | compiled sim steps/s |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
+    run_rampbench("cut-in", "compiled", 1, 0, "medium", args.sensing)  # compile / load once
     cases = [(s, d) for s in ("cut-in", "cut-out") for d in args.densities.split(",")]
     for scenario, density in cases:
-        fast, slow, stock, ratio_stock, ratio_slow, steps = [], [], [], [], [], []
+        rates: dict[str, list[float]] = {p: [] for p in (*PATHS, "highway-env")}
+        vs_fast, vs_stock, steps = [], [], []
         vehicles = 0.0
-        for r in range(args.repeats):
-            f_dec, f_steps, vehicles = run_rampbench(
-                scenario, True, args.episodes, 1000 * r, density, args.sensing
-            )
-            s_dec, _, _ = run_rampbench(
-                scenario, False, args.episodes, 1000 * r, density, args.sensing
-            )
-            k_dec, _, _ = run_stock(round(vehicles), args.episodes, 1000 * r, 10, 2)
-            fast.append(f_dec)
-            slow.append(s_dec)
-            stock.append(k_dec)
-            steps.append(f_steps)
-            ratio_stock.append(f_dec / k_dec)
-            ratio_slow.append(f_dec / s_dec)
+        for r in range(args.repeats):  # interleaved, so drifts of the host hit all alike
+            for path in PATHS:
+                dec, sim, count = run_rampbench(
+                    scenario, path, args.episodes, 1000 * r, density, args.sensing
+                )
+                rates[path].append(dec)
+                if path == "compiled":
+                    vehicles, sim_steps = count, sim
+            stock_rate, _, _ = run_stock(round(vehicles), args.episodes, 1000 * r, 10, 2)
+            rates["highway-env"].append(stock_rate)
+            steps.append(sim_steps)
+            vs_fast.append(rates["compiled"][-1] / rates["objects"][-1])
+            vs_stock.append(rates["compiled"][-1] / rates["highway-env"][-1])
         lines.append(
-            f"| {scenario} | {density} | {vehicles:.0f} | {spread(stock)} | {spread(fast)} |"
-            f" {spread(slow)} | {spread(ratio_stock)} | {spread(ratio_slow)} |"
+            f"| {scenario} | {density} | {vehicles:.0f} | {spread(rates['highway-env'])} |"
+            f" {spread(rates['stock'])} | {spread(rates['objects'])} |"
+            f" {spread(rates['compiled'])} | {spread(vs_fast)} | {spread(vs_stock)} |"
             f" {spread(steps)} |"
         )
         print(lines[-1], flush=True)

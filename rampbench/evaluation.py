@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import csv
 import math
 import os
@@ -17,6 +18,7 @@ from rampbench.agents.base import Method
 from rampbench.config import EvalSettings
 from rampbench.control.planner import PLANNER_VERSION
 from rampbench.scenarios import ENV_IDS, REWARD_COMPONENTS, RampEnv, make
+from rampbench.scenarios.ramp_env import deep_update
 from rampbench.scenarios.trace import Trace
 
 ProgressHook = Callable[[int, dict], None]
@@ -26,7 +28,7 @@ def make_env(settings_env, action_mode: str, extra: dict | None = None) -> RampE
     """The environment of an :class:`~rampbench.config.EnvSettings` for a method."""
     config = settings_env.env_config(action_mode)
     if extra:
-        config.update(extra)
+        deep_update(config, copy.deepcopy(extra))
     return make(settings_env.scenario, config)
 
 

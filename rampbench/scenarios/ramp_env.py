@@ -57,10 +57,11 @@ N_STATICS = 2
 FAR = 500.0  # stand-in distance for "nothing there" [m]
 
 
-def _deep_update(base: dict, extra: dict) -> dict:
+def deep_update(base: dict, extra: dict) -> dict:
+    """``base`` updated in place with ``extra``, nested dicts merged key by key."""
     for key, value in extra.items():
         if isinstance(value, dict) and isinstance(base.get(key), dict):
-            _deep_update(base[key], value)
+            deep_update(base[key], value)
         else:
             base[key] = value
     return base
@@ -155,7 +156,7 @@ class RampEnv(AbstractEnv):
     def __init__(self, config: dict | None = None, render_mode: str | None = None) -> None:
         merged = self.default_config()
         if config:
-            _deep_update(merged, copy.deepcopy(config))
+            deep_update(merged, copy.deepcopy(config))
         self.trace = None
         self.planner = WaypointPlanner(merged["planner"])
         super().__init__(merged, render_mode)
@@ -163,7 +164,7 @@ class RampEnv(AbstractEnv):
     # -- gymnasium plumbing ---------------------------------------------------------
     def configure(self, config: dict) -> None:
         if config:
-            _deep_update(self.config, config)
+            deep_update(self.config, config)
         if self.config["offscreen_rendering"] is None:
             self.config["offscreen_rendering"] = self.render_mode != "human"
 
