@@ -194,6 +194,14 @@ def train(
         best = state.get("best_validation")
     if not (out / "config.json").exists():
         _atomic_json(out / "config.json", json.loads(json.dumps(config, default=str)))
+    elif start > 0:
+        # a run continued by other code says so: config.json keeps the commit that
+        # started it and lists every resume with the commit that carried it on
+        recorded = json.loads((out / "config.json").read_text())
+        recorded.setdefault("resumes", []).append(
+            {"episode": start, "git_commit": config["git_commit"]}
+        )
+        _atomic_json(out / "config.json", recorded)
     rows = _Rows(out / "train_episodes.csv", keep=lambda r: int(r["episode"]) < start)
     validation = _Rows(out / "validation.csv", keep=lambda r: int(r["episode"]) <= start)
     t0 = time.perf_counter()
