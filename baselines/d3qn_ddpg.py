@@ -36,6 +36,7 @@ from rampbench.agents.common import (
     EXPLORATION,
     ContinuousExploration,
     TorchStateMixin,
+    adam,
     critic_value,
     ego_features,
     ego_lanes,
@@ -134,9 +135,9 @@ class D3QNDDPG(TorchStateMixin, Method):
         for target, source in ((self.upper_target, self.upper), (self.actor_target, self.actor),
                                (self.critic_target, self.critic)):  # fmt: skip
             hard_update(target, source)
-        self.upper_opt = torch.optim.Adam(self.upper.parameters(), lr=c["upper_lr"])
-        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=c["actor_lr"])
-        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=c["critic_lr"])
+        self.upper_opt = adam(self.upper.parameters(), c["upper_lr"])
+        self.actor_opt = adam(self.actor.parameters(), c["actor_lr"])
+        self.critic_opt = adam(self.critic.parameters(), c["critic_lr"])
         self.upper_replay = ReplayBuffer(
             c["buffer_size"],
             {"s": ((STATE_DIM,), "float32"), "u": ((), "int64"), "r": ((), "float32"),

@@ -34,6 +34,7 @@ from rampbench.agents.common import (
     EXPLORATION,
     ContinuousExploration,
     TorchStateMixin,
+    adam,
     critic_value,
     ego_features,
     hard_update,
@@ -98,8 +99,8 @@ class HIDSDRL(TorchStateMixin, Method):
         self.critics_target = nn.ModuleList([mlp([STATE_DIM + 1, h, h, 1]) for _ in range(2)])
         hard_update(self.actor_target, self.actor)
         hard_update(self.critics_target, self.critics)
-        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=c["actor_lr"])
-        self.critic_opt = torch.optim.Adam(self.critics.parameters(), lr=c["critic_lr"])
+        self.actor_opt = adam(self.actor.parameters(), c["actor_lr"])
+        self.critic_opt = adam(self.critics.parameters(), c["critic_lr"])
         self.replay = ReplayBuffer(
             c["buffer_size"],
             {

@@ -33,6 +33,7 @@ from rampbench.agents.common import (
     DECISION_S,
     EpisodeReturns,
     TorchStateMixin,
+    adam,
     hard_update,
     history_sequence,
     lane_neighbours,
@@ -124,7 +125,7 @@ class RobustHRL(TorchStateMixin, Method):
         hard_update(self.options_target, self.options)
         hard_update(self.planner_target, self.planner)
         params = list(self.options.parameters()) + list(self.planner.parameters())
-        self.optimizer = torch.optim.Adam(params, lr=c["lr"])
+        self.optimizer = adam(params, c["lr"])
         t = c["history"]
         self.replay = ReplayBuffer(
             c["buffer_size"],

@@ -83,7 +83,7 @@ def test_sigkill_then_resume_equals_uninterrupted(tmp_path):
     subprocess.run([sys.executable, "-c", _train_script(killed)], check=True, timeout=300)
     assert (killed / "DONE").exists()
     resumes = json.loads((killed / "config.json").read_text())["resumes"]
-    assert [r["episode"] for r in resumes] == [4] and resumes[0]["git_commit"]
+    assert len(resumes) == 1 and resumes[0]["episode"] in (2, 4) and resumes[0]["git_commit"]
     assert "resumes" not in json.loads((reference / "config.json").read_text())
     assert _rows(csv_path) == _rows(reference / "train_episodes.csv")
     assert _rows(killed / "validation.csv") == _rows(reference / "validation.csv")

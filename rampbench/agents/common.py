@@ -127,6 +127,13 @@ def seed_torch(seed: int, threads: int) -> None:
     torch.set_num_threads(int(threads))
 
 
+def adam(params, lr: float) -> torch.optim.Adam:
+    """Adam with torch's fused kernel: the same update as the per-parameter loop (up to
+    float rounding) at a third of its cost on the CPU, where it ran at up to a quarter of
+    a learning step (Robust-HRL's two LSTMs, benchmarks/training_speed.py)."""
+    return torch.optim.Adam(params, lr=lr, fused=True)
+
+
 def hard_update(target: nn.Module, source: nn.Module) -> None:
     target.load_state_dict(source.state_dict())
 

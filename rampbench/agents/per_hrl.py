@@ -32,6 +32,7 @@ from rampbench.agents.base import Method
 from rampbench.agents.common import (
     EXPLORATION,
     TorchStateMixin,
+    adam,
     history_sequence,
     linear_epsilon,
     seed_torch,
@@ -122,7 +123,7 @@ class PERHRL(TorchStateMixin, Method):
         self.net = HierarchicalQNet(self.n_neighbours, c)
         self.target = HierarchicalQNet(self.n_neighbours, c)
         self.target.load_state_dict(self.net.state_dict())
-        self.optimizer = torch.optim.Adam(self.net.parameters(), lr=c["lr"])
+        self.optimizer = adam(self.net.parameters(), c["lr"])
         t, f = c["seq_len"], self.feature_dim
         self.replay = ReplayBuffer(
             c["buffer_size"],
