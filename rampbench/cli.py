@@ -10,7 +10,7 @@ import json
 import math
 import sys
 from pathlib import Path
-from typing import Annotated, NoReturn
+from typing import Annotated, Any, NoReturn
 
 import typer
 from pydantic import ValidationError
@@ -141,11 +141,23 @@ def evaluate(
     ] = "",
     episodes: Annotated[int, typer.Option(help="evaluation episodes")] = 200,
     seed: Annotated[int, typer.Option(help="first evaluation seed")] = 10_000,
-    density: Annotated[str, typer.Option(help="low, medium or high")] = "medium",
-    obstacle: Annotated[bool, typer.Option("--obstacle", help="stationary vehicle")] = False,
-    sensing: Annotated[str, typer.Option(help="kalman, raw or onboard")] = "kalman",
+    density: Annotated[
+        str | None, typer.Option(help="low, medium or high [default: medium, or the run's]")
+    ] = None,
+    obstacle: Annotated[
+        bool | None,
+        typer.Option("--obstacle/--no-obstacle", help="stationary vehicle [default: the run's]"),
+    ] = None,
+    sensing: Annotated[
+        str | None, typer.Option(help="kalman, raw or onboard [default: kalman, or the run's]")
+    ] = None,
     out_dir: Annotated[
-        Path | None, typer.Option("--out", help="write eval_episodes.csv, summary and traces here")
+        Path | None,
+        typer.Option(
+            "--out",
+            help="write eval_episodes.csv, summary and traces here (with --run: leaves the run"
+            " folder untouched; without: into the run folder, if it has no evaluation yet)",
+        ),
     ] = None,
     as_json: Annotated[bool, typer.Option("--json", help="print the summary as JSON")] = False,
 ) -> None:
@@ -154,10 +166,15 @@ def evaluate(
     from rampbench.config import EnvSettings, EvalSettings
     from rampbench.variants import method_overrides, resolve
 
+    condition: dict[str, Any] = {
+        key: value
+        for key, value in (("density", density), ("obstacle", obstacle), ("sensing", sensing))
+        if value is not None
+    }
     if run is not None:
         if variant:
             fail("--variant goes with --method; a run folder has its own variant")
-        _evaluate_run(run, episodes, seed, as_json)
+        _evaluate_run(run, episodes, seed, as_json, out_dir, condition)
         return
     if not method or not scenario:
         fail("give --run DIR, or --method and --scenario")
@@ -165,7 +182,7 @@ def evaluate(
         cls = get_method(method)
         spec = resolve(variant)
         config = method_overrides(variant, cls.default_config())
-        env = EnvSettings(scenario=scenario, density=density, obstacle=obstacle, sensing=sensing)
+        env = EnvSettings(scenario=scenario, **condition)
         settings = EvalSettings(
             method=method,
             env=env.model_copy(update=spec["env"]),  # a variant's sensing wins, as in training
@@ -296,29 +313,36 @@ def diagnose(
     )
 
 
-def _evaluate_run(run: Path, episodes: int, seed: int, as_json: bool) -> None:
-    from rampbench.config import EnvSettings, EvalSettings
-    from rampbench.evaluation import summary
-    from rampbench.training import load_run
+def _evaluate_run(
+    run: Path, episodes: int, seed: int, as_json: bool, out_dir: Path | None = None,
+    overrides: dict | None = None,
+) -> None:  # fmt: skip
+    from rampbench.runs import EvaluationExistsError, evaluate_run
 
     if not run.is_dir():
         fail(f"{run} is not a folder")
-    if (run / "eval_episodes.csv").exists():
-        fail(f"{run / 'eval_episodes.csv'} exists; this run is evaluated already")
+    if out_dir is None and (run / "eval_summary.json").exists():
+        fail(f"{run} is evaluated already; give --out to evaluate it again elsewhere")
     try:
-        agent, config = load_run(run)
-        settings = EvalSettings(
-            method=config["method"], env=EnvSettings(**config["env_settings"]),
-            episodes=episodes, seed=seed,
-        )  # fmt: skip
-    except (FileNotFoundError, KeyError, ValueError, json.JSONDecodeError) as exc:
-        fail(f"cannot read run {run}: {exc}")
-    label = f"{config['method']}{'+' + config['variant'] if config['variant'] else ''}"
-    rows, _ = _evaluate_with_progress(agent, settings, f"{label} on {config['scenario']}", run)
-    result = summary(config["method"], settings, rows, variant=config["variant"])
-    result["train_seed"] = config["seed"]
-    result["profile"] = config["profile"]
-    _write_json(run / "eval_summary.json", result)
+        config = json.loads((run / "config.json").read_text(encoding="utf-8"))
+        label = f"{config['method']}{'+' + config['variant'] if config['variant'] else ''}"
+        with _progress(f"{label} on {config['scenario']}", episodes, err.is_terminal) as bar:
+            task = bar.add_task("eval", total=episodes, success=0.0)
+            successes = 0
+
+            def hook(done: int, row: dict) -> None:
+                nonlocal successes
+                successes += row["outcome"] == "success"
+                bar.update(task, completed=done, success=100.0 * successes / done)
+
+            result = evaluate_run(run, episodes, seed, out_dir=out_dir, env_overrides=overrides,
+                                  progress=hook)  # fmt: skip
+    except EvaluationExistsError as exc:
+        fail(str(exc))
+    except ValidationError as exc:
+        fail(_validation_message(exc))
+    except (OSError, KeyError, ValueError, json.JSONDecodeError) as exc:
+        fail(f"cannot evaluate run {run}: {exc}")
     if as_json:
         sys.stdout.write(json.dumps(_jsonable(result)) + "\n")
     else:
@@ -357,12 +381,12 @@ def train(
     backend: Annotated[str, typer.Option(help="local or ray (job grid)")] = "local",
     address: Annotated[str | None, typer.Option(help="Ray cluster address")] = None,
 ) -> None:
-    """Train a method; one run folder per seed, resumable. With --workers > 1 or
-    --backend ray the seeds run as jobs of the grid (results root: the parent of --out)."""
+    """Train and evaluate a method; one run folder per seed under --out, resumable. With
+    --workers > 1 or --backend ray the seeds run as jobs of the grid."""
     from rampbench.agents import get_method
     from rampbench.config import PROFILES, EnvSettings
+    from rampbench.runs import complete_run
     from rampbench.training import TrainingError, run_dir
-    from rampbench.training import train as run_training
     from rampbench.variants import resolve
 
     if profile not in PROFILES:
@@ -394,8 +418,18 @@ def train(
 
         if obstacle or density != "medium":
             fail("the job grid trains at medium density without obstacle")
+        # --out is the root of the run folders here too, as for a single process
         jobs = [
-            TrainJob(scenario, method, variant, seed, n_episodes, prof.eval_episodes, profile)
+            TrainJob(
+                scenario,
+                method,
+                variant,
+                seed,
+                n_episodes,
+                prof.eval_episodes,
+                profile,
+                runs=out_dir.name,
+            )  # fmt: skip
             for seed in seed_list
         ]
         _run_grid(jobs, out_dir.parent, workers, backend, address)
@@ -418,18 +452,19 @@ def train(
                            eps=float(row.get("epsilon", 0.0)))  # fmt: skip
 
             try:
-                run_training(
-                    method, env_settings, folder, seed=seed, episodes=n_episodes,
-                    variant=variant or None, profile=profile, resume=resume,
-                    checkpoint_every=checkpoint_every, progress=hook,
+                result = complete_run(
+                    method, env_settings, folder, eval_episodes=prof.eval_episodes,
+                    evaluate_after=evaluate_after, train_progress=hook, seed=seed,
+                    episodes=n_episodes, variant=variant or None, profile=profile,
+                    resume=resume, checkpoint_every=checkpoint_every,
                     validate_every=n_validate, validate_episodes=n_validation_episodes,
                     method_config=dict(prof.method_config) or None,
                 )  # fmt: skip
             except TrainingError as exc:
                 fail(str(exc))
-        err.print(f"trained {folder}")
-        if evaluate_after and not (folder / "eval_episodes.csv").exists():
-            _evaluate_run(folder, prof.eval_episodes, 10_000, as_json=False)
+        err.print(f"{'evaluated' if result else 'trained'} {folder}")
+        if result:
+            _print_summary(result)
 
 
 def _run_grid(

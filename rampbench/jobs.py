@@ -13,6 +13,7 @@ running one job at a time with one torch thread.
 
 from __future__ import annotations
 
+import json
 import time
 import traceback
 from collections.abc import Callable, Iterable
@@ -41,9 +42,13 @@ class TrainJob:
     episodes: int
     eval_episodes: int
     profile: str
+    runs: str = "runs"  # the folder of run folders under the grid's root
 
     def folder(self, root: Path) -> Path:
-        return _run_folder(root, self.scenario, self.method, self.variant, self.seed)
+        from rampbench.training import run_dir
+
+        return run_dir(root / self.runs, self.scenario, self.method, self.variant or None,
+                       self.seed)  # fmt: skip
 
     def complete(self, root: Path) -> bool:
         f = self.folder(root)
@@ -203,50 +208,25 @@ def run_job(job: Job, root: str) -> JobResult:
         return JobResult(job, True, True, 0.0)
     try:
         if isinstance(job, TrainJob):
-            from rampbench.evaluation import evaluate, summary
-            from rampbench.training import load_run, train
+            from rampbench.runs import complete_run
 
-            folder = job.folder(base)
             prof = PROFILES[job.profile]
-            train(job.method, EnvSettings(scenario=job.scenario), folder, seed=job.seed,
-                  episodes=job.episodes, variant=job.variant or None, profile=job.profile,
-                  resume=True, validate_every=prof.validate_every,
-                  validate_episodes=prof.validate_episodes,
-                  method_config=dict(prof.method_config) or None)  # fmt: skip
-            agent, config = load_run(folder)
-            settings = EvalSettings(method=job.method, env=EnvSettings(**config["env_settings"]),
-                                    episodes=job.eval_episodes, seed=EVAL_SEED_START)  # fmt: skip
-            for stale in ("eval_episodes.csv", "eval_summary.json"):
-                (folder / stale).unlink(missing_ok=True)  # an interrupted evaluation restarts
-            shutil.rmtree(folder / "traces", ignore_errors=True)
-            t_eval = time.perf_counter()
-            rows, started = evaluate(agent, settings, out_dir=folder)
-            result = summary(job.method, settings, rows, variant=job.variant)
-            result.update(git_commit=started["git_commit"], train_seed=job.seed,
-                          profile=job.profile,
-                          wall_time_s=round(time.perf_counter() - t_eval, 1))  # fmt: skip
-            _write_json(folder / "eval_summary.json", result)
+            complete_run(job.method, EnvSettings(scenario=job.scenario), job.folder(base),
+                         eval_episodes=job.eval_episodes, seed=job.seed, episodes=job.episodes,
+                         variant=job.variant or None, profile=job.profile, resume=True,
+                         validate_every=prof.validate_every,
+                         validate_episodes=prof.validate_episodes,
+                         method_config=dict(prof.method_config) or None)  # fmt: skip
         elif isinstance(job, ConditionJob):
-            from rampbench.evaluation import evaluate, summary
-            from rampbench.training import load_run
+            from rampbench.runs import evaluate_run
 
             run = job.run_folder(base)
             if not (run / "DONE").exists():
                 raise FileNotFoundError(f"{run} is not a finished run")
-            agent, config = load_run(run)
-            folder = job.folder(base)
-            shutil.rmtree(folder, ignore_errors=True)  # an unfinished evaluation restarts
-            env_settings = condition_settings(
-                job.scenario, job.condition, config["env_settings"]["sensing"]
-            )
-            settings = EvalSettings(method=job.method, env=env_settings, episodes=job.episodes,
-                                    seed=EVAL_SEED_START, traces=1)  # fmt: skip
-            t_eval = time.perf_counter()
-            rows, started = evaluate(agent, settings, out_dir=folder)
-            result = summary(job.method, settings, rows, variant=job.variant)
-            result.update(git_commit=started["git_commit"], train_seed=job.seed,
-                          wall_time_s=round(time.perf_counter() - t_eval, 1))  # fmt: skip
-            _write_json(folder / "eval_summary.json", result)
+            sensing = json.loads((run / "config.json").read_text())["env_settings"]["sensing"]
+            env_settings = condition_settings(job.scenario, job.condition, sensing)
+            evaluate_run(run, job.episodes, out_dir=job.folder(base),
+                         env_overrides=env_settings.model_dump(), traces=1)  # fmt: skip
         else:
             from rampbench.agents import get_method
             from rampbench.evaluation import evaluate, make_env

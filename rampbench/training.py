@@ -6,7 +6,8 @@ Run folder (DESIGN.md): ``config.json`` (resolved config, versions, commit),
 the episode count; written atomically every ``checkpoint_every`` episodes and at the
 end), ``validation.csv`` (greedy validation every ``validate_every`` episodes),
 ``policy.pt`` (the selected weights, see below), ``last_policy.pt`` (the weights at the
-end of training), ``DONE`` (written last).
+end of training), ``selection.json`` (which weights, written last: the run is trained).
+The evaluation and ``DONE`` follow in :mod:`rampbench.runs`.
 
 Policy selection (ours; the paper does not say which weights it evaluates): every
 ``validate_every`` training episodes the greedy policy plays the same
@@ -149,8 +150,8 @@ def train(
     With ``validate_every`` > 0 the greedy policy is validated every that many episodes
     (and at the end) and the best validated weights become ``policy.pt``."""
     out.mkdir(parents=True, exist_ok=True)
-    if (out / "DONE").exists():
-        return out
+    if (out / "selection.json").exists():
+        return out  # trained
     checkpoint_path = out / "checkpoint.pt"
     has_state = checkpoint_path.exists() or (out / "train_episodes.csv").exists()
     if has_state and not resume:
@@ -264,8 +265,8 @@ def train(
          "episode": best["episode"] if best is not None else episodes,
          "validation": best},
     )  # fmt: skip
-    (out / "DONE").write_text("done\n", encoding="utf-8")
-    (out / "best_policy.pt").unlink(missing_ok=True)  # after DONE: a resume may still need it
+    # after selection.json: until then a resume may still need it
+    (out / "best_policy.pt").unlink(missing_ok=True)
     return out
 
 

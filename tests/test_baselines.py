@@ -173,7 +173,7 @@ def test_smoke_run_through_the_shared_training_loop(method, tmp_path):
     out = tmp_path / method
     train(method, EnvSettings(scenario="cut-out"), out, episodes=2, checkpoint_every=1,
           method_config={"learning_starts": 16, "batch_size": 8})  # fmt: skip
-    assert (out / "DONE").exists() and (out / "policy.pt").exists()
+    assert (out / "selection.json").exists() and (out / "policy.pt").exists()
 
 
 def _decisions_per_episode(env) -> int:

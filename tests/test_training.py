@@ -46,9 +46,9 @@ def test_run_folder_contract(tmp_path):
         "policy.pt",
         "last_policy.pt",
         "selection.json",
-        "DONE",
     ):
         assert (out / name).exists(), name
+    assert not (out / "DONE").exists()  # trained, not evaluated: not complete (runs.py)
     config = json.loads((out / "config.json").read_text())
     assert config["versions"]["highway-env"] == "1.12.1"
     assert config["env_id"] == "rampbench/CutIn-v0" and config["method"] == "per-hrl"
@@ -58,7 +58,7 @@ def test_run_folder_contract(tmp_path):
     agent, _ = load_run(out)
     assert agent.name == "per-hrl"
     with pytest.raises(TrainingError):  # unfinished-run guard: a fresh run refuses old state
-        (out / "DONE").unlink()
+        (out / "selection.json").unlink()
         train("per-hrl", EnvSettings(scenario="cut-in"), out, seed=1, episodes=2,
               method_config=TINY)  # fmt: skip
 
@@ -79,9 +79,9 @@ def test_sigkill_then_resume_equals_uninterrupted(tmp_path):
         time.sleep(0.05)
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
-    assert not (killed / "DONE").exists()
+    assert not (killed / "selection.json").exists()
     subprocess.run([sys.executable, "-c", _train_script(killed)], check=True, timeout=300)
-    assert (killed / "DONE").exists()
+    assert (killed / "selection.json").exists()
     resumes = json.loads((killed / "config.json").read_text())["resumes"]
     assert len(resumes) == 1 and resumes[0]["episode"] in (2, 4) and resumes[0]["git_commit"]
     assert "resumes" not in json.loads((reference / "config.json").read_text())

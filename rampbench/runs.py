@@ -1,0 +1,99 @@
+"""One path for a run, whatever starts it (``rampbench train``, the local pool, Ray):
+train (resumable) → select → evaluate → ``DONE``.
+
+A run is complete only when its evaluation is: ``DONE`` is written after
+``eval_summary.json``. An interrupted evaluation (a partial ``eval_episodes.csv``, no
+summary) restarts from scratch on the next call; a finished one is never redone.
+Re-evaluations of a run under other conditions go to another folder (``out_dir``) and
+leave the run folder untouched.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import time
+from pathlib import Path
+
+from rampbench.config import EVAL_SEED_START, EnvSettings, EvalSettings
+from rampbench.evaluation import ProgressHook, evaluate
+from rampbench.training import ProgressHook as TrainProgressHook
+from rampbench.training import load_run, train
+
+EVALUATION_FILES = ("eval_episodes.csv", "eval_episodes.csv.tmp", "eval_summary.json")
+
+
+class EvaluationExistsError(FileExistsError):
+    """The target folder holds a finished evaluation already."""
+
+
+def _atomic_json(path: Path, data: dict) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(data, indent=2, default=str) + "\n", encoding="utf-8")
+    os.replace(tmp, path)
+
+
+def evaluate_run(
+    folder: Path,
+    episodes: int,
+    seed: int = EVAL_SEED_START,
+    out_dir: Path | None = None,
+    env_overrides: dict | None = None,
+    traces: int = 3,
+    progress: ProgressHook | None = None,
+) -> dict:
+    """Greedy evaluation of a run's selected policy; returns the summary.
+
+    Without ``out_dir`` the evaluation goes into the run folder (when it has none yet;
+    a partial one is cleared first) and ``DONE`` follows it. With ``out_dir`` it goes
+    there and the run folder is only read. ``env_overrides`` (density, obstacle,
+    sensing) change the condition; the summary records it and the run it came from."""
+    agent, config = load_run(folder)
+    target = folder if out_dir is None else out_dir
+    if (target / "eval_summary.json").exists():
+        raise EvaluationExistsError(f"{target / 'eval_summary.json'} exists; choose another --out")
+    if out_dir is not None and (out_dir / "eval_episodes.csv").exists():
+        raise EvaluationExistsError(f"{out_dir / 'eval_episodes.csv'} exists; choose another --out")
+    for stale in EVALUATION_FILES:  # an interrupted evaluation restarts
+        (target / stale).unlink(missing_ok=True)
+    shutil.rmtree(target / "traces", ignore_errors=True)
+    target.mkdir(parents=True, exist_ok=True)
+    env = EnvSettings(**{**config["env_settings"], **(env_overrides or {})})
+    settings = EvalSettings(
+        method=config["method"], env=env, episodes=episodes, seed=seed, traces=traces
+    )
+    t0 = time.perf_counter()
+    _, result = evaluate(
+        agent, settings, out_dir=target, progress=progress, variant=config["variant"]
+    )
+    result.update(
+        # the run as scenario/method/seed: no machine's paths in results
+        train_seed=config["seed"], profile=config["profile"], run="/".join(folder.parts[-3:]),
+        wall_time_s=round(time.perf_counter() - t0, 1),
+    )  # fmt: skip
+    _atomic_json(target / "eval_summary.json", result)
+    if out_dir is None:
+        (folder / "DONE").write_text("done\n", encoding="utf-8")
+    return result
+
+
+def complete_run(
+    method: str,
+    env_settings: EnvSettings,
+    folder: Path,
+    *,
+    eval_episodes: int,
+    evaluate_after: bool = True,
+    train_progress: TrainProgressHook | None = None,
+    eval_progress: ProgressHook | None = None,
+    **train_kwargs,
+) -> dict | None:
+    """Train (or resume) the run in ``folder`` and evaluate it; returns the evaluation
+    summary (None when ``evaluate_after`` is off or the run was complete already)."""
+    if (folder / "DONE").exists() and (folder / "eval_summary.json").exists():
+        return None
+    train(method, env_settings, folder, progress=train_progress, **train_kwargs)
+    if not evaluate_after:
+        return None
+    return evaluate_run(folder, eval_episodes, progress=eval_progress)

@@ -1,0 +1,109 @@
+"""One path for a run: train → select → evaluate → DONE, for every caller; an interrupted
+evaluation restarts; committed runs re-evaluate elsewhere without being touched."""
+
+import hashlib
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+from typer.testing import CliRunner
+
+from rampbench.cli import app
+from rampbench.config import EnvSettings
+from rampbench.runs import EvaluationExistsError, complete_run, evaluate_run
+
+TINY = {"learning_starts": 16, "batch_size": 8, "buffer_size": 2000, "train_every": 1,
+        "target_update": 5, "hidden": 16, "gat_dim": 8}  # fmt: skip
+
+
+def _checksums(folder):
+    return {
+        p.relative_to(folder).as_posix(): hashlib.sha256(p.read_bytes()).hexdigest()
+        for p in sorted(folder.rglob("*"))
+        if p.is_file()
+    }
+
+
+@pytest.fixture(scope="module")
+def finished(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("runs") / "cut-in" / "per-hrl" / "seed1"
+    complete_run("per-hrl", EnvSettings(scenario="cut-in"), folder, eval_episodes=2, seed=1,
+                 episodes=2, method_config=TINY)  # fmt: skip
+    return folder
+
+
+def test_done_comes_after_the_evaluation(finished):
+    assert (finished / "DONE").exists() and (finished / "eval_summary.json").exists()
+    assert finished.joinpath("DONE").stat().st_mtime_ns >= (
+        finished.joinpath("eval_summary.json").stat().st_mtime_ns
+    )
+    summary = json.loads((finished / "eval_summary.json").read_text())
+    assert summary["run"] == "cut-in/per-hrl/seed1" and summary["episodes"] == 2
+
+
+def test_an_interrupted_evaluation_restarts(tmp_path):
+    """SIGKILL as soon as the evaluation writes: no DONE, and the next call evaluates
+    from scratch (the defect: DONE was written before the evaluation)."""
+    out = tmp_path / "cut-out" / "per-hrl" / "seed3"
+    script = (
+        "from pathlib import Path\n"
+        "from rampbench.config import EnvSettings\n"
+        "from rampbench.runs import complete_run\n"
+        f"complete_run('per-hrl', EnvSettings(scenario='cut-out'), Path({str(out)!r}),"
+        f" eval_episodes=6, seed=3, episodes=2, method_config={TINY!r}, resume=True)\n"
+    )
+    proc = subprocess.Popen([sys.executable, "-c", script])
+    deadline = time.time() + 240
+    partial = out / "eval_episodes.csv.tmp"
+    while time.time() < deadline and proc.poll() is None:
+        if partial.exists() and len(partial.read_text().splitlines()) >= 2:
+            break
+        time.sleep(0.02)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert not (out / "DONE").exists() and not (out / "eval_summary.json").exists()
+    subprocess.run([sys.executable, "-c", script], check=True, timeout=300)
+    assert (out / "DONE").exists()
+    rows = (out / "eval_episodes.csv").read_text().splitlines()
+    assert len(rows) == 1 + 6
+    assert not list(out.glob("*.tmp"))
+
+
+def test_a_finished_run_is_never_evaluated_over(finished):
+    with pytest.raises(EvaluationExistsError):
+        evaluate_run(finished, 2)
+
+
+def test_evaluate_run_elsewhere_under_another_condition_leaves_the_run_untouched(
+    finished, tmp_path
+):
+    before = _checksums(finished)
+    out = tmp_path / "high"
+    result = CliRunner().invoke(app, [
+        "evaluate", "--run", str(finished), "--episodes", "2", "--seed", "77321",
+        "--density", "high", "--obstacle", "--out", str(out), "--json",
+    ])  # fmt: skip
+    assert result.exit_code == 0, result.output
+    summary = json.loads((out / "eval_summary.json").read_text())
+    assert summary["density"] == "high" and summary["run"] == "cut-in/per-hrl/seed1"
+    assert summary["episodes"] == 2
+    assert _checksums(finished) == before
+    again = CliRunner().invoke(app, ["evaluate", "--run", str(finished), "--episodes", "2"])
+    assert again.exit_code == 2 and "--out" in again.output
+
+
+def test_out_is_the_root_of_the_run_folders_on_the_grid_too(tmp_path):
+    """The defect: with the job grid, --out X wrote to parent(X)/runs."""
+    out = tmp_path / "mine"
+    result = CliRunner().invoke(app, [
+        "train", "--method", "per-hrl", "--scenario", "cut-in", "--profile", "smoke",
+        "--episodes", "1", "--seeds", "4,5", "--workers", "2", "--out", str(out),
+    ])  # fmt: skip
+    assert result.exit_code == 0, result.output
+    for seed in (4, 5):
+        assert (out / "cut-in" / "per-hrl" / f"seed{seed}" / "DONE").exists()
+    assert not (tmp_path / "runs").exists()
