@@ -1,3 +1,23 @@
-"""rampbench: evaluation and ablation toolkit for RL lane-change policies at highway ramps."""
+"""rampbench: evaluation and ablation toolkit for RL lane-change policies at highway ramps.
+
+Importing the package registers the two environments with gymnasium (lazily: the
+scenario modules load on the first ``gym.make``)::
+
+    import gymnasium as gym
+    import rampbench  # noqa: F401
+
+    env = gym.make("rampbench/CutIn-v0")
+"""
+
+import gymnasium as _gym
 
 __version__ = "0.1.0"
+
+ENV_ENTRY_POINTS = {
+    "rampbench/CutIn-v0": "rampbench.scenarios.ramp_env:CutInEnv",
+    "rampbench/CutOut-v0": "rampbench.scenarios.ramp_env:CutOutEnv",
+}
+
+for _id, _entry_point in ENV_ENTRY_POINTS.items():
+    if _id not in _gym.registry:
+        _gym.register(id=_id, entry_point=_entry_point)

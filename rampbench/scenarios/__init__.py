@@ -1,6 +1,5 @@
-"""Ramp scenarios on highway-env, registered as gymnasium environments."""
-
-import gymnasium as gym
+"""Ramp scenarios on highway-env, as gymnasium environments (registered by ``import
+rampbench``: ``rampbench.ENV_ENTRY_POINTS``)."""
 
 from rampbench.scenarios.ramp_env import (
     EGO_FEATURES,
@@ -14,10 +13,6 @@ from rampbench.scenarios.traffic import DENSITIES
 
 ENV_IDS = {"cut-in": "rampbench/CutIn-v0", "cut-out": "rampbench/CutOut-v0"}
 SCENARIOS = tuple(ENV_IDS)
-
-for _name, _cls in (("CutIn-v0", CutInEnv), ("CutOut-v0", CutOutEnv)):
-    if f"rampbench/{_name}" not in gym.registry:
-        gym.register(id=f"rampbench/{_name}", entry_point=f"{_cls.__module__}:{_cls.__name__}")
 
 
 def make(scenario: str, config: dict | None = None, render_mode: str | None = None) -> RampEnv:
