@@ -4,8 +4,11 @@ stock highway-env objects.
 1. Trajectories: whole episodes of a seeded random driver, every scenario and density,
    on the compiled path and on the stock path (``_common.PATHS``). Every vehicle's
    position is compared at every decision; reported: the largest deviation and, where it
-   exceeds 1e-6 m, the first divergence (time, vehicle) — which, if the core is right,
-   is a discrete decision flipped by float rounding (a MOBIL threshold, a lane lookup).
+   exceeds 1e-6 m, the first divergence (time, vehicle, its speed) — which, if the core
+   is right, is float rounding amplified by a discrete or ill-conditioned step: a MOBIL
+   threshold, a lane lookup, or highway-env's steering law at a standstill (it divides
+   by max(|v|, 0.01) and takes the sign of v, so last-bit differences in a stopped
+   vehicle's speed grow ×100 per step).
 2. Outcomes: rule-based and random over ``--outcome-episodes`` held-out episodes (the
    evaluation protocol, seeds from 10000) on both paths, rates with 95 % Wilson
    intervals, whether each lies inside the other's, how many episodes end alike.
@@ -32,7 +35,7 @@ TOLERANCE_M = 1e-6
 
 
 def trajectory(scenario: str, density: str, seed: int, path: str) -> tuple[list[dict], str]:
-    """Per decision: vehicle id -> position, of one seeded random-driver episode."""
+    """Per decision: vehicle id -> (position, speed), of one seeded random-driver episode."""
     env = make(scenario, {**PATHS[path], "density": density})
     _, info = env.reset(seed=seed)
     rng = np.random.default_rng(seed)
@@ -40,20 +43,20 @@ def trajectory(scenario: str, density: str, seed: int, path: str) -> tuple[list[
     while not done:
         action = int(rng.choice(np.flatnonzero(info["action_mask"])))
         _, _, terminated, truncated, info = env.step(action)
-        out.append({v.vid: v.position.copy() for v in env.road.vehicles})
+        out.append({v.vid: (v.position.copy(), float(v.speed)) for v in env.road.vehicles})
         done = terminated or truncated
     return out, info["outcome"]
 
 
 def compare(a: list[dict], b: list[dict], dt: float) -> tuple[float, tuple | None]:
-    """(largest deviation [m], first divergence (t, vid, deviation) or None)."""
+    """(largest deviation [m], first divergence (t, what, its speed) or None)."""
     worst, first = 0.0, None
     for step, (sa, sb) in enumerate(zip(a, b, strict=False)):
         for vid in sa.keys() & sb.keys():
-            d = float(np.abs(sa[vid] - sb[vid]).max())
+            d = float(np.abs(sa[vid][0] - sb[vid][0]).max())
             worst = max(worst, d)
             if d > TOLERANCE_M and first is None:
-                first = ((step + 1) * dt, vid, d)
+                first = ((step + 1) * dt, f"vehicle {vid}", sb[vid][1])
         if sa.keys() != sb.keys() and first is None:
             first = ((step + 1) * dt, "vehicle set", np.nan)
     if len(a) != len(b) and first is None:
@@ -70,7 +73,7 @@ def trajectory_section(seeds: int) -> list[str]:
         f" objects; divergence: a deviation above {TOLERANCE_M:g} m",
         "",
         "| scenario | density | episodes | decisions | same outcome | largest deviation m |"
-        " episodes diverging | first divergences (seed: t s, vehicle) |",
+        " episodes diverging | first divergences (seed: t s, what, its speed m/s) |",
         "|---|---|---|---|---|---|---|---|",
     ]
     for scenario in ("cut-in", "cut-out"):
@@ -84,7 +87,7 @@ def trajectory_section(seeds: int) -> list[str]:
                 decisions += len(b)
                 same += outcome_a == outcome_b
                 if first is not None:
-                    diverging.append(f"{seed}: {first[0]:.1f}, {first[1]}")
+                    diverging.append(f"{seed}: {first[0]:.1f}, {first[1]}, {first[2]:.2f}")
             lines.append(
                 f"| {scenario} | {density} | {seeds} | {decisions} | {same}/{seeds} |"
                 f" {worst:.1e} | {len(diverging)} | {'; '.join(diverging) or '—'} |"
