@@ -27,7 +27,7 @@ from collections.abc import Iterable
 from pathlib import Path
 
 from rampbench.jobs import TrainJob, training_grid
-from rampbench.report import Run
+from rampbench.report.folders import Run
 from rampbench.variants import LR_SCALE_VARIANTS, learning_rate_keys
 
 LR_SCALES = (0.5, 1.0, 2.0)

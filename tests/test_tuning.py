@@ -12,7 +12,7 @@ import torch
 
 from rampbench.agents import available_methods
 from rampbench.config import EnvSettings
-from rampbench.report import Run
+from rampbench.report.folders import Run
 from rampbench.training import build_method
 from rampbench.tuning import (
     LR_SCALES,

@@ -1,0 +1,213 @@
+"""The report's figures: learning curves, outcome bars, Fig. 2 (the safety field) and
+Fig. 5 (a cut-in's speed and lane).
+"""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import numpy as np
+
+from rampbench import metrics
+from rampbench.report.folders import Run
+from rampbench.report.statistics import FULL_METHOD, TABLES, label_order
+
+
+def fig5_traces(runs: list[Run], reference_root: Path) -> list[Path]:
+    """Where to look for a cut-in with a merge: PER-HRL's evaluation traces by seed,
+    then the rule-based reference's."""
+    dirs = [
+        r.path / "traces"
+        for r in sorted(runs, key=lambda r: r.seed)
+        if r.scenario == "cut-in" and r.label == FULL_METHOD and r.path is not None
+    ]
+    dirs.append(reference_root / "cut-in" / "rule-based" / "medium" / "traces")
+    return [d for d in dirs if d.is_dir()]
+
+
+def learning_curves_figure(runs: list[Run], path: Path) -> Path:
+    """Success over training episodes: per method the mean over seeds of a moving-window
+    training rate, with a 95 % bootstrap band over seeds, and the mean greedy validation
+    success (dots; what the policy selection saw); comparison and ablation panels."""
+    plt = pyplot()
+    scenarios = sorted({r.scenario for r in runs})
+    kinds = (("comparison", lambda lab: "+" not in lab),
+             ("ablation", lambda lab: lab.startswith(FULL_METHOD)))  # fmt: skip
+    fig, axes = plt.subplots(len(scenarios), 2, figsize=(12, 3.8 * len(scenarios)),
+                             squeeze=False)  # fmt: skip
+    for i, scenario in enumerate(scenarios):
+        for j, (kind, wanted) in enumerate(kinds):
+            ax = axes[i][j]
+            groups: dict[str, list[Run]] = {}
+            for r in runs:
+                if r.scenario == scenario and wanted(r.label) and r.train:
+                    groups.setdefault(r.label, []).append(r)
+            for label in sorted(groups, key=label_order):
+                n = min(len(r.train) for r in groups[label])
+                window = max(1, min(50, n // 5))
+                curves = []
+                for r in groups[label]:
+                    flags = np.array([float(x["outcome"] == "success") for x in r.train[:n]])
+                    csum = np.concatenate([[0.0], np.cumsum(flags)])
+                    curves.append(100 * (csum[window:] - csum[:-window]) / window)
+                arr = np.array(curves)
+                x = np.arange(window, n + 1)
+                mean = arr.mean(axis=0)
+                line = ax.plot(x, mean, label=f"{label} (n={len(arr)})")[0]
+                if len(arr) > 1:
+                    rng = np.random.default_rng(0)
+                    means = arr[rng.integers(0, len(arr), size=(1000, len(arr)))].mean(axis=1)
+                    lo, hi = np.quantile(means, [0.025, 0.975], axis=0)
+                    ax.fill_between(x, lo, hi, color=line.get_color(), alpha=0.2)
+                # greedy validation (the policy selection's evidence), mean over seeds
+                by_episode: dict[float, list[float]] = {}
+                for r in groups[label]:
+                    for v in r.validation:
+                        by_episode.setdefault(float(v["episode"]), []).append(
+                            float(v["success_rate"])
+                        )
+                if by_episode:
+                    ep = sorted(by_episode)
+                    ax.plot(ep, [np.mean(by_episode[e]) for e in ep], "o--", ms=3, lw=0.8,
+                            color=line.get_color(), alpha=0.8)  # fmt: skip
+            ax.set_title(f"{scenario} {kind}: success in training and validation")
+            ax.set_xlabel("training episode")
+            ax.set_ylabel("success %")
+            ax.set_ylim(0, 100)
+            ax.grid(alpha=0.3)
+            if groups:
+                ax.legend(fontsize=7, title="line: training; dots: greedy validation",
+                          title_fontsize=7)  # fmt: skip
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110, metadata={"Software": None})
+    plt.close(fig)
+    return path
+
+
+# -- figures --------------------------------------------------------------------------
+def pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def fig2_safety_field(path: Path, seed: int = 10_000) -> Path:
+    """The paper's Fig. 2: the safety field E around the ego on a cut-in scene with the
+    parked obstacle, at the moment the ego reaches the acceleration lane."""
+    from rampbench.features.safety_field import field_grid
+    from rampbench.scenarios import make
+
+    env = make("cut-in", {"obstacle": True, "action_mode": "command"})
+    obs, _ = env.reset(seed=seed)
+    while obs["ego"][0] < env.layout.zone[0] + 10:  # drive along the ramp
+        obs, _, term, trunc, _ = env.step(np.array([0.0, 30.0, 20.0], np.float32))
+        if term or trunc:
+            break
+    xs, ys = np.linspace(-60, 80, 281), np.linspace(-12, 6, 91)
+    grid = field_grid(obs, xs, ys)
+    plt = pyplot()
+    fig, ax = plt.subplots(figsize=(9, 3.2))
+    im = ax.pcolormesh(xs, ys, np.log1p(grid), shading="auto", cmap="magma")
+    veh = obs["vehicles"][obs["mask"] > 0]
+    ax.scatter(veh[:, 0], veh[:, 1], s=12, c="cyan", label="sensed vehicles")
+    st = obs["statics"][obs["statics_mask"] > 0]
+    ax.scatter(st[:, 0], st[:, 1], marker="s", s=20, c="lime", label="static objects")
+    ax.scatter([0], [0], marker="*", s=80, c="white", label="ego")
+    ax.set_xlim(xs[0], xs[-1])
+    ax.set_ylim(ys[-1], ys[0])  # highway-env's y grows to the right of the road
+    ax.set_xlabel("longitudinal offset from the ego [m]")
+    ax.set_ylabel("lateral offset [m]")
+    ax.set_title("Driving-safety field log(1 + E), E = E_l + E_s + E_k (eqs. 1-4)")
+    fig.colorbar(im, ax=ax)
+    ax.legend(fontsize=7, loc="upper right")
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110, metadata={"Software": None})
+    plt.close(fig)
+    return path
+
+
+def fig5_cut_in(trace_dirs: list[Path], path: Path) -> Path | None:
+    """The paper's Fig. 5: speed of the ego and of the rear vehicle in the target lane
+    during a cut-in, and both trajectories — from the first evaluation trace (in the
+    order of ``trace_dirs``) with a completed merge and a vehicle behind it."""
+    candidates = [p for d in trace_dirs for p in sorted(d.glob("seed*_ego.csv"))]
+    for ego_csv in candidates:
+        with open(ego_csv, newline="", encoding="utf-8") as fh:
+            ego_rows = [{k: float(v) for k, v in r.items()} for r in csv.DictReader(fh)]
+        lane = np.array([r["lane_id"] for r in ego_rows])
+        target = np.array([r["target_lane_id"] for r in ego_rows])
+        lat = np.array([r["lat_to_target"] for r in ego_rows])
+        events = metrics.lane_change_events(lane, target, lat)
+        if not events:
+            continue
+        ev = events[0]
+        others_csv = ego_csv.with_name(ego_csv.name.replace("_ego", "_others"))
+        with open(others_csv, newline="", encoding="utf-8") as fh:
+            others = [{k: float(v) for k, v in r.items()} for r in csv.DictReader(fh)]
+        t_end, x_end = ego_rows[ev.end]["t"], ego_rows[ev.end]["x"]
+        behind = [o for o in others if o["t"] == t_end and o["lane_id"] == ev.to_lane
+                  and o["x"] < x_end]  # fmt: skip
+        if not behind:
+            continue
+        rear = max(behind, key=lambda o: o["x"])["vid"]
+        rear_rows = sorted((o for o in others if o["vid"] == rear), key=lambda o: o["t"])
+        plt = pyplot()
+        fig, (a, b) = plt.subplots(1, 2, figsize=(11, 3.6))
+        a.plot([r["t"] for r in ego_rows], [r["speed"] * 3.6 for r in ego_rows], label="ego")
+        a.plot([r["t"] for r in rear_rows], [r["speed"] * 3.6 for r in rear_rows],
+               label="rear vehicle in the target lane")  # fmt: skip
+        for k in (ev.start, ev.end):
+            a.axvline(ego_rows[k]["t"], color="grey", ls=":")
+        a.set_xlabel("t [s]")
+        a.set_ylabel("speed [km/h]")
+        a.set_title("(a) speeds (dotted: lane change start / end)")
+        a.legend(fontsize=8)
+        b.plot([r["x"] for r in ego_rows], [r["y"] for r in ego_rows], label="ego")
+        b.plot([r["x"] for r in rear_rows], [r["y"] for r in rear_rows], label="rear vehicle")
+        b.invert_yaxis()
+        b.set_xlabel("x [m]")
+        b.set_ylabel("y [m]")
+        b.set_title("(b) trajectories")
+        b.legend(fontsize=8)
+        source = ego_csv.parent.parent
+        fig.suptitle(f"cut-in, {source.parent.name}/{source.name}, evaluation episode "
+                     f"{ego_csv.stem[4:-4]}")  # fmt: skip
+        fig.tight_layout()
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fig.savefig(path, dpi=110, metadata={"Software": None})
+        plt.close(fig)
+        return path
+    return None
+
+
+def outcome_bars(rows: list[dict], path: Path) -> Path:
+    """Outcome rates (mean over seeds) per method, one panel per table."""
+    plt = pyplot()
+    tables = list(TABLES)
+    fig, axes = plt.subplots(1, len(tables), figsize=(4.2 * len(tables), 3.8), squeeze=False)
+    colours = {"success": "tab:green", "collision": "tab:red", "timeout": "tab:orange",
+               "off_road": "tab:grey"}  # fmt: skip
+    for ax, table in zip(axes[0], tables, strict=True):
+        sel = [r for r in rows if r["table"] == table]
+        names = [r["method"] for r in sel]
+        bottom = np.zeros(len(sel))
+        for key in colours:
+            vals = np.nan_to_num(np.array([metrics.nanmean(r[key]) for r in sel]))
+            ax.bar(names, vals, bottom=bottom, color=colours[key], label=key)
+            bottom += vals
+        ax.set_title(f"Table {table}: {TABLES[table][0]} {TABLES[table][1]}")
+        ax.set_ylim(0, 100)
+        ax.set_ylabel("% of evaluation episodes")
+        ax.tick_params(axis="x", rotation=60, labelsize=7)
+    axes[0][0].legend(fontsize=7)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110, metadata={"Software": None})
+    plt.close(fig)
+    return path

@@ -1,0 +1,119 @@
+"""Reading evaluation folders (``eval_episodes.csv`` + ``eval_summary.json``) and run
+folders (config, training and validation rows, selection, evaluation).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+CONDITION_ORDER = {"medium": 0, "obstacle": 1, "low": 2, "high": 3}
+
+
+METHOD_ORDER = {"rule-based": 0, "random": 9}
+
+
+@dataclass(frozen=True)
+class Evaluation:
+    """One evaluation folder: its settings and its per-episode rows."""
+
+    path: Path
+    settings: dict
+    rows: list[dict]
+
+    @property
+    def condition(self) -> str:
+        if self.settings.get("obstacle"):
+            return "obstacle"
+        return str(self.settings.get("density", "medium"))
+
+
+def number(value: str):
+    try:
+        return float(value)
+    except ValueError:
+        return value
+
+
+def load_evaluations(root: Path) -> list[Evaluation]:
+    """Every complete evaluation folder below ``root`` (both files present)."""
+    found = []
+    for summary in sorted(root.rglob("eval_summary.json")):
+        episodes = summary.with_name("eval_episodes.csv")
+        if not episodes.exists():
+            continue
+        settings = json.loads(summary.read_text(encoding="utf-8"))
+        with open(episodes, newline="", encoding="utf-8") as fh:
+            rows = [{k: number(v) for k, v in r.items()} for r in csv.DictReader(fh)]
+        if rows:
+            found.append(Evaluation(summary.parent, settings, rows))
+    return found
+
+
+# -- trained runs -----------------------------------------------------------------------
+@dataclass(frozen=True)
+class Run:
+    """One run folder: its config, training rows, validation rows and greedy evaluation."""
+
+    path: Path
+    config: dict
+    train: list[dict]
+    eval: list[dict]
+    validation: list[dict]
+    done: bool
+    conditions: dict[str, list[dict]] = field(default_factory=dict)  # obstacle, low, high
+
+    @property
+    def scenario(self) -> str:
+        return str(self.config["scenario"])
+
+    @property
+    def seed(self) -> int:
+        return int(self.config["seed"])
+
+    @property
+    def label(self) -> str:
+        c = self.config
+        return f"{c['method']}+{c['variant']}" if c.get("variant") else str(c["method"])
+
+
+def read_rows(path: Path) -> list[dict]:
+    if not path.exists():
+        return []
+    with open(path, newline="", encoding="utf-8") as fh:
+        return [{k: number(v) for k, v in r.items()} for r in csv.DictReader(fh)]
+
+
+def load_runs(root: Path) -> list[Run]:
+    """Run folders below ``root`` (a ``config.json`` beside a ``train_episodes.csv``);
+    the evaluation counts only once the run is ``DONE``."""
+    runs = []
+    for config_path in sorted(root.rglob("config.json")):
+        folder = config_path.parent
+        if not (folder / "train_episodes.csv").exists():
+            continue
+        done = (folder / "DONE").exists()
+        runs.append(
+            Run(
+                path=folder,
+                config=json.loads(config_path.read_text(encoding="utf-8")),
+                train=read_rows(folder / "train_episodes.csv"),
+                eval=read_rows(folder / "eval_episodes.csv") if done else [],
+                validation=read_rows(folder / "validation.csv"),
+                done=done,
+                conditions={
+                    c.parent.name: read_rows(c.with_name("eval_episodes.csv"))
+                    for c in sorted((folder / "conditions").glob("*/eval_summary.json"))
+                }
+                if done
+                else {},
+            )  # fmt: skip
+        )
+    return runs
+
+
+def training_minutes(run: Run) -> float:
+    return float(run.train[-1].get("wall_time_s", math.nan)) / 60.0 if run.train else math.nan
