@@ -249,7 +249,8 @@ def train(
                 progress(done, episodes, row)
     except FloatingPointError as exc:
         raise TrainingError(
-            f"{exc}; stopped, the last good checkpoint stays in {checkpoint_path}"
+            f"training episode {episode}: {exc}; stopped, the last good checkpoint"
+            f" ({_checkpoint_episodes(checkpoint_path)} episodes) stays in {checkpoint_path}"
         ) from exc
     finally:
         rows.close()
@@ -268,6 +269,13 @@ def train(
     # after selection.json: until then a resume may still need it
     (out / "best_policy.pt").unlink(missing_ok=True)
     return out
+
+
+def _checkpoint_episodes(path: Path) -> int:
+    """How many episodes the checkpoint at ``path`` covers (0: none yet)."""
+    if not path.exists():
+        return 0
+    return int(torch.load(path, map_location="cpu", weights_only=False)["episodes_done"])
 
 
 def validate(agent: Method, env, episodes: int) -> dict:

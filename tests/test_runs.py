@@ -107,3 +107,29 @@ def test_out_is_the_root_of_the_run_folders_on_the_grid_too(tmp_path):
     for seed in (4, 5):
         assert (out / "cut-in" / "per-hrl" / f"seed{seed}" / "DONE").exists()
     assert not (tmp_path / "runs").exists()
+
+
+@pytest.mark.parametrize("method", ["per-hrl", "robust-hrl", "d3qn-ddpg", "hids-drl"])
+def test_the_same_seed_gives_the_same_run(method, tmp_path):
+    """Training and evaluation rows, twice from scratch with one seed: identical but for
+    wall-time columns (one torch thread, deterministic kernels, seeded everything)."""
+    from rampbench.training import WALL_COLUMNS
+
+    config = TINY if method == "per-hrl" else {"learning_starts": 16, "batch_size": 8}
+
+    def rows(path):
+        lines = path.read_text().splitlines()
+        header = lines[0].split(",")
+        keep = [i for i, name in enumerate(header) if name not in WALL_COLUMNS]
+        return [[line.split(",")[i] for i in keep] for line in lines]
+
+    folders = []
+    for copy in ("a", "b"):
+        folder = tmp_path / copy / "cut-out" / method / "seed7"
+        complete_run(method, EnvSettings(scenario="cut-out"), folder, eval_episodes=2, seed=7,
+                     episodes=2, method_config=config)  # fmt: skip
+        folders.append(folder)
+    a, b = folders
+    for name in ("train_episodes.csv", "eval_episodes.csv"):
+        assert rows(a / name) == rows(b / name), name
+    assert (a / "selection.json").read_text() == (b / "selection.json").read_text()

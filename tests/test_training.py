@@ -110,3 +110,44 @@ def test_policy_is_the_best_validated(tmp_path):
     if selection["episode"] == 4:  # selected the last: policy.pt is the last weights
         a, b = torch.load(out / "policy.pt"), torch.load(out / "last_policy.pt")
         assert all(torch.equal(a["net"][k], b["net"][k]) for k in a["net"])
+
+
+@pytest.mark.parametrize(
+    ("method", "config"),
+    [
+        ("per-hrl", TINY),
+        ("robust-hrl", {"learning_starts": 16, "batch_size": 8, "train_every": 1}),
+        ("d3qn-ddpg", {"learning_starts": 16, "batch_size": 8}),
+        ("hids-drl", {"learning_starts": 16, "batch_size": 8}),
+    ],
+)
+def test_a_non_finite_loss_stops_the_run_and_the_checkpoint_resumes(
+    method, config, tmp_path, monkeypatch
+):
+    """Weights poisoned with NaN once the first checkpoint is written (a learner that
+    diverged): training stops with a message naming the episode, and the last checkpoint
+    resumes the run."""
+    from rampbench.agents import get_method
+
+    cls = get_method(method)
+    learn = cls.learn
+    out = tmp_path / method
+
+    def poisoned(self):
+        if (out / "checkpoint.pt").exists():
+            for name in self.POLICY_MODULES:
+                for p in getattr(self, name).parameters():
+                    p.data.fill_(float("nan"))
+        return learn(self)
+
+    monkeypatch.setattr(cls, "learn", poisoned)
+    with pytest.raises(TrainingError, match=r"training episode \d+: .*(nan|finite)") as err:
+        train(method, EnvSettings(scenario="cut-in"), out, episodes=4, checkpoint_every=1,
+              method_config=config)  # fmt: skip
+    assert "last good checkpoint" in str(err.value)
+    assert (out / "checkpoint.pt").exists() and not (out / "selection.json").exists()
+    monkeypatch.setattr(cls, "learn", learn)
+    train(method, EnvSettings(scenario="cut-in"), out, episodes=4, checkpoint_every=1,
+          method_config=config, resume=True)  # fmt: skip
+    assert (out / "selection.json").exists()
+    assert [r["episode"] for r in _rows(out / "train_episodes.csv")] == ["0", "1", "2", "3"]

@@ -122,9 +122,11 @@ def history_sequence(
 
 
 def seed_torch(seed: int, threads: int) -> None:
-    """Seed torch and fix its thread count (one thread keeps runs reproducible)."""
+    """Seed torch, fix its thread count (one thread keeps runs reproducible) and ask for
+    deterministic kernels (warning where one has none; on the CPU they all do)."""
     torch.manual_seed(seed)
     torch.set_num_threads(int(threads))
+    torch.use_deterministic_algorithms(True, warn_only=True)
 
 
 def adam(params, lr: float) -> torch.optim.Adam:
