@@ -219,6 +219,70 @@ def evaluate(
 
 
 @app.command()
+def render(
+    out: Annotated[Path, typer.Option("--out", help="the animated GIF to write (FILE.gif)")],
+    run: Annotated[Path | None, typer.Option(help="a trained run folder: its policy.pt")] = None,
+    method: Annotated[str, typer.Option(help="method name (rampbench list methods)")] = "",
+    scenario: Annotated[str, typer.Option(help="cut-in or cut-out (with --method)")] = "",
+    variant: Annotated[str, typer.Option(help="a variant of --method")] = "",
+    seed: Annotated[int, typer.Option(help="the episode's seed")] = 10_000,
+    density: Annotated[
+        str | None, typer.Option(help="low, medium or high [default: medium, or the run's]")
+    ] = None,
+    obstacle: Annotated[
+        bool | None,
+        typer.Option("--obstacle/--no-obstacle", help="stationary vehicle [default: the run's]"),
+    ] = None,
+    decisions: Annotated[
+        int | None, typer.Option(help="stop after this many decisions (default: the episode)")
+    ] = None,
+    every: Annotated[int, typer.Option(help="keep every n-th simulation frame")] = 1,
+) -> None:
+    """Watch a policy drive one greedy episode: an animated GIF with the decision, the
+    waypoint and the outcome drawn on highway-env's frames."""
+    from rampbench.agents import get_method
+    from rampbench.config import EnvSettings
+    from rampbench.render import render_episode
+    from rampbench.variants import method_overrides, resolve
+
+    condition: dict[str, Any] = {
+        k: v for k, v in (("density", density), ("obstacle", obstacle)) if v is not None
+    }
+    if every < 1 or (decisions is not None and decisions < 1):
+        fail("--every and --decisions must be at least 1")
+    if out.suffix.lower() != ".gif":
+        fail(f"--out {out}: give a .gif file")
+    try:
+        if run is not None:
+            from rampbench.training import load_run
+
+            agent, config = load_run(run)
+            env = EnvSettings(**{**config["env_settings"], **condition})
+        elif method and scenario:
+            cls = get_method(method)
+            spec = resolve(variant)
+            env = EnvSettings(scenario=scenario, **condition).model_copy(update=spec["env"])
+            from rampbench.evaluation import make_env
+
+            probe = make_env(env, cls.action_mode)
+            agent = cls(probe.observation_space, probe.action_space,
+                        config=method_overrides(variant, cls.default_config()) or None,
+                        seed=seed)  # fmt: skip
+        else:
+            fail("give --run DIR, or --method and --scenario")
+        result = render_episode(agent, env.scenario, seed, out, env.env_config(agent.action_mode),
+                                max_decisions=decisions, every=every)  # fmt: skip
+    except ValidationError as exc:
+        fail(_validation_message(exc))
+    except KeyError as exc:
+        fail(str(exc.args[0]))
+    except (OSError, ValueError, json.JSONDecodeError) as exc:
+        fail(f"cannot render: {exc}")
+    err.print(f"{out}: {result['frames']} frames, {result['decisions']} decisions,"
+              f" {result['outcome']}")  # fmt: skip
+
+
+@app.command()
 def report(
     root: Annotated[
         Path, typer.Option("--root", "--runs", help="results root holding reference/ and runs/")

@@ -16,6 +16,7 @@ simulation step with an outcome:
 from __future__ import annotations
 
 import copy
+from collections.abc import Callable
 
 import gymnasium as gym
 import numpy as np
@@ -158,6 +159,8 @@ class RampEnv(AbstractEnv):
         if config:
             deep_update(merged, copy.deepcopy(config))
         self.trace = None
+        # called with the env after every simulation step (rampbench.render's frames)
+        self.frame_sink: Callable[[RampEnv], None] | None = None
         self.planner = WaypointPlanner(merged["planner"])
         super().__init__(merged, render_mode)
 
@@ -318,6 +321,8 @@ class RampEnv(AbstractEnv):
             self._track_lane_change()
             self._record_forks()
             self._sense_and_record()
+            if self.frame_sink is not None:
+                self.frame_sink(self)
             self._outcome = self._check_outcome()
             if self._outcome is not None:
                 break
