@@ -505,19 +505,19 @@ class RampEnv(AbstractEnv):
                 float(gap),
                 float(lead_speed),
             ),  # fmt: skip
-            np.column_stack(
-                [
-                    frame.ids,
-                    frame.states[:, 0],
-                    frame.states[:, 1],
-                    frame.states[:, 6],
-                    np.hypot(frame.states[:, 2], frame.states[:, 3]),
-                    np.isin(frame.ids, self._static_ids),
-                ]
-            )
-            if len(frame.ids)
-            else np.zeros((0, 6)),  # fmt: skip
+            self._others_rows(frame),
         )
+
+    def _others_rows(self, frame: TruthFrame) -> np.ndarray:
+        """The trace's rows of the other vehicles (trace.OTHER_COLUMNS without t)."""
+        states = frame.states
+        rows = np.empty((len(frame.ids), 6))
+        rows[:, 0] = frame.ids
+        rows[:, 1:3] = states[:, 0:2]
+        rows[:, 3] = states[:, 6]
+        rows[:, 4] = np.hypot(states[:, 2], states[:, 3])
+        rows[:, 5] = np.isin(frame.ids, self._static_ids) if self._static_ids else 0.0
+        return rows
 
     def _track_lane_change(self) -> None:
         """Count lane changes toward the goal: started when the target lane differs from

@@ -26,8 +26,10 @@ class Trace:
         self._ego.append(ego_row)
         if len(others):
             near = np.abs(others[:, 1] - ego_row[1]) <= self.radius
-            block = others[near]
-            self._others.append(np.column_stack([np.full(len(block), ego_row[0]), block]))
+            block = np.empty((int(near.sum()), others.shape[1] + 1))
+            block[:, 0] = ego_row[0]
+            block[:, 1:] = others[near]
+            self._others.append(block)
 
     def add_counterfactual(self, rows: np.ndarray) -> None:
         """One lane change's counterfactual traffic (CF_COLUMNS), from its start to 5 s
