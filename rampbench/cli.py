@@ -72,6 +72,24 @@ def _evaluate_with_progress(agent, settings, label: str, out_dir: Path | None, v
         return run_evaluation(agent, settings, out_dir=out_dir, progress=hook, variant=variant)
 
 
+# The condition of an evaluation or a rendering; None: the run's own (or the default)
+DensityOption = Annotated[
+    str | None, typer.Option(help="low, medium or high [default: medium, or the run's]")
+]
+ObstacleOption = Annotated[
+    bool | None,
+    typer.Option("--obstacle/--no-obstacle", help="stationary vehicle [default: the run's]"),
+]
+SensingOption = Annotated[
+    str | None, typer.Option(help="kalman, raw or onboard [default: kalman, or the run's]")
+]
+
+
+def _condition(**given: Any) -> dict[str, Any]:
+    """The condition options that were given."""
+    return {key: value for key, value in given.items() if value is not None}
+
+
 @app.command("list")
 def list_cmd(
     what: Annotated[
@@ -141,16 +159,9 @@ def evaluate(
     ] = "",
     episodes: Annotated[int, typer.Option(help="evaluation episodes")] = 200,
     seed: Annotated[int, typer.Option(help="first evaluation seed")] = 10_000,
-    density: Annotated[
-        str | None, typer.Option(help="low, medium or high [default: medium, or the run's]")
-    ] = None,
-    obstacle: Annotated[
-        bool | None,
-        typer.Option("--obstacle/--no-obstacle", help="stationary vehicle [default: the run's]"),
-    ] = None,
-    sensing: Annotated[
-        str | None, typer.Option(help="kalman, raw or onboard [default: kalman, or the run's]")
-    ] = None,
+    density: DensityOption = None,
+    obstacle: ObstacleOption = None,
+    sensing: SensingOption = None,
     out_dir: Annotated[
         Path | None,
         typer.Option(
@@ -166,11 +177,7 @@ def evaluate(
     from rampbench.config import EnvSettings, EvalSettings
     from rampbench.variants import method_overrides, resolve
 
-    condition: dict[str, Any] = {
-        key: value
-        for key, value in (("density", density), ("obstacle", obstacle), ("sensing", sensing))
-        if value is not None
-    }
+    condition = _condition(density=density, obstacle=obstacle, sensing=sensing)
     if run is not None:
         if variant:
             fail("--variant goes with --method; a run folder has its own variant")
@@ -226,13 +233,8 @@ def render(
     scenario: Annotated[str, typer.Option(help="cut-in or cut-out (with --method)")] = "",
     variant: Annotated[str, typer.Option(help="a variant of --method")] = "",
     seed: Annotated[int, typer.Option(help="the episode's seed")] = 10_000,
-    density: Annotated[
-        str | None, typer.Option(help="low, medium or high [default: medium, or the run's]")
-    ] = None,
-    obstacle: Annotated[
-        bool | None,
-        typer.Option("--obstacle/--no-obstacle", help="stationary vehicle [default: the run's]"),
-    ] = None,
+    density: DensityOption = None,
+    obstacle: ObstacleOption = None,
     decisions: Annotated[
         int | None, typer.Option(help="stop after this many decisions (default: the episode)")
     ] = None,
@@ -245,9 +247,7 @@ def render(
     from rampbench.render import render_episode
     from rampbench.variants import method_overrides, resolve
 
-    condition: dict[str, Any] = {
-        k: v for k, v in (("density", density), ("obstacle", obstacle)) if v is not None
-    }
+    condition = _condition(density=density, obstacle=obstacle)
     if every < 1 or (decisions is not None and decisions < 1):
         fail("--every and --decisions must be at least 1")
     if out.suffix.lower() != ".gif":
