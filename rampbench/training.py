@@ -314,15 +314,27 @@ def load_run(path: Path, policy_name: str = "selected") -> tuple[Method, dict]:
         raise FileNotFoundError(f"{path} is not a run folder (no config.json)")
     if policy_name not in POLICY_FILES:
         raise ValueError(f"unknown policy {policy_name!r}; choose from {', '.join(POLICY_FILES)}")
-    config = json.loads(config_path.read_text(encoding="utf-8"))
+    try:
+        config = json.loads(config_path.read_text(encoding="utf-8"))
+        env_settings = EnvSettings(**config["env_settings"])
+        method, method_config, seed = config["method"], config["method_config"], config["seed"]
+    except (ValueError, KeyError, TypeError) as exc:  # JSON, UTF-8, settings, missing keys
+        raise ValueError(f"{config_path}: not a run's config ({_reason(exc)})") from exc
     policy = path / POLICY_FILES[policy_name]
     if not policy.exists():
         hint = "unfinished run?" if policy_name == "selected" else "not kept in committed runs"
         raise FileNotFoundError(f"{path} has no {policy.name} ({hint})")
-    env_settings = EnvSettings(**config["env_settings"])
-    cls = get_method(config["method"])
+    cls = get_method(method)
     env = make_env(env_settings, cls.action_mode)
-    agent = cls(env.observation_space, env.action_space, config=config["method_config"],
-                seed=config["seed"])  # fmt: skip
-    agent.load(policy)
+    agent = cls(env.observation_space, env.action_space, config=method_config, seed=seed)
+    try:
+        agent.load(policy)
+    except Exception as exc:  # noqa: BLE001 - unpickling a damaged file raises anything
+        raise ValueError(f"{policy}: not a {method} policy ({_reason(exc)})") from exc
     return agent, config
+
+
+def _reason(exc: BaseException) -> str:
+    """An exception as one short line."""
+    text = " ".join(str(exc).split())
+    return f"{type(exc).__name__}: {text[:160]}" if text else type(exc).__name__

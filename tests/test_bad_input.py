@@ -1,0 +1,180 @@
+"""Bad input of every kind, generated: command-line arguments and damaged run folders.
+Each case exits 2 with one line naming the argument or the file — never a traceback —
+and a finished run is never changed (checksums)."""
+
+import hashlib
+import json
+import shutil
+
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from typer.testing import CliRunner
+
+from rampbench.cli import app
+from rampbench.config import EnvSettings
+from rampbench.runs import complete_run
+
+TINY = {"learning_starts": 16, "batch_size": 8, "buffer_size": 2000, "train_every": 1,
+        "target_update": 5, "hidden": 16, "gat_dim": 8}  # fmt: skip
+FUZZ = settings(max_examples=40, deadline=None, derandomize=True,
+                suppress_health_check=[HealthCheck.function_scoped_fixture])  # fmt: skip
+runner = CliRunner()
+
+
+def _one_clean_line(result) -> None:
+    assert result.exit_code == 2, (result.exit_code, result.output)
+    assert "Traceback" not in result.output
+    text = result.output.strip()
+    assert text and "error" in text.lower(), text
+
+
+def _invalid(valid: set[str]):
+    return st.text(st.characters(codec="utf-8", exclude_categories=("Cs",)), max_size=12).filter(
+        lambda s: s not in valid and not s.startswith("-")
+    )
+
+
+@FUZZ
+@given(
+    option=st.sampled_from(["--method", "--scenario", "--density", "--sensing", "--variant"]),
+    value=_invalid(
+        {
+            "random",
+            "rule-based",
+            "cut-in",
+            "cut-out",
+            "low",
+            "medium",
+            "high",
+            "kalman",
+            "raw",
+            "onboard",
+            "",
+            "per-hrl",
+            "robust-hrl",
+            "d3qn-ddpg",
+            "hids-drl",
+        }
+    ),  # fmt: skip
+)
+def test_evaluate_rejects_unknown_names(option, value):
+    args = {"--method": "random", "--scenario": "cut-in"}
+    args[option] = value
+    flat = [x for pair in args.items() for x in pair]
+    _one_clean_line(runner.invoke(app, ["evaluate", *flat, "--episodes", "1"]))
+
+
+@FUZZ
+@given(
+    command=st.sampled_from(["evaluate", "train", "render"]),
+    option=st.sampled_from(["--episodes", "--seed", "--decisions", "--every"]),
+    value=st.one_of(
+        st.integers(max_value=0),
+        st.text(max_size=6).filter(
+            lambda s: not s.strip().lstrip("-").isdigit() and not s.startswith("-")
+        ),
+    ),
+)
+def test_numbers_out_of_range_or_not_numbers(command, option, value, tmp_path):
+    base = {
+        "evaluate": ["--method", "random", "--scenario", "cut-in"],
+        "train": ["--method", "per-hrl", "--scenario", "cut-in", "--profile", "smoke",
+                  "--out", str(tmp_path / "runs")],
+        "render": ["--method", "random", "--scenario", "cut-in",
+                   "--out", str(tmp_path / "a.gif")],
+    }[command]  # fmt: skip
+    if command == "evaluate" and option in ("--decisions", "--every"):
+        option = "--episodes"
+    if command == "train" and option != "--episodes":
+        option = "--episodes"
+    if command == "render" and option == "--episodes":
+        option = "--every"
+    if option == "--seed" and isinstance(value, int) and value == 0:
+        value = -1  # seed 0 is a valid seed
+    result = runner.invoke(app, [command, *base, option, str(value)])
+    if option == "--seed" and isinstance(value, int) and value >= 0:
+        return
+    _one_clean_line(result)
+
+
+def _checksums(folder):
+    return {
+        p.relative_to(folder).as_posix(): hashlib.sha256(p.read_bytes()).hexdigest()
+        for p in sorted(folder.rglob("*"))
+        if p.is_file()
+    }
+
+
+@pytest.fixture(scope="module")
+def finished(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("runs") / "cut-in" / "per-hrl" / "seed1"
+    complete_run("per-hrl", EnvSettings(scenario="cut-in"), folder, eval_episodes=1, seed=1,
+                 episodes=1, method_config=TINY)  # fmt: skip
+    other = tmp_path_factory.mktemp("runs") / "cut-in" / "robust-hrl" / "seed1"
+    complete_run("robust-hrl", EnvSettings(scenario="cut-in"), other, eval_episodes=1, seed=1,
+                 episodes=1, method_config={"learning_starts": 16, "batch_size": 8})  # fmt: skip
+    return folder, other
+
+
+DAMAGE = ("truncate", "garbage", "non-utf8", "empty", "delete")
+
+
+def _damage(path, how: str, cut: float) -> None:
+    data = path.read_bytes()
+    if how == "truncate":
+        path.write_bytes(data[: max(1, int(len(data) * cut))])
+    elif how == "garbage":
+        path.write_bytes(b"\x00\x01not what it should be\x02" * 3)
+    elif how == "non-utf8":
+        path.write_bytes(b"\xff\xfe\xfa" + data[:20])
+    elif how == "empty":
+        path.write_bytes(b"")
+    else:
+        path.unlink()
+
+
+@FUZZ
+@given(
+    name=st.sampled_from(["config.json", "policy.pt", "eval_summary.json", "selection.json"]),
+    how=st.sampled_from(DAMAGE),
+    cut=st.floats(0.05, 0.95),
+)
+def test_damaged_run_folders_fail_cleanly_and_change_nothing(finished, name, how, cut, tmp_path):
+    source, _ = finished
+    run = tmp_path / "cut-in" / "per-hrl" / f"damaged-{name}-{how}"
+    if run.exists():
+        shutil.rmtree(run)
+    shutil.copytree(source, run)
+    _damage(run / name, how, cut)
+    before = _checksums(run)
+    result = runner.invoke(app, ["evaluate", "--run", str(run), "--episodes", "1",
+                                 "--out", str(tmp_path / f"out-{name}-{how}")])  # fmt: skip
+    assert _checksums(run) == before
+    if name in ("eval_summary.json", "selection.json"):
+        # not read to re-evaluate elsewhere: a clean success, or a clean error
+        assert result.exit_code in (0, 2), result.output
+        assert "Traceback" not in result.output
+        return
+    _one_clean_line(result)
+    assert name in result.output or "config.json" in result.output or "policy" in result.output
+
+
+def test_another_methods_policy_and_unknown_config_keys(finished, tmp_path):
+    source, other = finished
+    swapped = tmp_path / "cut-in" / "per-hrl" / "swapped"
+    shutil.copytree(source, swapped)
+    shutil.copy(other / "policy.pt", swapped / "policy.pt")
+    result = runner.invoke(app, ["evaluate", "--run", str(swapped), "--episodes", "1",
+                                 "--out", str(tmp_path / "o1")])  # fmt: skip
+    _one_clean_line(result)
+    assert "policy.pt" in result.output
+    odd = tmp_path / "cut-in" / "per-hrl" / "odd"
+    shutil.copytree(source, odd)
+    config = json.loads((odd / "config.json").read_text())
+    config["env_settings"]["colour"] = "blue"
+    (odd / "config.json").write_text(json.dumps(config))
+    result = runner.invoke(app, ["evaluate", "--run", str(odd), "--episodes", "1",
+                                 "--out", str(tmp_path / "o2")])  # fmt: skip
+    _one_clean_line(result)
+    assert "colour" in result.output
