@@ -216,7 +216,12 @@ def evaluate(
         except OSError as exc:
             fail(f"cannot create {out_dir}: {exc.strerror}")
     name = f"{method}+{variant}" if variant else method
-    _, result = _evaluate_with_progress(agent, settings, f"{name} on {scenario}", out_dir, variant)
+    try:
+        _, result = _evaluate_with_progress(
+            agent, settings, f"{name} on {scenario}", out_dir, variant
+        )
+    except OSError as exc:
+        fail(f"cannot write in {out_dir}: {exc.strerror or exc}")
     if out_dir is not None:
         _write_json(out_dir / "eval_summary.json", result)
     if as_json:
@@ -526,6 +531,9 @@ def train(
                 )  # fmt: skip
             except TrainingError as exc:
                 fail(str(exc))
+            except OSError as exc:  # the disk filled up, or the folder is not writable
+                fail(f"cannot write in {folder}: {exc.strerror or exc}; the last checkpoint"
+                     " stays, --resume continues the run")  # fmt: skip
         err.print(f"{'evaluated' if result else 'trained'} {folder}")
         if result:
             _print_summary(result)

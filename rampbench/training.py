@@ -42,6 +42,7 @@ from pathlib import Path
 import torch
 
 from rampbench.agents.base import Method, get_method
+from rampbench.agents.common import torch_save
 from rampbench.config import EVAL_SEED_START, VALIDATION_SEED_START, EnvSettings
 from rampbench.evaluation import git_commit, make_env, run_episode
 from rampbench.scenarios import ENV_IDS
@@ -75,9 +76,7 @@ def _atomic_json(path: Path, data: dict) -> None:
 
 
 def _atomic_torch(path: Path, data: dict) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    torch.save(data, tmp)
-    os.replace(tmp, path)
+    torch_save(data, path)
 
 
 def build_method(
@@ -103,7 +102,8 @@ class _Rows:
         rows: list[dict] = []
         if path.exists():
             with open(path, newline="", encoding="utf-8") as fh:
-                rows = [r for r in csv.DictReader(fh) if keep(r)]
+                # a row cut short (the disk filled, the process was killed) is dropped
+                rows = [r for r in csv.DictReader(fh) if None not in r.values() and keep(r)]
         self.fields = list(rows[0]) if rows else None
         tmp = path.with_name(path.name + ".tmp")
         with open(tmp, "w", newline="", encoding="utf-8") as fh:

@@ -10,6 +10,7 @@ import sys
 import time
 
 import pytest
+import torch
 from typer.testing import CliRunner
 
 from rampbench.cli import app
@@ -133,3 +134,53 @@ def test_the_same_seed_gives_the_same_run(method, tmp_path):
     for name in ("train_episodes.csv", "eval_episodes.csv"):
         assert rows(a / name) == rows(b / name), name
     assert (a / "selection.json").read_text() == (b / "selection.json").read_text()
+
+
+def test_a_full_disk_stops_training_cleanly_and_resume_finishes(tmp_path):
+    """The file-size limit (RLIMIT_FSIZE) stands in for a full disk: the first checkpoint
+    cannot be written; exit 2 with one line, nothing half-written in its place; with
+    room again, --resume finishes the run."""
+    out = tmp_path / "runs"
+    args = [
+        "train",
+        "--method",
+        "per-hrl",
+        "--scenario",
+        "cut-in",
+        "--profile",
+        "smoke",
+        "--episodes",
+        "3",
+        "--checkpoint-every",
+        "1",
+        "--seeds",
+        "2",
+        "--out",
+        str(out),
+    ]
+    config = json.dumps(TINY)
+    code = (
+        "import resource, sys\n"
+        "from rampbench import cli\n"
+        "from rampbench.config import PROFILES\n"
+        f"PROFILES['smoke'].method_config.update({config})\n"
+        "limit = int(sys.argv[1])\n"
+        "if limit: resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))\n"
+        "sys.argv = ['rampbench', *sys.argv[2:]]\n"
+        "cli.main()\n"
+    )
+    full = subprocess.run([sys.executable, "-c", code, str(1_000_000), *args],
+                          capture_output=True, text=True, timeout=300)  # fmt: skip
+    assert full.returncode == 2, full.stderr
+    assert "Traceback" not in full.stderr and "cannot write" in full.stderr, full.stderr
+    folder = out / "cut-in" / "per-hrl" / "seed2"
+    assert not (folder / "DONE").exists()
+    assert not list(folder.glob("*.tmp"))  # a partial write never takes a file's name
+    if (folder / "checkpoint.pt").exists():  # an earlier, smaller one: intact
+        torch.load(folder / "checkpoint.pt", weights_only=False)
+    room = subprocess.run([sys.executable, "-c", code, "0", *args, "--resume"],
+                          capture_output=True, text=True, timeout=300)  # fmt: skip
+    assert room.returncode == 0, room.stderr
+    assert (folder / "DONE").exists()
+    rows = (folder / "train_episodes.csv").read_text().splitlines()
+    assert [r.split(",")[0] for r in rows[1:]] == ["0", "1", "2"]

@@ -4,7 +4,10 @@ exploration schedules."""
 
 from __future__ import annotations
 
+import io
+import os
 from collections.abc import Sequence
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -127,6 +130,23 @@ def seed_torch(seed: int, threads: int) -> None:
     torch.manual_seed(seed)
     torch.set_num_threads(int(threads))
     torch.use_deterministic_algorithms(True, warn_only=True)
+
+
+def torch_save(obj, path) -> None:
+    """``torch.save`` through Python's file I/O: a full disk raises ``OSError`` (torch's
+    own writer raises an opaque ``RuntimeError``), and a failed write leaves nothing
+    under ``path``'s name (it goes to a temporary name first)."""
+    buffer = io.BytesIO()
+    torch.save(obj, buffer)
+    path = Path(path)
+    tmp = path.with_name(path.name + ".tmp")
+    try:
+        with open(tmp, "wb") as fh:
+            fh.write(buffer.getbuffer())
+        os.replace(tmp, path)
+    except OSError:
+        tmp.unlink(missing_ok=True)
+        raise
 
 
 def adam(params, lr: float) -> torch.optim.Adam:
@@ -275,7 +295,7 @@ class TorchStateMixin:
     def save(self, path) -> None:
         blob = {"method": self.name, "config": self.config}  # type: ignore[attr-defined]
         blob.update({k: getattr(self, k).state_dict() for k in self.POLICY_MODULES})
-        torch.save(blob, path)
+        torch_save(blob, path)
 
     def load(self, path) -> None:
         blob = torch.load(path, map_location="cpu", weights_only=False)
