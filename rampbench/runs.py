@@ -57,6 +57,7 @@ def evaluate_run(
         raise EvaluationExistsError(f"{out_dir / 'eval_episodes.csv'} exists; choose another --out")
     for stale in EVALUATION_FILES:  # an interrupted evaluation restarts
         (target / stale).unlink(missing_ok=True)
+    (target / "eval_summary.json.tmp").unlink(missing_ok=True)
     shutil.rmtree(target / "traces", ignore_errors=True)
     target.mkdir(parents=True, exist_ok=True)
     env = EnvSettings(**{**config["env_settings"], **(env_overrides or {})})

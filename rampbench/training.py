@@ -156,6 +156,8 @@ def train(
     has_state = checkpoint_path.exists() or (out / "train_episodes.csv").exists()
     if has_state and not resume:
         raise TrainingError(f"{out} holds an unfinished run; pass --resume to continue it")
+    for stale in out.glob("*.tmp"):  # what a killed write left; it never took a real name
+        stale.unlink()
     agent, env_info = build_method(method, env_settings, variant, seed, method_config)
     if not agent.trainable:
         raise TrainingError(f"method {method!r} does not learn; evaluate it instead")

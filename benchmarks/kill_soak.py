@@ -1,0 +1,153 @@
+"""Kill anywhere: SIGKILL a small grid at seeded random moments, resume each time, and
+compare the result with an uninterrupted grid's.
+
+The grid: ``rampbench train`` of PER-HRL (two seeds, smoke budget with validation) and
+its evaluation, then ``rampbench report`` — training, validation, checkpoint writing,
+evaluation and report writing all get killed somewhere. Compared at the end: every
+episode and evaluation CSV (but wall-time columns), ``selection.json``, the evaluation
+summaries (but wall time), the report's tables (byte for byte), and that no temporary
+file is left.
+
+    python benchmarks/kill_soak.py [--kills 20] [--seed 0] [--out results/bench.md]
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import os
+import random
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+WALL = {"wall_time_s", "episode_time_s"}
+TINY = {"learning_starts": 16, "batch_size": 8, "buffer_size": 2000, "train_every": 1,
+        "target_update": 5, "hidden": 16, "gat_dim": 8}  # fmt: skip
+GRID = (
+    "import sys\n"
+    "from rampbench import cli\n"
+    "from rampbench.config import PROFILES\n"
+    f"PROFILES['smoke'].method_config.update({TINY!r})\n"
+    "sys.argv = ['rampbench', *sys.argv[1:]]\n"
+    "cli.main()\n"
+)
+
+
+def _steps() -> list[list[str]]:
+    """The grid's commands, run in the parent of its root ``grid`` (the report quotes
+    the root it read, so both grids go by the same relative name)."""
+    train = ["train", "--method", "per-hrl", "--scenario", "cut-in", "--profile", "smoke",
+             "--episodes", "4", "--seeds", "0,1", "--checkpoint-every", "1",
+             "--validate-every", "2", "--validate-episodes", "1", "--out", "grid/runs",
+             "--resume"]  # fmt: skip
+    return [train, ["report", "--root", "grid", "--format", "md,csv"]]
+
+
+def run_grid(root: Path, kill_at: list[float]) -> int:
+    """Run the grid's steps, each until it exits 0; ``kill_at``: seconds into a launch
+    at which that launch is killed (consumed in order). Returns the kills done."""
+    kills = 0
+    env = {**os.environ, "MPLBACKEND": "Agg"}
+    root.mkdir(parents=True, exist_ok=True)
+    for step in _steps():
+        while True:
+            proc = subprocess.Popen([sys.executable, "-c", GRID, *step], env=env,
+                                    cwd=root.parent, stdout=subprocess.DEVNULL,
+                                    stderr=subprocess.PIPE, start_new_session=True)  # fmt: skip
+            if kill_at:
+                try:
+                    proc.wait(timeout=kill_at[0])
+                except subprocess.TimeoutExpired:
+                    os.killpg(proc.pid, signal.SIGKILL)
+                    proc.wait()
+                    kill_at.pop(0)
+                    kills += 1
+                    continue
+            else:
+                proc.wait()
+            err = proc.stderr.read().decode() if proc.stderr else ""
+            if proc.returncode != 0:
+                raise RuntimeError(f"{step[0]} exited {proc.returncode}: {err[-400:]}")
+            break
+    return kills
+
+
+def _rows(path: Path) -> list[dict]:
+    with open(path, newline="", encoding="utf-8") as fh:
+        return [{k: v for k, v in r.items() if k not in WALL} for r in csv.DictReader(fh)]
+
+
+def snapshot(root: Path) -> dict:
+    """What must match: the rows, selections, summaries and tables of the grid."""
+    out: dict = {}
+    for path in sorted(root.rglob("*")):
+        rel = path.relative_to(root).as_posix()
+        if path.suffix == ".csv":
+            out[rel] = _rows(path)
+        elif path.name in ("selection.json",):
+            out[rel] = path.read_text()
+        elif path.name == "eval_summary.json":
+            summary = json.loads(path.read_text())
+            summary.pop("wall_time_s", None)
+            out[rel] = summary
+        elif path.suffix == ".md" and "runs.md" not in rel:  # runs.md quotes wall times
+            out[rel] = path.read_text()
+    return out
+
+
+def soak(kills: int, seed: int) -> dict:
+    """Returns {kills, identical, differing, temporaries, seconds}."""
+    rng = random.Random(seed)
+    with tempfile.TemporaryDirectory() as tmp:
+        ref, killed = Path(tmp) / "reference" / "grid", Path(tmp) / "killed" / "grid"
+        t0 = time.perf_counter()
+        run_grid(ref, [])
+        uninterrupted = time.perf_counter() - t0
+        moments = [rng.uniform(2.0, max(3.0, uninterrupted / 2)) for _ in range(kills)]
+        done = run_grid(killed, moments)
+        a, b = snapshot(ref), snapshot(killed)
+        differing = sorted(k for k in a.keys() | b.keys() if a.get(k) != b.get(k))
+        for name in differing:  # show what differs, line by line
+            pairs = zip(str(a.get(name)).splitlines(), str(b.get(name)).splitlines(), strict=False)
+            for la, lb in pairs:
+                if la != lb:
+                    print(f"{name}:\n  uninterrupted: {la[:300]}\n  killed:        {lb[:300]}")
+        temporaries = sorted(p.name for p in killed.rglob("*.tmp"))
+        return {"kills": done, "identical": not differing, "differing": differing,
+                "temporaries": temporaries, "seconds": round(time.perf_counter() - t0)}  # fmt: skip
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--kills", type=int, default=20)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--out", default=None)
+    args = parser.parse_args()
+    result = soak(args.kills, args.seed)
+    lines = [
+        "## Kill anywhere (`benchmarks/kill_soak.py`)",
+        "",
+        f"{result['kills']} SIGKILLs at seeded random moments (seed {args.seed}) across"
+        " PER-HRL training (2 seeds, validation, checkpoints), evaluation and the report;"
+        f" resumed each time; {result['seconds']} s",
+        "",
+        f"- folders identical to an uninterrupted grid's: **{result['identical']}**"
+        + (f" (differing: {', '.join(result['differing'])})" if result["differing"] else ""),
+        f"- temporary files left: {len(result['temporaries'])}",
+        "",
+    ]
+    text = "\n".join(lines)
+    print(text)
+    if args.out:
+        with open(args.out, "a", encoding="utf-8") as fh:
+            fh.write(text + "\n")
+    sys.exit(0 if result["identical"] and not result["temporaries"] else 1)
+
+
+if __name__ == "__main__":
+    main()
