@@ -8,7 +8,7 @@ episode and evaluation CSV (but wall-time columns), ``selection.json``, the eval
 summaries (but wall time), the report's tables (byte for byte), and that no temporary
 file is left.
 
-    python benchmarks/kill_soak.py [--kills 20] [--seed 0] [--out results/bench.md]
+    python benchmarks/kill_soak.py [--kills 20] [--seed 0] [--episodes 16] [--out FILE]
 """
 
 from __future__ import annotations
@@ -38,43 +38,39 @@ GRID = (
 )
 
 
-def _steps() -> list[list[str]]:
+def _steps(episodes: int) -> list[list[str]]:
     """The grid's commands, run in the parent of its root ``grid`` (the report quotes
     the root it read, so both grids go by the same relative name)."""
     train = ["train", "--method", "per-hrl", "--scenario", "cut-in", "--profile", "smoke",
-             "--episodes", "4", "--seeds", "0,1", "--checkpoint-every", "1",
+             "--episodes", str(episodes), "--seeds", "0,1", "--checkpoint-every", "1",
              "--validate-every", "2", "--validate-episodes", "1", "--out", "grid/runs",
              "--resume"]  # fmt: skip
     return [train, ["report", "--root", "grid", "--format", "md,csv"]]
 
 
-def run_grid(root: Path, kill_at: list[float]) -> int:
-    """Run the grid's steps, each until it exits 0; ``kill_at``: seconds into a launch
-    at which that launch is killed (consumed in order). Returns the kills done."""
-    kills = 0
+def run_grid(root: Path, episodes: int, kills: int, rng: random.Random) -> list[str]:
+    """Run the grid's steps, each until it exits 0, killing launches at random moments
+    (1-10 s in) until ``kills`` kills are done. Returns the step of each kill."""
+    done: list[str] = []
     env = {**os.environ, "MPLBACKEND": "Agg"}
     root.mkdir(parents=True, exist_ok=True)
-    for step in _steps():
+    for step in _steps(episodes):
         while True:
             proc = subprocess.Popen([sys.executable, "-c", GRID, *step], env=env,
                                     cwd=root.parent, stdout=subprocess.DEVNULL,
                                     stderr=subprocess.PIPE, start_new_session=True)  # fmt: skip
-            if kill_at:
-                try:
-                    proc.wait(timeout=kill_at[0])
-                except subprocess.TimeoutExpired:
-                    os.killpg(proc.pid, signal.SIGKILL)
-                    proc.wait()
-                    kill_at.pop(0)
-                    kills += 1
-                    continue
-            else:
+            try:
+                proc.wait(timeout=rng.uniform(1.0, 10.0) if len(done) < kills else None)
+            except subprocess.TimeoutExpired:
+                os.killpg(proc.pid, signal.SIGKILL)
                 proc.wait()
+                done.append(step[0])
+                continue
             err = proc.stderr.read().decode() if proc.stderr else ""
             if proc.returncode != 0:
                 raise RuntimeError(f"{step[0]} exited {proc.returncode}: {err[-400:]}")
             break
-    return kills
+    return done
 
 
 def _rows(path: Path) -> list[dict]:
@@ -100,16 +96,14 @@ def snapshot(root: Path) -> dict:
     return out
 
 
-def soak(kills: int, seed: int) -> dict:
-    """Returns {kills, identical, differing, temporaries, seconds}."""
+def soak(kills: int, seed: int, episodes: int = 4) -> dict:
+    """Returns {kills (the step of each), identical, differing, temporaries, seconds}."""
     rng = random.Random(seed)
     with tempfile.TemporaryDirectory() as tmp:
         ref, killed = Path(tmp) / "reference" / "grid", Path(tmp) / "killed" / "grid"
         t0 = time.perf_counter()
-        run_grid(ref, [])
-        uninterrupted = time.perf_counter() - t0
-        moments = [rng.uniform(2.0, max(3.0, uninterrupted / 2)) for _ in range(kills)]
-        done = run_grid(killed, moments)
+        run_grid(ref, episodes, 0, rng)
+        done = run_grid(killed, episodes, kills, rng)
         a, b = snapshot(ref), snapshot(killed)
         differing = sorted(k for k in a.keys() | b.keys() if a.get(k) != b.get(k))
         for name in differing:  # show what differs, line by line
@@ -126,15 +120,17 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--kills", type=int, default=20)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--episodes", type=int, default=16, help="per training seed")
     parser.add_argument("--out", default=None)
     args = parser.parse_args()
-    result = soak(args.kills, args.seed)
+    result = soak(args.kills, args.seed, args.episodes)
+    where = {step: result["kills"].count(step) for step in dict.fromkeys(result["kills"])}
     lines = [
         "## Kill anywhere (`benchmarks/kill_soak.py`)",
         "",
-        f"{result['kills']} SIGKILLs at seeded random moments (seed {args.seed}) across"
-        " PER-HRL training (2 seeds, validation, checkpoints), evaluation and the report;"
-        f" resumed each time; {result['seconds']} s",
+        f"{len(result['kills'])} SIGKILLs at seeded random moments (seed {args.seed}) across"
+        f" PER-HRL training ({args.episodes} episodes x 2 seeds, validation, checkpoints),"
+        f" evaluation and the report ({where}); resumed each time; {result['seconds']} s",
         "",
         f"- folders identical to an uninterrupted grid's: **{result['identical']}**"
         + (f" (differing: {', '.join(result['differing'])})" if result["differing"] else ""),
