@@ -44,7 +44,13 @@ def provenance(runs: list[Run], references: list[Evaluation], root: Path) -> lis
         for r in done if r.path is not None
         for path in sorted((r.path / "conditions").glob("*/eval_summary.json"))
     ]  # fmt: skip
+    # a run's commits: the one that started it, each that resumed it, its evaluation's
     commits = sorted({str(r.config.get("git_commit", "?")) for r in done}
+                     | {str(x.get("git_commit", "?")) for r in done
+                        for x in r.config.get("resumes", [])}
+                     | {str(json.loads(path.read_text(encoding="utf-8")).get("git_commit", "?"))
+                        for r in done if r.path is not None
+                        for path in [r.path / "eval_summary.json"] if path.exists()}
                      | {str(e.settings.get("git_commit", "?")) for e in references}
                      | {str(c.get("git_commit", "?")) for c in condition_summaries})  # fmt: skip
     shared = sorted(
