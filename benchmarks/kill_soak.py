@@ -2,8 +2,10 @@
 compare the result with an uninterrupted grid's.
 
 The grid: ``rampbench train`` of PER-HRL (two seeds, smoke budget with validation) and
-its evaluation, then ``rampbench report`` — training, validation, checkpoint writing,
-evaluation and report writing all get killed somewhere. Compared at the end: every
+its evaluation, an evaluation of one run under another condition (low density), then
+``rampbench report`` — the kills are shared out over the three (``KILL_SHARES``), each
+at 1-10 s into a launch, so training, validation, checkpoint writing, evaluation and
+report writing all get killed somewhere. Compared at the end: every
 episode and evaluation CSV (but wall-time columns), ``selection.json``, the evaluation
 summaries (but wall time), the report's tables (byte for byte), and that no temporary
 file is left.
@@ -45,22 +47,40 @@ def _steps(episodes: int) -> list[list[str]]:
              "--episodes", str(episodes), "--seeds", "0,1", "--checkpoint-every", "1",
              "--validate-every", "2", "--validate-episodes", "1", "--out", "grid/runs",
              "--resume"]  # fmt: skip
-    return [train, ["report", "--root", "grid", "--format", "md,csv"]]
+    run = "grid/runs/cut-in/per-hrl/seed0"
+    condition = ["evaluate", "--run", run, "--density", "low", "--episodes", "3",
+                 "--out", f"{run}/conditions/low"]  # fmt: skip
+    return [train, condition, ["report", "--root", "grid", "--format", "md,csv"]]
 
 
-def run_grid(root: Path, episodes: int, kills: int, rng: random.Random) -> list[str]:
+# how a soak's kills are shared out: most where most of the work is
+KILL_SHARES = {"train": 0.6, "evaluate": 0.2, "report": 0.2}
+
+
+def run_grid(
+    root: Path, episodes: int, kills: int, rng: random.Random, durations: dict | None = None
+) -> tuple[list[str], dict[str, float]]:
     """Run the grid's steps, each until it exits 0, killing launches at random moments
-    (1-10 s in) until ``kills`` kills are done. Returns the step of each kill."""
+    (from 1 s to 80 % of the step's uninterrupted duration, ``durations``, at most 10 s)
+    until each step's share of ``kills`` is done. Returns the step of each kill and how
+    long each step's last launch took."""
     done: list[str] = []
+    took: dict[str, float] = {}
     env = {**os.environ, "MPLBACKEND": "Agg"}
     root.mkdir(parents=True, exist_ok=True)
-    for step in _steps(episodes):
+    steps = _steps(episodes)
+    quota = {s[0]: round(kills * KILL_SHARES[s[0]]) for s in steps}
+    quota[steps[0][0]] += kills - sum(quota.values())
+    for step in steps:
         while True:
             proc = subprocess.Popen([sys.executable, "-c", GRID, *step], env=env,
                                     cwd=root.parent, stdout=subprocess.DEVNULL,
                                     stderr=subprocess.PIPE, start_new_session=True)  # fmt: skip
+            left = quota[step[0]] - done.count(step[0])
+            latest = min(10.0, 0.8 * (durations or {}).get(step[0], 10.0))
+            t_launch = time.perf_counter()
             try:
-                proc.wait(timeout=rng.uniform(1.0, 10.0) if len(done) < kills else None)
+                proc.wait(timeout=rng.uniform(1.0, max(1.5, latest)) if left > 0 else None)
             except subprocess.TimeoutExpired:
                 os.killpg(proc.pid, signal.SIGKILL)
                 proc.wait()
@@ -69,8 +89,9 @@ def run_grid(root: Path, episodes: int, kills: int, rng: random.Random) -> list[
             err = proc.stderr.read().decode() if proc.stderr else ""
             if proc.returncode != 0:
                 raise RuntimeError(f"{step[0]} exited {proc.returncode}: {err[-400:]}")
+            took[step[0]] = time.perf_counter() - t_launch
             break
-    return done
+    return done, took
 
 
 def _rows(path: Path) -> list[dict]:
@@ -102,8 +123,8 @@ def soak(kills: int, seed: int, episodes: int = 4) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         ref, killed = Path(tmp) / "reference" / "grid", Path(tmp) / "killed" / "grid"
         t0 = time.perf_counter()
-        run_grid(ref, episodes, 0, rng)
-        done = run_grid(killed, episodes, kills, rng)
+        _, durations = run_grid(ref, episodes, 0, rng)
+        done, _ = run_grid(killed, episodes, kills, rng, durations)
         a, b = snapshot(ref), snapshot(killed)
         differing = sorted(k for k in a.keys() | b.keys() if a.get(k) != b.get(k))
         for name in differing:  # show what differs, line by line

@@ -51,10 +51,10 @@ def evaluate_run(
     sensing) change the condition; the summary records it and the run it came from."""
     agent, config = load_run(folder)
     target = folder if out_dir is None else out_dir
+    # an evaluation is finished once its summary is written; rows without one are what
+    # an interrupted evaluation left, and it starts again
     if (target / "eval_summary.json").exists():
         raise EvaluationExistsError(f"{target / 'eval_summary.json'} exists; choose another --out")
-    if out_dir is not None and (out_dir / "eval_episodes.csv").exists():
-        raise EvaluationExistsError(f"{out_dir / 'eval_episodes.csv'} exists; choose another --out")
     for stale in EVALUATION_FILES:  # an interrupted evaluation restarts
         (target / stale).unlink(missing_ok=True)
     (target / "eval_summary.json.tmp").unlink(missing_ok=True)

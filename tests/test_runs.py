@@ -184,3 +184,24 @@ def test_a_full_disk_stops_training_cleanly_and_resume_finishes(tmp_path):
     assert (folder / "DONE").exists()
     rows = (folder / "train_episodes.csv").read_text().splitlines()
     assert [r.split(",")[0] for r in rows[1:]] == ["0", "1", "2"]
+
+
+def test_a_full_disk_during_an_evaluation_is_one_line_and_a_rerun_finishes(finished, tmp_path):
+    out = tmp_path / "elsewhere"
+    code = (
+        "import resource, sys\n"
+        "from rampbench import cli\n"
+        "limit = int(sys.argv[1])\n"
+        "if limit: resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))\n"
+        "sys.argv = ['rampbench', *sys.argv[2:]]\n"
+        "cli.main()\n"
+    )
+    args = ["evaluate", "--run", str(finished), "--episodes", "2", "--out", str(out)]
+    full = subprocess.run([sys.executable, "-c", code, "20000", *args],
+                          capture_output=True, text=True, timeout=300)  # fmt: skip
+    assert full.returncode == 2 and "Traceback" not in full.stderr, full.stderr
+    assert "cannot" in full.stderr and not (out / "eval_summary.json").exists()
+    room = subprocess.run([sys.executable, "-c", code, "0", *args],
+                          capture_output=True, text=True, timeout=300)  # fmt: skip
+    assert room.returncode == 0, room.stderr
+    assert json.loads((out / "eval_summary.json").read_text())["episodes"] == 2
