@@ -40,11 +40,11 @@ GRID = (
 )
 
 
-def _steps(episodes: int) -> list[list[str]]:
+def _steps(episodes: int, seeds: str = "0,1") -> list[list[str]]:
     """The grid's commands, run in the parent of its root ``grid`` (the report quotes
     the root it read, so both grids go by the same relative name)."""
     train = ["train", "--method", "per-hrl", "--scenario", "cut-in", "--profile", "smoke",
-             "--episodes", str(episodes), "--seeds", "0,1", "--checkpoint-every", "1",
+             "--episodes", str(episodes), "--seeds", seeds, "--checkpoint-every", "1",
              "--validate-every", "2", "--validate-episodes", "1", "--out", "grid/runs",
              "--resume"]  # fmt: skip
     run = "grid/runs/cut-in/per-hrl/seed0"
@@ -58,7 +58,12 @@ KILL_SHARES = {"train": 0.6, "evaluate": 0.2, "report": 0.2}
 
 
 def run_grid(
-    root: Path, episodes: int, kills: int, rng: random.Random, durations: dict | None = None
+    root: Path,
+    episodes: int,
+    kills: int,
+    rng: random.Random,
+    durations: dict | None = None,
+    seeds: str = "0,1",
 ) -> tuple[list[str], dict[str, float]]:
     """Run the grid's steps, each until it exits 0, killing launches at random moments
     (from 1 s to 80 % of the step's uninterrupted duration, ``durations``, at most 10 s)
@@ -68,7 +73,7 @@ def run_grid(
     took: dict[str, float] = {}
     env = {**os.environ, "MPLBACKEND": "Agg"}
     root.mkdir(parents=True, exist_ok=True)
-    steps = _steps(episodes)
+    steps = _steps(episodes, seeds)
     quota = {s[0]: round(kills * KILL_SHARES[s[0]]) for s in steps}
     quota[steps[0][0]] += kills - sum(quota.values())
     for step in steps:
@@ -117,14 +122,14 @@ def snapshot(root: Path) -> dict:
     return out
 
 
-def soak(kills: int, seed: int, episodes: int = 4) -> dict:
+def soak(kills: int, seed: int, episodes: int = 4, seeds: str = "0,1") -> dict:
     """Returns {kills (the step of each), identical, differing, temporaries, seconds}."""
     rng = random.Random(seed)
     with tempfile.TemporaryDirectory() as tmp:
         ref, killed = Path(tmp) / "reference" / "grid", Path(tmp) / "killed" / "grid"
         t0 = time.perf_counter()
-        _, durations = run_grid(ref, episodes, 0, rng)
-        done, _ = run_grid(killed, episodes, kills, rng, durations)
+        _, durations = run_grid(ref, episodes, 0, rng, seeds=seeds)
+        done, _ = run_grid(killed, episodes, kills, rng, durations, seeds=seeds)
         a, b = snapshot(ref), snapshot(killed)
         differing = sorted(k for k in a.keys() | b.keys() if a.get(k) != b.get(k))
         for name in differing:  # show what differs, line by line

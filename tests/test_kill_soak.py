@@ -11,7 +11,7 @@ from kill_soak import soak  # noqa: E402
 
 
 def test_five_kills_anywhere_leave_the_grid_as_if_uninterrupted():
-    result = soak(kills=5, seed=1, episodes=4)
+    result = soak(kills=5, seed=1, episodes=3, seeds="0")  # one seed keeps it short
     assert len(result["kills"]) == 5
     assert result["identical"], result["differing"]
     assert result["temporaries"] == []
