@@ -394,8 +394,9 @@ def _evaluate_run(
         fail(f"{run} is evaluated already; give --out to evaluate it again elsewhere")
     try:
         config = json.loads((run / "config.json").read_text(encoding="utf-8"))
-        label = f"{config['method']}{'+' + config['variant'] if config['variant'] else ''}"
-        with _progress(f"{label} on {config['scenario']}", episodes, err.is_terminal) as bar:
+        variant = config.get("variant")
+        label = f"{config.get('method')}{f'+{variant}' if variant else ''}"
+        with _progress(f"{label} on {config.get('scenario')}", episodes, err.is_terminal) as bar:
             task = bar.add_task("eval", total=episodes, success=0.0)
             successes = 0
 
@@ -410,7 +411,7 @@ def _evaluate_run(
         fail(str(exc))
     except ValidationError as exc:
         fail(_validation_message(exc))
-    except (OSError, KeyError, ValueError, json.JSONDecodeError) as exc:
+    except (OSError, KeyError, ValueError, TypeError, AttributeError) as exc:
         fail(f"cannot evaluate run {run}: {exc}")
     if as_json:
         sys.stdout.write(json.dumps(_jsonable(result)) + "\n")

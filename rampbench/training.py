@@ -320,7 +320,12 @@ def load_run(path: Path, policy_name: str = "selected") -> tuple[Method, dict]:
         config = json.loads(config_path.read_text(encoding="utf-8"))
         env_settings = EnvSettings(**config["env_settings"])
         method, method_config, seed = config["method"], config["method_config"], config["seed"]
-    except (ValueError, KeyError, TypeError) as exc:  # JSON, UTF-8, settings, missing keys
+        expected = {"method": (method, str), "method_config": (method_config, dict),
+                    "seed": (seed, int), "variant": (config.get("variant") or "", str)}  # fmt: skip
+        for key, (value, kind) in expected.items():
+            if not isinstance(value, kind) or isinstance(value, bool):
+                raise TypeError(f"{key} is {value!r}, not a {kind.__name__}")
+    except (ValueError, KeyError, TypeError) as exc:  # JSON, UTF-8, settings, keys, types
         raise ValueError(f"{config_path}: not a run's config ({_reason(exc)})") from exc
     policy = path / POLICY_FILES[policy_name]
     if not policy.exists():

@@ -160,6 +160,38 @@ def test_damaged_run_folders_fail_cleanly_and_change_nothing(finished, name, how
     assert name in result.output or "config.json" in result.output or "policy" in result.output
 
 
+@FUZZ
+@given(
+    key=st.sampled_from(["seed", "method", "method_config", "env_settings", "variant"]),
+    value=st.one_of(
+        st.text(max_size=5),
+        st.integers(),
+        st.lists(st.integers(), max_size=2),
+        st.none(),
+        st.floats(allow_nan=True),
+    ),
+)
+def test_config_values_of_the_wrong_type(finished, key, value, tmp_path):
+    source, _ = finished
+    run = tmp_path / "cut-in" / "per-hrl" / "typed"
+    if run.exists():
+        shutil.rmtree(run)
+    shutil.copytree(source, run)
+    config = json.loads((run / "config.json").read_text())
+    if type(value) is type(config[key]) and value == config[key]:
+        return  # not wrong
+    config[key] = value
+    (run / "config.json").write_text(json.dumps(config))
+    before = _checksums(run)
+    result = runner.invoke(app, ["evaluate", "--run", str(run), "--episodes", "1",
+                                 "--out", str(tmp_path / "o")])  # fmt: skip
+    assert _checksums(run) == before
+    if result.exit_code == 0:  # a value the run tolerates (a variant label, say)
+        shutil.rmtree(tmp_path / "o")
+        return
+    _one_clean_line(result)
+
+
 def test_another_methods_policy_and_unknown_config_keys(finished, tmp_path):
     source, other = finished
     swapped = tmp_path / "cut-in" / "per-hrl" / "swapped"
