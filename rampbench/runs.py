@@ -92,7 +92,8 @@ def complete_run(
 ) -> dict | None:
     """Train (or resume) the run in ``folder`` and evaluate it; returns the evaluation
     summary (None when ``evaluate_after`` is off or the run was complete already)."""
-    if (folder / "DONE").exists() and (folder / "eval_summary.json").exists():
+    if (folder / "eval_summary.json").exists():  # evaluated; DONE may be what a kill cut
+        (folder / "DONE").write_text("done\n", encoding="utf-8")
         return None
     train(method, env_settings, folder, progress=train_progress, **train_kwargs)
     if not evaluate_after:

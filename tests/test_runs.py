@@ -4,6 +4,7 @@ evaluation restarts; committed runs re-evaluate elsewhere without being touched.
 import hashlib
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -205,3 +206,13 @@ def test_a_full_disk_during_an_evaluation_is_one_line_and_a_rerun_finishes(finis
                           capture_output=True, text=True, timeout=300)  # fmt: skip
     assert room.returncode == 0, room.stderr
     assert json.loads((out / "eval_summary.json").read_text())["episodes"] == 2
+
+
+def test_killed_between_the_summary_and_done_the_run_completes(finished, tmp_path):
+    run = tmp_path / "cut-in" / "per-hrl" / "seed1"
+    shutil.copytree(finished, run)
+    (run / "DONE").unlink()
+    summary = (run / "eval_summary.json").read_bytes()
+    assert complete_run("per-hrl", EnvSettings(scenario="cut-in"), run, eval_episodes=2,
+                        seed=1, episodes=2, method_config=TINY) is None  # fmt: skip
+    assert (run / "DONE").exists() and (run / "eval_summary.json").read_bytes() == summary
