@@ -2,11 +2,11 @@
 Each case exits 2 with one line naming the argument or the file — never a traceback —
 and a finished run is never changed (checksums)."""
 
-import hashlib
 import json
 import shutil
 
 import pytest
+from conftest import checksums
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from typer.testing import CliRunner
@@ -15,8 +15,6 @@ from rampbench.cli import app
 from rampbench.config import EnvSettings
 from rampbench.runs import complete_run
 
-TINY = {"learning_starts": 16, "batch_size": 8, "buffer_size": 2000, "train_every": 1,
-        "target_update": 5, "hidden": 16, "gat_dim": 8}  # fmt: skip
 FUZZ = settings(max_examples=40, deadline=None, derandomize=True,
                 suppress_health_check=[HealthCheck.function_scoped_fixture])  # fmt: skip
 runner = CliRunner()
@@ -98,23 +96,13 @@ def test_numbers_out_of_range_or_not_numbers(command, option, value, tmp_path):
     _one_clean_line(result)
 
 
-def _checksums(folder):
-    return {
-        p.relative_to(folder).as_posix(): hashlib.sha256(p.read_bytes()).hexdigest()
-        for p in sorted(folder.rglob("*"))
-        if p.is_file()
-    }
-
-
 @pytest.fixture(scope="module")
-def finished(tmp_path_factory):
-    folder = tmp_path_factory.mktemp("runs") / "cut-in" / "per-hrl" / "seed1"
-    complete_run("per-hrl", EnvSettings(scenario="cut-in"), folder, eval_episodes=1, seed=1,
-                 episodes=1, method_config=TINY)  # fmt: skip
+def runs(finished, tmp_path_factory):
+    """The shared finished PER-HRL run and a Robust-HRL one (whose policy is foreign)."""
     other = tmp_path_factory.mktemp("runs") / "cut-in" / "robust-hrl" / "seed1"
     complete_run("robust-hrl", EnvSettings(scenario="cut-in"), other, eval_episodes=1, seed=1,
                  episodes=1, method_config={"learning_starts": 16, "batch_size": 8})  # fmt: skip
-    return folder, other
+    return finished, other
 
 
 DAMAGE = ("truncate", "garbage", "non-utf8", "empty", "delete")
@@ -140,17 +128,17 @@ def _damage(path, how: str, cut: float) -> None:
     how=st.sampled_from(DAMAGE),
     cut=st.floats(0.05, 0.95),
 )
-def test_damaged_run_folders_fail_cleanly_and_change_nothing(finished, name, how, cut, tmp_path):
-    source, _ = finished
+def test_damaged_run_folders_fail_cleanly_and_change_nothing(runs, name, how, cut, tmp_path):
+    source, _ = runs
     run = tmp_path / "cut-in" / "per-hrl" / f"damaged-{name}-{how}"
     if run.exists():
         shutil.rmtree(run)
     shutil.copytree(source, run)
     _damage(run / name, how, cut)
-    before = _checksums(run)
+    before = checksums(run)
     result = runner.invoke(app, ["evaluate", "--run", str(run), "--episodes", "1",
                                  "--out", str(tmp_path / f"out-{name}-{how}")])  # fmt: skip
-    assert _checksums(run) == before
+    assert checksums(run) == before
     if name in ("eval_summary.json", "selection.json"):
         # not read to re-evaluate elsewhere: a clean success, or a clean error
         assert result.exit_code in (0, 2), result.output
@@ -171,8 +159,8 @@ def test_damaged_run_folders_fail_cleanly_and_change_nothing(finished, name, how
         st.floats(allow_nan=True),
     ),
 )
-def test_config_values_of_the_wrong_type(finished, key, value, tmp_path):
-    source, _ = finished
+def test_config_values_of_the_wrong_type(runs, key, value, tmp_path):
+    source, _ = runs
     run = tmp_path / "cut-in" / "per-hrl" / "typed"
     if run.exists():
         shutil.rmtree(run)
@@ -182,18 +170,18 @@ def test_config_values_of_the_wrong_type(finished, key, value, tmp_path):
         return  # not wrong
     config[key] = value
     (run / "config.json").write_text(json.dumps(config))
-    before = _checksums(run)
+    before = checksums(run)
     result = runner.invoke(app, ["evaluate", "--run", str(run), "--episodes", "1",
                                  "--out", str(tmp_path / "o")])  # fmt: skip
-    assert _checksums(run) == before
+    assert checksums(run) == before
     if result.exit_code == 0:  # a value the run tolerates (a variant label, say)
         shutil.rmtree(tmp_path / "o")
         return
     _one_clean_line(result)
 
 
-def test_another_methods_policy_and_unknown_config_keys(finished, tmp_path):
-    source, other = finished
+def test_another_methods_policy_and_unknown_config_keys(runs, tmp_path):
+    source, other = runs
     swapped = tmp_path / "cut-in" / "per-hrl" / "swapped"
     shutil.copytree(source, swapped)
     shutil.copy(other / "policy.pt", swapped / "policy.pt")

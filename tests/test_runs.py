@@ -1,7 +1,6 @@
 """One path for a run: train → select → evaluate → DONE, for every caller; an interrupted
 evaluation restarts; committed runs re-evaluate elsewhere without being touched."""
 
-import hashlib
 import json
 import os
 import shutil
@@ -12,30 +11,12 @@ import time
 
 import pytest
 import torch
+from conftest import TINY, checksums
 from typer.testing import CliRunner
 
 from rampbench.cli import app
 from rampbench.config import EnvSettings
 from rampbench.runs import EvaluationExistsError, complete_run, evaluate_run
-
-TINY = {"learning_starts": 16, "batch_size": 8, "buffer_size": 2000, "train_every": 1,
-        "target_update": 5, "hidden": 16, "gat_dim": 8}  # fmt: skip
-
-
-def _checksums(folder):
-    return {
-        p.relative_to(folder).as_posix(): hashlib.sha256(p.read_bytes()).hexdigest()
-        for p in sorted(folder.rglob("*"))
-        if p.is_file()
-    }
-
-
-@pytest.fixture(scope="module")
-def finished(tmp_path_factory):
-    folder = tmp_path_factory.mktemp("runs") / "cut-in" / "per-hrl" / "seed1"
-    complete_run("per-hrl", EnvSettings(scenario="cut-in"), folder, eval_episodes=2, seed=1,
-                 episodes=2, method_config=TINY)  # fmt: skip
-    return folder
 
 
 def test_done_comes_after_the_evaluation(finished):
@@ -83,7 +64,7 @@ def test_a_finished_run_is_never_evaluated_over(finished):
 def test_evaluate_run_elsewhere_under_another_condition_leaves_the_run_untouched(
     finished, tmp_path
 ):
-    before = _checksums(finished)
+    before = checksums(finished)
     out = tmp_path / "high"
     result = CliRunner().invoke(app, [
         "evaluate", "--run", str(finished), "--episodes", "2", "--seed", "77321",
@@ -93,7 +74,7 @@ def test_evaluate_run_elsewhere_under_another_condition_leaves_the_run_untouched
     summary = json.loads((out / "eval_summary.json").read_text())
     assert summary["density"] == "high" and summary["run"] == "cut-in/per-hrl/seed1"
     assert summary["episodes"] == 2
-    assert _checksums(finished) == before
+    assert checksums(finished) == before
     again = CliRunner().invoke(app, ["evaluate", "--run", str(finished), "--episodes", "2"])
     assert again.exit_code == 2 and "--out" in again.output
 
