@@ -20,6 +20,7 @@ from rampbench.control.planner import PLANNER_VERSION
 from rampbench.scenarios import ENV_IDS, REWARD_COMPONENTS, RampEnv, make
 from rampbench.scenarios.ramp_env import deep_update
 from rampbench.scenarios.trace import Trace
+from rampbench.scenarios.traffic import TRAFFIC_VERSION
 
 ProgressHook = Callable[[int, dict], None]
 
@@ -218,6 +219,7 @@ def summary(
         "min_ttc_s": agg["min_ttc_s"],
         "max_abs_jerk": agg["max_abs_jerk"],
         "reward": agg["reward"],
+        "traffic_version": TRAFFIC_VERSION,
         "planner_version": PLANNER_VERSION,
         "reward_version": settings.env.reward,
         "density": settings.env.density,

@@ -57,10 +57,11 @@ def test_collision_prefilter_matches_stock():
 @pytest.mark.parametrize("scenario", ["cut-in", "cut-out"])
 def test_fast_idm_vehicles_drive_exactly_like_stock(scenario, monkeypatch):
     """FastIDMVehicle / FastMergingVehicle: bit-identical trajectories to highway-env's
-    IDMVehicle and our MergingVehicle on it, same road, seeds and ego commands."""
-    from highway_env.vehicle.behavior import IDMVehicle
-
+    IDMVehicle (held at >= 0 m/s: ForwardIDMVehicle) and our MergingVehicle on it, same
+    road, seeds and ego commands."""
     from rampbench.scenarios import traffic
+
+    IDMVehicle = traffic.ForwardIDMVehicle
 
     def states():
         env = make(scenario, {"density": "high", "traffic_core": "objects"})
@@ -81,3 +82,28 @@ def test_fast_idm_vehicles_drive_exactly_like_stock(scenario, monkeypatch):
     assert traffic.FastIDMVehicle is IDMVehicle and IDMVehicle in stock_classes
     assert IDMVehicle not in fast_classes
     assert fast == stock
+
+
+@pytest.mark.parametrize("core", ["compiled", "objects", "stock"])
+def test_traffic_stops_instead_of_reversing(core):
+    """A car standing behind a wall (IDM keeps braking it) stays at 0 m/s on every path;
+    highway-env's kinematics alone would back it up (traffic version 1)."""
+    config = {"fast": core != "stock", "traffic_core": "objects" if core == "stock" else core}
+    env = make("cut-in", config)
+    env.reset(seed=1)
+    ego = env.unwrapped.vehicle
+    cars = [v for v in env.unwrapped.road.vehicles if v is not ego]
+    front, car = cars[0], cars[1]
+    # park a leader 3 m ahead of a standing car in its lane: IDM wants to brake at ~-6
+    car.speed, front.speed = 0.0, 0.0
+    lane = env.unwrapped.road.network.get_lane(car.lane_index)
+    s, _ = lane.local_coordinates(car.position)
+    front.position = lane.position(s + 7.0, 0.0)
+    front.heading = car.heading = lane.heading_at(s)
+    front.target_speed = 0.0
+    getattr(env.unwrapped.road, "invalidate", lambda: None)()
+    speeds = []
+    for _ in range(4):
+        env.step(1)
+        speeds.append(car.speed)
+    assert min(speeds) >= 0.0 and car.crashed is False

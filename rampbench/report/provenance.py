@@ -55,7 +55,8 @@ def provenance(runs: list[Run], references: list[Evaluation], root: Path) -> lis
                      | {str(c.get("git_commit", "?")) for c in condition_summaries})  # fmt: skip
     shared = sorted(
         {shared_parts_of_run(r.config) for r in runs}
-        | {(str(e.settings.get("planner_version", 1)), str(e.settings.get("reward_version", "v1")))
+        | {(str(e.settings.get("traffic_version", 1)), str(e.settings.get("planner_version", 1)),
+            str(e.settings.get("reward_version", "v1")))
            for e in references}
     )  # fmt: skip
     expected = [expected_runs(p) for p in profiles if p in ("smoke", "quick", "paper")]
@@ -78,17 +79,19 @@ def provenance(runs: list[Run], references: list[Evaluation], root: Path) -> lis
         f"10000; under the conditions: {join(condition_eps)}; references: {join(ref_eps)} "
         "episodes each.",
         f"- highway-env {join(versions)}; commits of the runs and evaluations: {join(commits)}.",
-        "- Shared parts (planner version, eq.-7 version): "
-        + join(f"planner {p} / reward {w}" for p, w in shared)
+        "- Shared parts (traffic, planner and eq.-7 versions): "
+        + join(f"traffic {t} / planner {p} / reward {w}" for t, p, w in shared)
         + ".",
     ]
 
 
-def shared_parts_of_run(config: dict) -> tuple[str, str]:
-    """(planner version, reward version) a run was trained with: recorded in its
-    environment config since planner 2 (whose config has car following); older runs
-    had planner 1 and eq. 7 v1."""
+def shared_parts_of_run(config: dict) -> tuple[str, str, str]:
+    """(traffic, planner, reward) versions a run was trained with, as its environment
+    config records them: the planner's since planner 2 (whose config has car
+    following), the traffic's since traffic 2; older runs had traffic 1, planner 1 and
+    eq. 7 v1."""
     env = config.get("env_config", {})
+    traffic = env.get("traffic_version", 1)
     planner = env.get("planner_version", 2 if "following" in env else 1)
     reward = config.get("env_settings", {}).get("reward", "v1")
-    return str(planner), str(reward)
+    return str(traffic), str(planner), str(reward)

@@ -44,7 +44,7 @@ from rampbench.scenarios.geometry import BUILDERS, Layout
 from rampbench.scenarios.reward import REWARD_COMPONENTS, EpisodeReward
 from rampbench.scenarios.reward import default_config as reward_config
 from rampbench.scenarios.trace import Trace
-from rampbench.scenarios.traffic import StationaryVehicle, Traffic
+from rampbench.scenarios.traffic import TRAFFIC_VERSION, StationaryVehicle, Traffic
 from rampbench.sensing import N_STATE, Sensor, TruthFrame
 from rampbench.sensing import default_config as sensing_config
 
@@ -136,6 +136,7 @@ class RampEnv(AbstractEnv):
                     "exit_vehicle_prob": 0.5,  # cut-out: a vehicle on the deceleration lane
                 },
                 "sensing": sensing_config(),
+                "traffic_version": TRAFFIC_VERSION,  # recorded; only the current one runs
                 "planner_version": PLANNER_VERSION,  # recorded; only the current one runs
                 "planner": planner_config(),
                 "following": following_config(),

@@ -36,7 +36,26 @@ def _clip(x, lo, hi):
     return lo if x < lo else hi if x > hi else x
 
 
-class FastIDMVehicle(IDMVehicle):
+# 2: traffic never reverses; 1: highway-env's kinematics let IDM's braking drive a stopped
+# car below 0 m/s (MIN_SPEED is -40), so a ramp merger stalled at the lane end backed
+# into whoever waited behind it
+TRAFFIC_VERSION = 2
+
+
+class ForwardIDMVehicle(IDMVehicle):
+    """highway-env's IDM/MOBIL vehicle that stops instead of reversing: its speed is held
+    at >= 0 after each step. IDM brakes a car standing behind a wall (a lane end, a
+    stopped leader) further, and highway-env's ``Vehicle.step`` integrates that into a
+    negative speed; real drivers stand still. Every traffic path applies it (the stock
+    objects, the object fast path and the compiled core)."""
+
+    def step(self, dt: float) -> None:
+        super().step(dt)
+        if self.speed < 0.0:
+            self.speed = 0.0
+
+
+class FastIDMVehicle(ForwardIDMVehicle):
     """highway-env's IDM/MOBIL vehicle with its scalar ``np.clip`` calls replaced by
     :func:`_clip`; every other operation is the stock one, in the same order, so the
     trajectories are bit for bit those of ``IDMVehicle`` (numpy's transcendental
@@ -104,7 +123,7 @@ class FastIDMVehicle(IDMVehicle):
         return float(steering_angle)
 
 
-class MergingVehicle(IDMVehicle):
+class MergingVehicle(ForwardIDMVehicle):
     """Ramp traffic: on the acceleration lane the lane change onto the main road is
     mandatory (no acceleration-gain test, allowed at any speed, a firmer braking limit
     for the new follower), so ramp vehicles do not stall at the lane end the way stock
@@ -150,7 +169,7 @@ class Traffic:
 
     def __init__(self, road, layout: Layout, rng: np.random.Generator, config: dict) -> None:
         fast = bool(config.get("fast", True))
-        self.idm_class: type[IDMVehicle] = FastIDMVehicle if fast else IDMVehicle
+        self.idm_class: type[IDMVehicle] = FastIDMVehicle if fast else ForwardIDMVehicle
         self.merging_class: type[IDMVehicle] = FastMergingVehicle if fast else MergingVehicle
         core = config.get("traffic_core", "compiled")
         if core not in TRAFFIC_CORES:

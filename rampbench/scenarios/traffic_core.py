@@ -342,6 +342,8 @@ def step(ef, ei, lf, li, c, n_vehicles, dt):
             ei[me, HAS_IMPACT] = 0
         ef[me, HEADING] = heading + speed * np.sin(beta) / (ef[me, LENGTH] / 2) * dt
         ef[me, SPEED] = speed + ef[me, ACC] * dt
+        if kind != KINEMATIC and ef[me, SPEED] < 0.0:
+            ef[me, SPEED] = 0.0  # ForwardIDMVehicle.step: traffic stops, never reverses
         ei[me, LANE] = closest_lane(lf, li, ef[me, X], ef[me, Y], ef[me, HEADING])
 
 
