@@ -51,7 +51,7 @@ class ForwardIDMVehicle(IDMVehicle):
 
     def step(self, dt: float) -> None:
         super().step(dt)
-        if self.speed < 0.0:
+        if self.speed < 0.0:  # type: ignore[has-type]
             self.speed = 0.0
 
 
