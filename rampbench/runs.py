@@ -16,10 +16,11 @@ import shutil
 import time
 from pathlib import Path
 
+from rampbench import shared_parts
 from rampbench.config import EVAL_SEED_START, EnvSettings, EvalSettings
 from rampbench.evaluation import ProgressHook, evaluate
 from rampbench.training import ProgressHook as TrainProgressHook
-from rampbench.training import load_run, train
+from rampbench.training import TrainingError, load_run, train
 
 EVALUATION_FILES = ("eval_episodes.csv", "eval_episodes.csv.tmp", "eval_summary.json")
 
@@ -92,6 +93,7 @@ def complete_run(
 ) -> dict | None:
     """Train (or resume) the run in ``folder`` and evaluate it; returns the evaluation
     summary (None when ``evaluate_after`` is off or the run was complete already)."""
+    _refuse_other_shared_parts(folder)
     if (folder / "eval_summary.json").exists():  # evaluated; DONE may be what a kill cut
         (folder / "DONE").write_text("done\n", encoding="utf-8")
         return None
@@ -99,3 +101,23 @@ def complete_run(
     if not evaluate_after:
         return None
     return evaluate_run(folder, eval_episodes, progress=eval_progress)
+
+
+def _refuse_other_shared_parts(folder: Path) -> None:
+    """A run made on another traffic model or planner is neither continued nor counted
+    as this code's: a resumed run would mix two versions, and a finished one would sit
+    in tables beside runs of the current parts. (Eq. 7's version is the run's own
+    setting: a variant may choose v1.)"""
+    path = folder / "config.json"
+    if not path.exists():
+        return
+    try:
+        recorded = shared_parts.of_run(json.loads(path.read_text(encoding="utf-8")))
+    except (ValueError, AttributeError):
+        return  # a damaged config is load_run's to report
+    now = shared_parts.current(reward=recorded[2])
+    if recorded != now:
+        raise TrainingError(
+            f"{folder} was trained on {shared_parts.describe(recorded)}, this code runs "
+            f"{shared_parts.describe(now)}: move the folder away to train it again"
+        )

@@ -197,3 +197,31 @@ def test_killed_between_the_summary_and_done_the_run_completes(finished, tmp_pat
     assert complete_run("per-hrl", EnvSettings(scenario="cut-in"), run, eval_episodes=2,
                         seed=1, episodes=2, method_config=TINY) is None  # fmt: skip
     assert (run / "DONE").exists() and (run / "eval_summary.json").read_bytes() == summary
+
+
+@pytest.mark.parametrize("part", ["traffic_version", "planner_version"])
+@pytest.mark.parametrize("finished_first", [True, False])
+def test_a_run_of_other_shared_parts_is_refused(finished, tmp_path, part, finished_first):
+    """A folder trained on another traffic model or planner is neither resumed (two
+    versions in one run) nor passed as this code's finished run (the defect: `train
+    --resume` answered "trained" for a traffic-1 run); its files stay as they were."""
+    from rampbench.training import TrainingError
+
+    run = tmp_path / "cut-in" / "per-hrl" / "seed1"
+    shutil.copytree(finished, run)
+    if not finished_first:
+        for name in ("DONE", "eval_summary.json", "eval_episodes.csv", "selection.json"):
+            (run / name).unlink(missing_ok=True)
+    config = json.loads((run / "config.json").read_text())
+    config["env_config"][part] = 1
+    (run / "config.json").write_text(json.dumps(config))
+    before = checksums(run)
+    with pytest.raises(TrainingError, match="was trained on .* move the folder away"):
+        complete_run("per-hrl", EnvSettings(scenario="cut-in"), run, eval_episodes=2,
+                     seed=1, episodes=2, method_config=TINY, resume=True)  # fmt: skip
+    assert checksums(run) == before
+    result = CliRunner().invoke(app, ["train", "--method", "per-hrl", "--scenario", "cut-in",
+                                      "--profile", "smoke", "--seeds", "1", "--resume",
+                                      "--out", str(tmp_path)])  # fmt: skip
+    assert result.exit_code == 2 and "move the folder away" in result.output
+    assert checksums(run) == before

@@ -7,6 +7,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from rampbench import shared_parts
 from rampbench.report.folders import Evaluation, Run
 
 
@@ -54,11 +55,9 @@ def provenance(runs: list[Run], references: list[Evaluation], root: Path) -> lis
                      | {str(e.settings.get("git_commit", "?")) for e in references}
                      | {str(c.get("git_commit", "?")) for c in condition_summaries})  # fmt: skip
     shared = sorted(
-        {shared_parts_of_run(r.config) for r in runs}
-        | {(str(e.settings.get("traffic_version", 1)), str(e.settings.get("planner_version", 1)),
-            str(e.settings.get("reward_version", "v1")))
-           for e in references}
-    )  # fmt: skip
+        {shared_parts.of_run(r.config) for r in runs}
+        | {shared_parts.of_evaluation(e.settings) for e in references}
+    )
     expected = [expected_runs(p) for p in profiles if p in ("smoke", "quick", "paper")]
     of = f" of the {sum(expected)} in the {'/'.join(profiles)} grid" if expected else ""
     n_conditions = sum(len(r.conditions) for r in done)
@@ -80,18 +79,6 @@ def provenance(runs: list[Run], references: list[Evaluation], root: Path) -> lis
         "episodes each.",
         f"- highway-env {join(versions)}; commits of the runs and evaluations: {join(commits)}.",
         "- Shared parts (traffic, planner and eq.-7 versions): "
-        + join(f"traffic {t} / planner {p} / reward {w}" for t, p, w in shared)
+        + join(shared_parts.describe(parts) for parts in shared)
         + ".",
     ]
-
-
-def shared_parts_of_run(config: dict) -> tuple[str, str, str]:
-    """(traffic, planner, reward) versions a run was trained with, as its environment
-    config records them: the planner's since planner 2 (whose config has car
-    following), the traffic's since traffic 2; older runs had traffic 1, planner 1 and
-    eq. 7 v1."""
-    env = config.get("env_config", {})
-    traffic = env.get("traffic_version", 1)
-    planner = env.get("planner_version", 2 if "following" in env else 1)
-    reward = config.get("env_settings", {}).get("reward", "v1")
-    return str(traffic), str(planner), str(reward)
