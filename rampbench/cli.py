@@ -298,10 +298,15 @@ def report(
     formats: Annotated[
         str, typer.Option("--format", help="comma-separated: md,csv,tex")
     ] = "md,csv,tex",
+    readme: Annotated[
+        Path | None,
+        typer.Option(help="a Markdown file whose headline block gets headline.md (README.md)"),
+    ] = None,
 ) -> None:
     """Tables and figures recomputed from the episode rows of the evaluation and run
     folders under the root (nothing else is read)."""
     from rampbench.report import write_report
+    from rampbench.report.tables import splice_headline
 
     wanted = {f.strip() for f in formats.split(",") if f.strip()}
     unknown = wanted - {"md", "csv", "tex"}
@@ -315,6 +320,19 @@ def report(
         fail(str(exc))
     for path in written:
         err.print(f"wrote {path}")
+    if readme is not None:
+        headline = [p for p in written if p.name == "headline.md"]
+        if not headline:
+            fail("--readme needs the md format (headline.md)")
+        try:
+            document = readme.read_text(encoding="utf-8")
+            text = splice_headline(document, headline[0].read_text(encoding="utf-8"))
+        except (OSError, ValueError) as exc:  # UnicodeDecodeError is a ValueError
+            fail(f"{readme}: {exc}")
+        tmp = readme.with_name(readme.name + ".tmp")
+        tmp.write_text(text, encoding="utf-8")
+        tmp.replace(readme)
+        err.print(f"wrote the headline into {readme}")
 
 
 @app.command()

@@ -37,3 +37,42 @@ def test_stable_baselines3_dqn_trains_on_the_environment(env_id):
     obs, _ = env.reset(seed=1)
     action, _ = model.predict(obs, deterministic=True)
     assert env.action_space.contains(int(action))
+
+
+def _readme_blocks(language: str) -> list[str]:
+    from pathlib import Path
+
+    text = (Path(__file__).parents[1] / "README.md").read_text(encoding="utf-8")
+    return [b.split("\n", 1)[1] for b in text.split("```")[1::2] if b.startswith(language)]
+
+
+def test_the_readme_method_example_drives_an_episode():
+    """The README's "add your own method" class, as printed, plays a whole episode
+    through the evaluation path (the mask indices it reads are the planner's)."""
+    from rampbench.config import EnvSettings
+    from rampbench.control.planner import LANE_CHANGE, LANE_KEEP, encode
+    from rampbench.evaluation import make_env, run_episode
+
+    block = next(b for b in _readme_blocks("python") if "class AlwaysChange" in b)
+    namespace: dict = {}
+    exec(block, namespace)  # noqa: S102 - the README's own text
+    cls = namespace["AlwaysChange"]
+    assert (encode(LANE_CHANGE, 1), encode(LANE_KEEP, 1)) == (4, 1)
+    env = make_env(EnvSettings(scenario="cut-in"), cls.action_mode)
+    method = cls(env.observation_space, env.action_space)
+    row, _ = run_episode(env, method, seed=10_000)
+    assert row["outcome"] in ("success", "collision", "timeout", "off_road")
+    assert row["lane_changes"] >= 1 or row["outcome"] != "success"
+
+
+def test_the_readme_headline_is_the_committed_report():
+    """The README's headline block is results/paper/headline.md as `rampbench report`
+    writes it (tests/test_report.py checks that file regenerates from the folders)."""
+    from pathlib import Path
+
+    from rampbench.report.tables import splice_headline
+
+    root = Path(__file__).parents[1]
+    readme = (root / "README.md").read_text(encoding="utf-8")
+    headline = (root / "results" / "paper" / "headline.md").read_text(encoding="utf-8")
+    assert splice_headline(readme, headline) == readme

@@ -90,7 +90,8 @@ def test_report_of_the_fixture_is_byte_identical(tmp_path, monkeypatch):
     written = write_report(root, tmp_path, {"md", "csv", "tex"})
     tables = [p for p in written if p.suffix in (".md", ".csv", ".tex")]
     assert {p.name for p in tables} == {"reference.md", "reference.csv", "runs.md",
-                                        "tables.md", "tables.csv", "tables.tex"}  # fmt: skip
+                                        "tables.md", "tables.csv", "tables.tex",
+                                        "headline.md"}  # fmt: skip
     for path in tables:
         assert path.read_bytes() == (root / path.name).read_bytes(), path.name
 
@@ -113,3 +114,28 @@ def test_committed_results_regenerate(tmp_path, monkeypatch):
         for path in written:
             if path.suffix in (".md", ".csv", ".tex") or path.name == "tuning.json":
                 assert path.read_bytes() == (root / path.name).read_bytes(), path
+
+
+def test_report_writes_the_headline_into_a_readme(tmp_path, monkeypatch):
+    """`report --readme F` replaces only F's headline block with headline.md; a file
+    without the block is refused with one line and left as it was."""
+    from pathlib import Path
+
+    from typer.testing import CliRunner
+
+    from rampbench.cli import app
+    from rampbench.report.tables import HEADLINE_END, HEADLINE_START
+
+    monkeypatch.chdir(Path(__file__).parent / "fixtures")
+    readme = tmp_path / "README.md"
+    readme.write_text(f"intro\n{HEADLINE_START}\nold table\n{HEADLINE_END}\noutro\n")
+    args = ["report", "--root", "report", "--out", str(tmp_path / "out"), "--format", "md"]
+    result = CliRunner().invoke(app, [*args, "--readme", str(readme)])
+    assert result.exit_code == 0, result.output
+    headline = (tmp_path / "out" / "headline.md").read_text()
+    assert readme.read_text() == f"intro\n{HEADLINE_START}\n{headline}{HEADLINE_END}\noutro\n"
+    plain = tmp_path / "PLAIN.md"
+    plain.write_text("no block here\n")
+    result = CliRunner().invoke(app, [*args, "--readme", str(plain)])
+    assert result.exit_code == 2 and "no headline block" in result.output
+    assert plain.read_text() == "no block here\n"

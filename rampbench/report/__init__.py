@@ -26,6 +26,7 @@ from rampbench.report.figures import (
 from rampbench.report.folders import Evaluation, Run, load_evaluations, load_runs
 from rampbench.report.statistics import condition_rows, extended_rows, reference_rows, tables_rows
 from rampbench.report.tables import (
+    headline_markdown,
     reference_csv,
     reference_markdown,
     runs_markdown,
@@ -80,6 +81,7 @@ def write_report(root: Path, out_dir: Path, formats: set[str]) -> list[Path]:
         if runs:
             texts.append(("runs.md", runs_markdown(runs, runs_root)))
         texts.append(("tables.md", tables_markdown(runs, references, root)))
+        texts.append(("headline.md", headline_markdown(runs, references)))
     if "csv" in formats:
         texts.append(("tables.csv", tables_csv(runs, references)))
     if "tex" in formats:

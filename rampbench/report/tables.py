@@ -10,7 +10,7 @@ import json
 import math
 from pathlib import Path
 
-from rampbench import metrics
+from rampbench import metrics, shared_parts
 from rampbench.report.folders import Evaluation, Run, training_minutes
 from rampbench.report.provenance import provenance, reference_provenance
 from rampbench.report.statistics import (
@@ -229,6 +229,58 @@ def tables_markdown(runs: list[Run], references: list[Evaluation], root: Path) -
             )
     lines += ["", *conditions_markdown(runs, references)]
     return "\n".join(lines) + "\n"
+
+
+HEADLINE_START = "<!-- headline: rampbench report writes this block; do not edit -->"
+HEADLINE_END = "<!-- headline end -->"
+
+
+def headline_markdown(runs: list[Run], references: list[Evaluation]) -> str:
+    """Tables I and II side by side, success and ΔV only, with the paper's values and
+    how many of the grid's runs they rest on: the README's headline (``headline.md``)."""
+    rows = {(r["table"], r["method"]): r for r in tables_rows(runs, references)}
+    methods = [r["method"] for r in tables_rows(runs, references) if r["table"] == "I"]
+    done = [r for r in runs if r.eval and "+" not in r.label]
+    medium = [e for e in references if e.condition == "medium"]
+    parts = sorted({shared_parts.of_run(r.config) for r in done}
+                   | {shared_parts.of_evaluation(e.settings) for e in medium})  # fmt: skip
+    episodes = sorted({len(r.eval) for r in done} | {len(e.rows) for e in medium})
+    lines = [
+        "| method | n | cut-in success % | (paper) | cut-in ΔV km/h | (paper) |"
+        " cut-out success % | (paper) | cut-out ΔV km/h | (paper) |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for method in methods:
+        cut_in, cut_out = rows[("I", method)], rows[("II", method)]
+        counts = (n_cell(cut_in), n_cell(cut_out))  # seeds per scenario, or "ref"
+        n = "ref" if "ref" in counts else counts[0] if len(set(counts)) == 1 else " / ".join(counts)
+        lines.append(
+            f"| {method} | {n} | {cell(cut_in, 'success')} | {fmt(cut_in['paper_success'])} |"
+            f" {cell(cut_in, 'dv')} | {fmt(cut_in['paper_dv'])} |"
+            f" {cell(cut_out, 'success')} | {fmt(cut_out['paper_success'])} |"
+            f" {cell(cut_out, 'dv')} | {fmt(cut_out['paper_dv'])} |"
+        )
+    seeds = sorted({r.seed for r in done})
+    lines += [
+        "",
+        f"n: training seeds ({', '.join(map(str, seeds)) or 'none yet'}; a dash: not run "
+        "yet), ref: a reference evaluation; held-out episodes per evaluation: "
+        + (", ".join(map(str, episodes)) or "–")
+        + "; shared parts "
+        + (", ".join(shared_parts.describe(p) for p in parts) or "–")
+        + ". Intervals, the extended metrics and the ablations: `tables.md`.",
+    ]
+    return "\n".join(lines) + "\n"
+
+
+def splice_headline(document: str, headline: str) -> str:
+    """``document`` with the text between the headline markers replaced by ``headline``
+    (a ValueError when the markers are missing)."""
+    start, end = document.find(HEADLINE_START), document.find(HEADLINE_END)
+    if start < 0 or end < start:
+        raise ValueError(f"no headline block: put {HEADLINE_START!r} and {HEADLINE_END!r} in it")
+    head = document[: start + len(HEADLINE_START)]
+    return head + "\n" + headline + document[end:]
 
 
 def conditions_markdown(runs: list[Run], references: list[Evaluation]) -> list[str]:
