@@ -65,7 +65,7 @@ bench: setup
 # are skipped, unfinished ones continued. PROFILE=quick for the short one.
 reproduce: setup
 	nice -n 10 $(BIN)/rampbench reproduce --profile $(PROFILE) --workers $(WORKERS)
-	$(if $(filter paper,$(PROFILE)),$(BIN)/rampbench report --root results/paper --readme README.md)
+	$(if $(filter paper,$(PROFILE)),$(BIN)/rampbench report --root results/paper --readme README.md --videos)
 
 clean:
 	rm -rf $(VENV) .pytest_cache .ruff_cache .mypy_cache

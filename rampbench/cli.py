@@ -249,7 +249,7 @@ def render(
     waypoint and the outcome drawn on highway-env's frames."""
     from rampbench.agents import get_method
     from rampbench.config import EnvSettings
-    from rampbench.render import render_episode
+    from rampbench.render import render_episode, render_run
     from rampbench.variants import method_overrides, resolve
 
     condition = _condition(density=density, obstacle=obstacle)
@@ -259,10 +259,7 @@ def render(
         fail(f"--out {out}: give a .gif file")
     try:
         if run is not None:
-            from rampbench.training import load_run
-
-            agent, config = load_run(run)
-            env = EnvSettings(**{**config["env_settings"], **condition})
+            result = render_run(run, out, seed, condition, max_decisions=decisions, every=every)
         elif method and scenario:
             cls = get_method(method)
             spec = resolve(variant)
@@ -273,10 +270,10 @@ def render(
             agent = cls(probe.observation_space, probe.action_space,
                         config=method_overrides(variant, cls.default_config()) or None,
                         seed=seed)  # fmt: skip
+            result = render_episode(agent, scenario, seed, out, env.env_config(agent.action_mode),
+                                    max_decisions=decisions, every=every)  # fmt: skip
         else:
             fail("give --run DIR, or --method and --scenario")
-        result = render_episode(agent, env.scenario, seed, out, env.env_config(agent.action_mode),
-                                max_decisions=decisions, every=every)  # fmt: skip
     except ValidationError as exc:
         fail(_validation_message(exc))
     except KeyError as exc:
@@ -302,6 +299,9 @@ def report(
         Path | None,
         typer.Option(help="a Markdown file whose headline block gets headline.md (README.md)"),
     ] = None,
+    videos: Annotated[
+        bool, typer.Option(help="also render an evaluation episode of each seed-0 PER-HRL run")
+    ] = False,
 ) -> None:
     """Tables and figures recomputed from the episode rows of the evaluation and run
     folders under the root (nothing else is read)."""
@@ -315,7 +315,7 @@ def report(
     if not root.is_dir():
         fail(f"{root} is not a folder")
     try:
-        written = write_report(root, root if out_dir is None else out_dir, wanted)
+        written = write_report(root, root if out_dir is None else out_dir, wanted, videos)
     except (FileNotFoundError, ValueError, KeyError, json.JSONDecodeError) as exc:
         fail(str(exc))
     for path in written:

@@ -1,15 +1,19 @@
 """Watch a policy drive: one greedy episode as an animated GIF.
 
 Every simulation step's frame is highway-env's own rendering (``rgb_array``), with
-overlays drawn on it: the decision in force (upper / lower level for hierarchical
-methods, the command for the others), the ego's speed and lanes, the waypoint the
-controllers track, and the outcome on the last frames. GIFs come from Pillow (already
-there for matplotlib), so no video codec is needed.
+overlays drawn on it: the driving-safety field E of eqs. 1–4 under the road (as the ego
+sensed the traffic at the last decision, drawn around the ego), the attention weights
+as lines from the ego to the vehicles it attended to (methods with attention:
+PER-HRL's GAT), the decision in force (upper / lower level for hierarchical methods,
+the command for the others), the ego's speed and lanes, the waypoint the controllers
+track, and the outcome on the last frames. GIFs come from Pillow (already there for
+matplotlib), so no video codec is needed.
 """
 
 from __future__ import annotations
 
 import os
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -17,9 +21,44 @@ from PIL import Image, ImageDraw
 
 from rampbench.agents.base import Method
 from rampbench.control.planner import LOWER_ACTIONS, UPPER_ACTIONS, decode
+from rampbench.features.safety_field import field_grid
 from rampbench.scenarios import RampEnv, make
 
 OUTCOME_COLOURS = {"success": (40, 160, 60), "collision": (200, 40, 40)}
+FIELD_COLOUR = (230, 70, 20)
+ATTENTION_COLOUR = (150, 40, 210)
+# the field's cells around the ego [m]: 2 m along the road, 1 m across
+FIELD_XS = np.arange(-40.0, 82.0, 2.0)
+FIELD_YS = np.arange(-10.0, 10.5, 1.0)
+MIN_ATTENTION = 0.02  # lighter weights are not drawn
+
+
+@dataclass
+class Scene:
+    """What the overlays draw, as of the last decision."""
+
+    decision: str = ""
+    safety_field: np.ndarray | None = None  # log(1 + E) on FIELD_YS x FIELD_XS, ego-relative
+    attended: list = field(default_factory=list)  # (vehicle, weight) pairs
+
+
+def sensed_scene(env: RampEnv, obs: dict, method: Method, decision: str) -> Scene:
+    """The field around the ego and the attention of ``method``'s last act; each sensed
+    row is matched to the nearest simulated vehicle so its line follows that vehicle."""
+    scene = Scene(decision, np.log1p(field_grid(obs, FIELD_XS, FIELD_YS)))
+    weights = method.attention()
+    if weights is None:
+        return scene
+    others = [v for v in env.road.vehicles if v is not env.vehicle]
+    if not others:
+        return scene
+    positions = np.array([v.position for v in others])
+    for row in np.flatnonzero(np.asarray(obs["mask"]) > 0.5):
+        if row < len(weights) and weights[row] >= MIN_ATTENTION:
+            seen = env.vehicle.position + obs["vehicles"][row, :2]
+            nearest = int(np.argmin(np.linalg.norm(positions - seen, axis=1)))
+            scene.attended.append((others[nearest], float(weights[row])))
+    return scene
 
 
 def decision_text(env: RampEnv, action) -> str:
@@ -32,23 +71,55 @@ def decision_text(env: RampEnv, action) -> str:
     return f"{change}, lookahead {a[1]:.0f} m, {3.6 * a[2]:.0f} km/h"
 
 
-def annotate(frame: np.ndarray, env: RampEnv, decision: str, outcome: str | None) -> Image.Image:
+def draw_field(image: Image.Image, env: RampEnv, grid: np.ndarray, scale: float) -> Image.Image:
+    """``grid`` (log(1 + E)) as translucent cells around the ego's current position."""
+    surface = env.viewer.sim_surface if env.viewer is not None else None
+    if surface is None:
+        return image
+    layer = Image.new("RGBA", image.size, (0, 0, 0, 0))
+    draw = ImageDraw.Draw(layer)
+    ex, ey = env.vehicle.position
+    half_x, half_y = 0.5 * (FIELD_XS[1] - FIELD_XS[0]), 0.5 * (FIELD_YS[1] - FIELD_YS[0])
+    for i, dy in enumerate(FIELD_YS):
+        for j, dx in enumerate(FIELD_XS):
+            alpha = int(150 * min(1.0, grid[i, j] / scale))
+            if alpha < 8:
+                continue
+            x0, y0 = surface.pos2pix(ex + dx - half_x, ey + dy - half_y)
+            x1, y1 = surface.pos2pix(ex + dx + half_x, ey + dy + half_y)
+            draw.rectangle((x0, y0, x1, y1), fill=(*FIELD_COLOUR, alpha))
+    return Image.alpha_composite(image.convert("RGBA"), layer).convert("RGB")
+
+
+def annotate(
+    frame: np.ndarray, env: RampEnv, scene: Scene, outcome: str | None, field_scale: float = 1.0
+) -> Image.Image:
     """One frame with the overlays."""
     image = Image.fromarray(frame)
+    if scene.safety_field is not None:
+        image = draw_field(image, env, scene.safety_field, field_scale)
     draw = ImageDraw.Draw(image)
     ego, lay = env.vehicle, env.layout
     viewer = env.viewer
-    if viewer is not None:  # the waypoint the PID loops track, in the frame's pixels
-        x, y = viewer.sim_surface.pos2pix(*ego.waypoint())
+    if viewer is not None:
+        ego_px = viewer.sim_surface.pos2pix(*ego.position)
+        for vehicle, weight in scene.attended:  # attention: width and shade by weight
+            if vehicle in env.road.vehicles:
+                end = viewer.sim_surface.pos2pix(*vehicle.position)
+                draw.line((*ego_px, *end), fill=ATTENTION_COLOUR, width=1 + int(6 * weight))
+        x, y = viewer.sim_surface.pos2pix(*ego.waypoint())  # what the PID loops track
         draw.ellipse((x - 4, y - 4, x + 4, y + 4), outline=(255, 140, 0), width=2)
     lane, target = lay.lane_ids[ego.lane_index], lay.lane_ids[ego.target_lane_index]
     lines = [
         f"{lay.scenario}  t {env.time:4.1f} s  {3.6 * ego.speed:5.1f} km/h"
         f"  lane {lane} -> {target}",
-        f"decision: {decision}",
+        f"decision: {scene.decision}",
     ]
     draw.rectangle((0, 0, 420, 30), fill=(255, 255, 255))
     draw.text((4, 2), "\n".join(lines), fill=(0, 0, 0))
+    legend = "safety field E (last decision)" + ("  |  lines: attention" if scene.attended else "")
+    draw.rectangle((image.width - 250, 0, image.width, 14), fill=(255, 255, 255))
+    draw.text((image.width - 246, 1), legend, fill=(0, 0, 0))
     if outcome is not None:
         colour = OUTCOME_COLOURS.get(outcome, (200, 120, 0))
         draw.rectangle((0, image.height - 18, 160, image.height), fill=colour)
@@ -74,7 +145,8 @@ def render_episode(
     env = make(scenario, {**(env_config or {}), "action_mode": method.action_mode},
                render_mode="rgb_array")  # fmt: skip
     frames: list[Image.Image] = []
-    decision = ""
+    scene = Scene()
+    scale = 1.0  # the field's shading: fixed for the episode at its first decision
     steps = 0
 
     def capture(e: RampEnv) -> None:
@@ -83,7 +155,7 @@ def render_episode(
         if steps % every == 0:
             frame = e.render()
             if frame is not None:
-                frames.append(annotate(frame, e, decision, None))
+                frames.append(annotate(frame, e, scene, None, scale))
 
     obs, info = env.reset(seed=seed)
     method.reset()
@@ -91,14 +163,16 @@ def render_episode(
     decisions, done = 0, False
     while not done and (max_decisions is None or decisions < max_decisions):
         action = method.act(obs, deterministic=True)
-        decision = decision_text(env, action)
+        scene = sensed_scene(env, obs, method, decision_text(env, action))
+        if decisions == 0 and scene.safety_field is not None and (scene.safety_field > 0).any():
+            scale = float(np.percentile(scene.safety_field[scene.safety_field > 0], 95))
         obs, _, terminated, truncated, info = env.step(action)
         decisions += 1
         done = terminated or truncated
     outcome = info["outcome"] if done else "cut short"
     last = env.render()
     if last is not None:  # hold the end for a second, with the outcome
-        frames += [annotate(last, env, decision, outcome)] * 10
+        frames += [annotate(last, env, scene, outcome, scale)] * 10
     env.close()
     if not frames or not np.asarray(frames[0]).any():
         raise RuntimeError(
@@ -110,3 +184,22 @@ def render_episode(
     frames[0].save(out, save_all=True, append_images=frames[1:], duration=int(sim_ms * every),
                    loop=0, optimize=True)  # fmt: skip
     return {"frames": len(frames), "decisions": decisions, "outcome": outcome}
+
+
+def render_run(
+    run: Path,
+    out: Path,
+    seed: int = 10_000,
+    condition: dict | None = None,
+    max_decisions: int | None = None,
+    every: int = 1,
+) -> dict:
+    """:func:`render_episode` of a trained run's selected policy under the run's own
+    condition (or ``condition``'s changes to it)."""
+    from rampbench.config import EnvSettings
+    from rampbench.training import load_run
+
+    agent, config = load_run(run)
+    env = EnvSettings(**{**config["env_settings"], **(condition or {})})
+    return render_episode(agent, env.scenario, seed, out, env.env_config(agent.action_mode),
+                          max_decisions=max_decisions, every=every)  # fmt: skip

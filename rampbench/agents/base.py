@@ -78,6 +78,12 @@ class Method(ABC):
         or None when it has none; read by ``rampbench diagnose``."""
         return None
 
+    def attention(self) -> np.ndarray | None:
+        """How much the last greedy :meth:`act` attended to each row of
+        ``obs["vehicles"]`` (weights summing to at most 1, mean over heads), or None
+        for a method without attention; drawn by ``rampbench render``."""
+        return None
+
     def observe(
         self,
         obs: dict[str, np.ndarray],

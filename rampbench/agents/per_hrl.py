@@ -148,6 +148,7 @@ class PERHRL(TorchStateMixin, Method):
         self._cached: tuple[int, np.ndarray] | None = None
         self._last_seq: np.ndarray | None = None
         self._values: dict[str, float] | None = None  # of the last greedy act
+        self._attention: np.ndarray | None = None  # ... and its GAT weights
         self._stats: list[float] = []
 
     # -- acting ---------------------------------------------------------------------
@@ -160,6 +161,7 @@ class PERHRL(TorchStateMixin, Method):
         self.history.clear()
         self._cached = None
         self._values = None
+        self._attention = None
 
     def _features(self, obs: dict) -> np.ndarray:
         if self._cached is not None and self._cached[0] == id(obs):
@@ -174,6 +176,7 @@ class PERHRL(TorchStateMixin, Method):
         seq = self._sequence(self.history)
         self._last_seq = seq
         self._values = None
+        self._attention = None
         allowed = upper_mask(obs)
         if not deterministic and self.rng.random() < self.epsilon:
             upper = int(self.rng.choice(np.flatnonzero(allowed)))
@@ -183,10 +186,16 @@ class PERHRL(TorchStateMixin, Method):
         upper = int(np.argmax(np.where(allowed, q_upper[0].numpy(), -np.inf)))
         lower = int(q_lower[0, upper].argmax())
         self._values = {"upper": float(q_upper[0, upper]), "lower": float(q_lower[0, upper, lower])}
+        weights = self.net.encoder.last_attention  # (T, heads, 1, 1 + N) of this sequence
+        if weights is not None:  # the current step's, ego node's query; node j is row j - 1
+            self._attention = weights[-1, :, 0, 1:].mean(dim=0).numpy().copy()
         return encode(upper, lower)
 
     def value_estimates(self) -> dict[str, float] | None:
         return self._values
+
+    def attention(self) -> np.ndarray | None:
+        return self._attention
 
     # -- learning -------------------------------------------------------------------
     def observe(self, obs, action, reward, next_obs, terminated, truncated, info) -> dict:

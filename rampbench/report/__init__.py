@@ -17,6 +17,7 @@ from pathlib import Path
 
 from rampbench import tuning
 from rampbench.report.figures import (
+    episode_gifs,
     fig2_safety_field,
     fig5_cut_in,
     fig5_traces,
@@ -62,9 +63,10 @@ def write_reference_report(root: Path, out_dir: Path, formats: set[str]) -> list
     return written
 
 
-def write_report(root: Path, out_dir: Path, formats: set[str]) -> list[Path]:
+def write_report(root: Path, out_dir: Path, formats: set[str], videos: bool = False) -> list[Path]:
     """Everything ``rampbench report`` writes for the results root ``root`` (holding
-    ``reference/`` and ``runs/``): tables in the asked formats and the figures."""
+    ``reference/`` and ``runs/``): tables in the asked formats and the figures; with
+    ``videos`` an evaluation episode of each seed-0 PER-HRL run as a GIF."""
     reference_root, runs_root = root / "reference", root / "runs"
     references = load_evaluations(reference_root) if reference_root.is_dir() else []
     runs = load_runs(runs_root) if runs_root.is_dir() else []
@@ -111,4 +113,6 @@ def write_report(root: Path, out_dir: Path, formats: set[str]) -> list[Path]:
     if fig5 is not None:
         written.append(fig5)
     written.append(fig2_safety_field(figures / "fig2_safety_field.png"))
+    if videos:
+        written += episode_gifs(runs, figures)
     return written

@@ -211,3 +211,24 @@ def outcome_bars(rows: list[dict], path: Path) -> Path:
     fig.savefig(path, dpi=110, metadata={"Software": None})
     plt.close(fig)
     return path
+
+
+VIDEO_SEED = 10_000  # the first evaluation episode: its outcome is in eval_episodes.csv
+
+
+def episode_gifs(runs: list[Run], figures: Path) -> list[Path]:
+    """``episode_<scenario>.gif``: evaluation episode 10 000 of each scenario's seed-0
+    PER-HRL run, with the render overlays (field, attention, decisions), every 2nd
+    simulation frame."""
+    from rampbench.render import render_run
+
+    written = []
+    for run in sorted(runs, key=lambda r: r.scenario):
+        if run.label != "per-hrl" or run.seed != 0 or run.path is None or not run.eval:
+            continue
+        if not (run.path / "policy.pt").exists():  # a folder made without its weights
+            continue
+        path = figures / f"episode_{run.scenario}.gif"
+        render_run(run.path, path, seed=VIDEO_SEED, every=2)
+        written.append(path)
+    return written
