@@ -141,6 +141,8 @@ def test_sensing_modes_differ_in_range():
 def test_a_lane_change_start_reports_the_true_gaps_in_the_target_lane():
     from highway_env.vehicle.kinematics import Vehicle
 
+    from rampbench.scenarios.truth import target_lane_gaps
+
     env = make("cut-out")
     env.reset(seed=0)
     ego, road = env.vehicle, env.road
@@ -152,7 +154,8 @@ def test_a_lane_change_start_reports_the_true_gaps_in_the_target_lane():
     for ds, speed in ((12.0, ego.speed - 2.0), (-9.0, ego.speed + 3.0)):
         road.vehicles.append(Vehicle(road, lane.position(s + ds, 0.0), 0.0, speed))
     ego.target_lane_index = target
-    gaps = env._target_lane_gaps()
+    road.invalidate()
+    gaps = target_lane_gaps(road, ego, env.time)
     assert gaps["lead_gap"] == pytest.approx(12.0 - ego.LENGTH)  # bumper to bumper
     assert gaps["lag_gap"] == pytest.approx(9.0 - ego.LENGTH)
     assert gaps["lead_closing"] == pytest.approx(2.0) and gaps["lag_closing"] == pytest.approx(3.0)

@@ -18,7 +18,7 @@ from typing import Any, ClassVar
 import gymnasium as gym
 import numpy as np
 
-from rampbench.scenarios.ramp_env import EGO_FEATURES
+from rampbench.scenarios.observation import EGO_FEATURES
 
 ENTRY_POINT_GROUP = "rampbench.methods"
 EGO = {name: i for i, name in enumerate(EGO_FEATURES)}

@@ -17,7 +17,7 @@ from __future__ import annotations
 import numpy as np
 
 from rampbench.features.safety_field import FIELD_FEATURES, field_features
-from rampbench.scenarios.ramp_env import EGO_FEATURES
+from rampbench.scenarios.observation import EGO_FEATURES
 
 EGO = {name: i for i, name in enumerate(EGO_FEATURES)}
 NODE_FEATURES = (

@@ -31,7 +31,7 @@ from __future__ import annotations
 import numpy as np
 
 from rampbench.control.planner import default_config as planner_defaults
-from rampbench.scenarios.ramp_env import EGO_FEATURES
+from rampbench.scenarios.observation import EGO_FEATURES
 
 EGO = {name: i for i, name in enumerate(EGO_FEATURES)}
 LANE_WIDTH = 4.0

@@ -21,41 +21,27 @@ from collections.abc import Callable
 import gymnasium as gym
 import numpy as np
 from highway_env.envs.common.abstract import AbstractEnv
-from highway_env.road.lane import LineType
 from highway_env.road.road import LaneIndex
-from highway_env.vehicle.objects import Obstacle
 
 from rampbench.control.following import acceleration_ceiling
-from rampbench.control.following import default_config as following_config
 from rampbench.control.planner import (
-    N_ACTIONS,
-    PLANNER_VERSION,
     Command,
     WaypointPlanner,
     action_mask,
     local_lane_speed,
 )
-from rampbench.control.planner import default_config as planner_config
 from rampbench.control.vehicle import PIDVehicle
-from rampbench.control.vehicle import default_config as pid_config
 from rampbench.metrics import OUTCOMES, SPEED_IMPACT_AFTER_S
 from rampbench.scenarios.counterfactual import Counterfactual
 from rampbench.scenarios.geometry import BUILDERS, Layout
+from rampbench.scenarios.observation import EGO_FEATURES, action_space, observation_space, observe
+from rampbench.scenarios.outcome import check_outcome
+from rampbench.scenarios.ramp_config import scenario_defaults
 from rampbench.scenarios.reward import REWARD_COMPONENTS, EpisodeReward
-from rampbench.scenarios.reward import default_config as reward_config
 from rampbench.scenarios.trace import Trace
-from rampbench.scenarios.traffic import TRAFFIC_VERSION, StationaryVehicle, Traffic
-from rampbench.sensing import N_STATE, Sensor, TruthFrame
-from rampbench.sensing import default_config as sensing_config
-
-EGO_FEATURES = (
-    "x", "y", "vx", "vy", "ax", "ay", "lane_id", "speed", "heading", "lane_offset",
-    "target_lane_id", "to_zone_start", "to_zone_end", "lanes_to_goal", "time_left",
-    "speed_limit", "can_change", "goal_direction", "to_dead_end", "left_marking", "left_solid",
-    "right_marking", "right_solid",
-)  # fmt: skip
-N_STATICS = 2
-FAR = 500.0  # stand-in distance for "nothing there" [m]
+from rampbench.scenarios.traffic import StationaryVehicle, Traffic
+from rampbench.scenarios.truth import others_rows, target_lane_gaps, truth_frame
+from rampbench.sensing import Sensor
 
 
 def deep_update(base: dict, extra: dict) -> dict:
@@ -80,79 +66,7 @@ class RampEnv(AbstractEnv):
     @classmethod
     def default_config(cls) -> dict:
         config = super().default_config()
-        config.update(
-            {
-                "scenario": cls.SCENARIO,
-                "simulation_frequency": 10,
-                "policy_frequency": 2,
-                "duration": 30.0,  # [s]
-                # The time limit is the task's own failure (eq. 7 pays r_goal_fail for it and
-                # the observation carries time_left), so reaching it is terminal: a learner
-                # must not bootstrap past it (Pardo et al. 2018, "Time Limits in RL"). False
-                # reports it as a truncation instead, for studying the difference.
-                "time_limit_terminal": True,
-                "density": "medium",  # low / medium / high, or vehicles per km per lane
-                "obstacle": False,  # a stationary vehicle in the target lane in the zone
-                # False: stock highway-env objects throughout (the reference)
-                "fast": True,
-                # with fast: "compiled" traffic (numba kernels, scenarios.traffic_core) or
-                # "objects" (highway-env objects, cheaper lane lookup / neighbours / collisions)
-                "traffic_core": "compiled",
-                "action_mode": "hierarchical",  # Discrete(6), or "command": Box
-                "lanes": 2 if cls.SCENARIO == "cut-in" else 3,
-                "main_speed_limit": 30.0,
-                "ramp_speed_limit": 20.0,
-                "ego_speed": {"cut-in": 20.0, "cut-out": 25.0},
-                "ego_lanes_from_exit": [1, 2],  # cut-out: ego starts this many lanes away
-                "geometry": {
-                    "cut_in": {
-                        "upstream": 250.0,  # main road before the ramp starts
-                        "approach": 150.0,
-                        "converge": 80.0,
-                        "accel_lane": 100.0,
-                        "after": 200.0,
-                        "ego_start": 30.0,  # along the ramp
-                        "goal_after_accel_lane": 100.0,
-                    },
-                    "cut_out": {
-                        "upstream": 250.0,
-                        "ego_start": 0.0,  # x of the ego's start
-                        "to_diverge": 300.0,
-                        "decel_lane": 100.0,
-                        "decel_speed_limit": 25.0,
-                        "exit_curve": 80.0,
-                        "exit_offset": 10.0,
-                        "exit_after": 100.0,
-                        "after": 300.0,
-                        "success_along_ramp": 50.0,
-                    },
-                },
-                "traffic": {
-                    "min_gap": 12.0,  # [m] front to front
-                    "desired_speed_fraction": [0.75, 0.95],  # of the main speed limit
-                    "window_behind": 200.0,
-                    "window_ahead": 250.0,
-                    "ramp_vehicle_prob": 0.5,  # cut-in: a vehicle on the ramp ahead of the ego
-                    "exit_vehicle_prob": 0.5,  # cut-out: a vehicle on the deceleration lane
-                },
-                "sensing": sensing_config(),
-                "traffic_version": TRAFFIC_VERSION,  # recorded; only the current one runs
-                "planner_version": PLANNER_VERSION,  # recorded; only the current one runs
-                "planner": planner_config(),
-                "following": following_config(),
-                "pid": pid_config(),
-                "reward": reward_config(),
-                "record_trace": True,
-                # the traffic without the ego, copied at each lane change's start and run
-                # alongside to 5 s after it (the counterfactual ΔV); evaluation turns it on
-                "counterfactual_dv": False,
-                "neighbour_vehicles_connected_lanes": True,
-                "screen_width": 1000,
-                "screen_height": 220,
-                "centering_position": [0.4, 0.5],
-                "scaling": 4.0,
-            }
-        )
+        config.update(scenario_defaults(cls.SCENARIO))
         return config
 
     def __init__(self, config: dict | None = None, render_mode: str | None = None) -> None:
@@ -173,30 +87,10 @@ class RampEnv(AbstractEnv):
             self.config["offscreen_rendering"] = self.render_mode != "human"
 
     def define_spaces(self) -> None:
-        n = int(self.config["sensing"]["max_neighbours"])
-        box = gym.spaces.Box
-        self.observation_space = gym.spaces.Dict(
-            {
-                "vehicles": box(-np.inf, np.inf, (n, N_STATE), np.float32),
-                "mask": box(0.0, 1.0, (n,), np.float32),
-                "intentions": box(-1.0, 1.0, (n,), np.float32),
-                "ego": box(-np.inf, np.inf, (len(EGO_FEATURES),), np.float32),
-                "statics": box(-np.inf, np.inf, (N_STATICS, 3), np.float32),
-                "statics_mask": box(0.0, 1.0, (N_STATICS,), np.float32),
-                # feasible hierarchical actions (1 = allowed), as info["action_mask"]
-                "action_mask": box(0.0, 1.0, (N_ACTIONS,), np.float32),
-            }
+        self.observation_space = observation_space(int(self.config["sensing"]["max_neighbours"]))
+        self.action_space = action_space(
+            self.config["action_mode"], float(self.config["main_speed_limit"])
         )
-        if self.config["action_mode"] == "hierarchical":
-            self.action_space = gym.spaces.Discrete(N_ACTIONS)
-        elif self.config["action_mode"] == "command":
-            # [lane change (> 0.5 = yes), lookahead [m], target speed [m/s]]
-            self.action_space = box(
-                np.array([0.0, 5.0, 0.0], np.float32),
-                np.array([1.0, 100.0, float(self.config["main_speed_limit"])], np.float32),
-            )
-        else:
-            raise ValueError(f"unknown action_mode {self.config['action_mode']!r}")
         self.action_type = None
         self.observation_type = None
 
@@ -324,7 +218,9 @@ class RampEnv(AbstractEnv):
             self._sense_and_record()
             if self.frame_sink is not None:
                 self.frame_sink(self)
-            self._outcome = self._check_outcome()
+            self._outcome, self._reason, self._merged_x = check_outcome(
+                self.vehicle, self.layout, self.time, self.config["duration"], self._merged_x
+            )
             if self._outcome is not None:
                 break
         if self._outcome is None:
@@ -447,37 +343,8 @@ class RampEnv(AbstractEnv):
         return float(limit if limit is not None else self.config["main_speed_limit"])
 
     # -- per simulation step ----------------------------------------------------------
-    def _truth(self) -> TruthFrame:
-        lane_ids = self.layout.lane_ids
-        if self.road.core is not None:
-            arrays = self.road.core.truth(self.road, self.vehicle, lane_ids)
-            if arrays is not None:
-                return TruthFrame(self.time, *arrays)
-        others = [v for v in self.road.vehicles if v is not self.vehicle]
-        n = len(others)
-        states = np.zeros((n, N_STATE))
-        target = np.zeros(n)
-        ids = np.zeros(n, dtype=int)
-        for i, v in enumerate(others):
-            c, s = np.cos(v.heading), np.sin(v.heading)
-            a = v.action.get("acceleration", 0.0) if isinstance(v.action, dict) else 0.0
-            lane_id = lane_ids.get(v.lane_index, -1)
-            states[i] = (
-                v.position[0],
-                v.position[1],
-                v.speed * c,
-                v.speed * s,
-                a * c,
-                a * s,
-                lane_id,
-            )
-            tl = getattr(v, "target_lane_index", None)
-            target[i] = lane_ids.get(tl, lane_id) if tl is not None else lane_id
-            ids[i] = v.vid
-        return TruthFrame(self.time, ids, states, target)
-
     def _sense_and_record(self, prime: bool = False) -> None:
-        frame = self._truth()
+        frame = truth_frame(self.road, self.vehicle, self.layout.lane_ids, self.time)
         ego = self.vehicle
         if prime:
             self.sensor.prime(frame, ego.position)
@@ -506,19 +373,8 @@ class RampEnv(AbstractEnv):
                 float(gap),
                 float(lead_speed),
             ),  # fmt: skip
-            self._others_rows(frame),
+            others_rows(frame, self._static_ids),
         )
-
-    def _others_rows(self, frame: TruthFrame) -> np.ndarray:
-        """The trace's rows of the other vehicles (trace.OTHER_COLUMNS without t)."""
-        states = frame.states
-        rows = np.empty((len(frame.ids), 6))
-        rows[:, 0] = frame.ids
-        rows[:, 1:3] = states[:, 0:2]
-        rows[:, 3] = states[:, 6]
-        rows[:, 4] = np.hypot(states[:, 2], states[:, 3])
-        rows[:, 5] = np.isin(frame.ids, self._static_ids) if self._static_ids else 0.0
-        return rows
 
     def _track_lane_change(self) -> None:
         """Count lane changes toward the goal: started when the target lane differs from
@@ -550,7 +406,7 @@ class RampEnv(AbstractEnv):
             self._lc_start = self.steps
             self._lc_from = lane_id
             self._lc_to = target_id
-            self._lc_started = self._target_lane_gaps()
+            self._lc_started = target_lane_gaps(self.road, ego, self.time)
             if self.config["counterfactual_dv"] and self.trace is not None:
                 self._forks.append(
                     Counterfactual(self.road, self.traffic, ego, lay.lane_ids, round(self.time, 9))
@@ -567,52 +423,6 @@ class RampEnv(AbstractEnv):
             fork.record()
             running.append(fork)
         self._forks = running
-
-    def _target_lane_gaps(self) -> dict:
-        """The true bumper-to-bumper gaps and closing speeds to the leader and the follower
-        in the ego's target lane (NaN when there is none), for diagnostics: what a lane
-        change started into, whatever the ego sensed."""
-        ego = self.vehicle
-        lane = self.road.network.get_lane(ego.target_lane_index)
-        s_ego = lane.local_coordinates(ego.position)[0]
-        front, rear = self.road.neighbour_vehicles(ego, ego.target_lane_index)
-        event = {"time": self.time, "speed": float(ego.speed)}
-        for name, other, sign in (("lead", front, 1.0), ("lag", rear, -1.0)):
-            if other is None:
-                event[f"{name}_gap"] = event[f"{name}_closing"] = float("nan")
-                continue
-            ds = sign * (lane.local_coordinates(other.position)[0] - s_ego)
-            event[f"{name}_gap"] = float(ds - (ego.LENGTH + other.LENGTH) / 2)
-            event[f"{name}_closing"] = float(sign * (ego.speed - other.speed))
-        return event
-
-    def _check_outcome(self) -> str | None:
-        ego, lay = self.vehicle, self.layout
-        self._reason = ""
-        if ego.crashed:
-            return "collision"
-        lane = ego.lane
-        s, lat = lane.local_coordinates(ego.position)
-        if abs(lat) > lane.width_at(s) / 2 + 1.5 or s > lane.length + 10.0:
-            return "off_road"
-        lane_id = lay.lane_ids[ego.lane_index]
-        if lay.scenario == "cut-in":
-            if lane_id in lay.goal_lanes and self._merged_x is None:
-                self._merged_x = float(ego.position[0])  # merged mid lane change
-            if self._merged_x is not None and ego.position[0] >= lay.goal_x:
-                return "success"
-        else:
-            if ego.lane_index in lay.exit_lanes:
-                along = s + (0.0 if ego.lane_index == lay.exit_lanes[0] else lane.length)
-                if ego.lane_index != lay.exit_lanes[0] or along >= lay.exit_success_s:
-                    return "success"
-            elif ego.position[0] > lay.zone[1] + 5.0:
-                self._reason = "missed_exit"
-                return "timeout"
-        if self.time >= self.config["duration"] - 1e-9:
-            self._reason = "time_limit"
-            return "timeout"
-        return None
 
     # -- reward eq. 7 -----------------------------------------------------------------
     def _rear_speeds(self) -> dict[int, float]:
@@ -649,74 +459,7 @@ class RampEnv(AbstractEnv):
 
     # -- observation and info ---------------------------------------------------------
     def _observe(self) -> dict[str, np.ndarray]:
-        ego, lay = self.vehicle, self.layout
-        lane_ids = lay.lane_ids
-        c, s = np.cos(ego.heading), np.sin(ego.heading)
-        a = float(ego.action.get("acceleration", 0.0))
-        lane_id = lane_ids[ego.lane_index]
-        ego_state = np.array(
-            [ego.position[0], ego.position[1], ego.speed * c, ego.speed * s, a * c, a * s, lane_id]
-        )
-        vehicles, mask, intents, _ = self.sensor.observe(self.time, ego_state)
-        lane = ego.lane
-        s_lane, lat = lane.local_coordinates(ego.position)
-        half = lane.width_at(s_lane) / 2
-        lines = lane.line_types
-        x = float(ego.position[0])
-        dead_end = lay.dead_ends.get(lane_id)
-        lanes_to_goal = (
-            0.0
-            if lane_id in lay.goal_lanes
-            else abs(
-                (max(lay.goal_lanes) if lay.goal_direction < 0 else min(lay.goal_lanes)) - lane_id
-            )
-        )
-        ego_vec = np.array(
-            [
-                x,
-                ego.position[1],
-                ego_state[2],
-                ego_state[3],
-                ego_state[4],
-                ego_state[5],
-                lane_id,
-                ego.speed,
-                ego.heading,
-                lat,
-                lane_ids[ego.target_lane_index],
-                lay.zone[0] - x,
-                lay.zone[1] - x,
-                lanes_to_goal,
-                self.config["duration"] - self.time,
-                self._speed_limit(),
-                float(self.lane_change_target() is not None),
-                float(lay.goal_direction),
-                (dead_end - x) if dead_end is not None else FAR,
-                half + lat,
-                float(lines[0] == LineType.CONTINUOUS_LINE),
-                half - lat,
-                float(lines[1] == LineType.CONTINUOUS_LINE),
-            ],  # fmt: skip
-            dtype=np.float32,
-        )
-        statics = np.zeros((N_STATICS, 3), np.float32)
-        statics_mask = np.zeros(N_STATICS, np.float32)
-        fixed = [o for o in self.road.objects if isinstance(o, Obstacle)] + [
-            v for v in self.road.vehicles if isinstance(v, StationaryVehicle)
-        ]
-        fixed.sort(key=lambda o: float(np.hypot(*(o.position - ego.position))))
-        for i, o in enumerate(fixed[:N_STATICS]):
-            statics[i] = (o.position[0] - x, o.position[1] - ego.position[1], o.LENGTH)
-            statics_mask[i] = 1.0
-        return {
-            "vehicles": vehicles,
-            "mask": mask,
-            "intentions": np.clip(intents, -1.0, 1.0).astype(np.float32),
-            "ego": ego_vec,
-            "statics": statics,
-            "statics_mask": statics_mask,
-            "action_mask": self.action_mask().astype(np.float32),
-        }
+        return observe(self)
 
     def _info(self) -> dict:
         ego = self.vehicle
