@@ -4,6 +4,8 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 PROFILE ?= paper
 WORKERS ?= 2
+# pytest-xdist workers for make test (one per core on the 2-core machine)
+TEST_WORKERS ?= 2
 
 BENCH_VENV := .venv-bench
 
@@ -20,7 +22,7 @@ $(BIN)/rampbench: pyproject.toml
 setup: $(BIN)/rampbench
 
 test: setup
-	MPLBACKEND=Agg $(BIN)/python -m pytest -q tests
+	MPLBACKEND=Agg $(BIN)/python -m pytest -q -n $(TEST_WORKERS) tests
 
 lint: setup
 	$(BIN)/ruff check rampbench baselines tests benchmarks
