@@ -232,7 +232,7 @@ def evaluate(
 
 @app.command()
 def render(
-    out: Annotated[Path, typer.Option("--out", help="the animated GIF to write (FILE.gif)")],
+    out: Annotated[Path, typer.Option("--out", help="the video to write: FILE.gif or FILE.mp4")],
     run: Annotated[Path | None, typer.Option(help="a trained run folder: its policy.pt")] = None,
     method: Annotated[str, typer.Option(help="method name (rampbench list methods)")] = "",
     scenario: Annotated[str, typer.Option(help="cut-in or cut-out (with --method)")] = "",
@@ -245,8 +245,8 @@ def render(
     ] = None,
     every: Annotated[int, typer.Option(help="keep every n-th simulation frame")] = 1,
 ) -> None:
-    """Watch a policy drive one greedy episode: an animated GIF with the decision, the
-    waypoint and the outcome drawn on highway-env's frames."""
+    """Watch a policy drive one greedy episode: a GIF or MP4 of highway-env's frames with
+    the safety field, the attention, the decision, the waypoint and the outcome drawn on."""
     from rampbench.agents import get_method
     from rampbench.config import EnvSettings
     from rampbench.render import render_episode, render_run
@@ -255,8 +255,8 @@ def render(
     condition = _condition(density=density, obstacle=obstacle)
     if every < 1 or (decisions is not None and decisions < 1):
         fail("--every and --decisions must be at least 1")
-    if out.suffix.lower() != ".gif":
-        fail(f"--out {out}: give a .gif file")
+    if out.suffix.lower() not in (".gif", ".mp4"):
+        fail(f"--out {out}: give a .gif or .mp4 file")
     try:
         if run is not None:
             result = render_run(run, out, seed, condition, max_decisions=decisions, every=every)

@@ -7,7 +7,7 @@ as lines from the ego to the vehicles it attended to (methods with attention:
 PER-HRL's GAT), the decision in force (upper / lower level for hierarchical methods,
 the command for the others), the ego's speed and lanes, the waypoint the controllers
 track, and the outcome on the last frames. GIFs come from Pillow (already there for
-matplotlib), so no video codec is needed.
+matplotlib); MP4 (H.264) from imageio's ffmpeg plugin, the ``video`` extra.
 """
 
 from __future__ import annotations
@@ -31,6 +31,7 @@ ATTENTION_COLOUR = (150, 40, 210)
 FIELD_XS = np.arange(-40.0, 82.0, 2.0)
 FIELD_YS = np.arange(-10.0, 10.5, 1.0)
 MIN_ATTENTION = 0.02  # lighter weights are not drawn
+VIDEO_FORMATS = (".gif", ".mp4")
 
 
 @dataclass
@@ -136,10 +137,13 @@ def render_episode(
     max_decisions: int | None = None,
     every: int = 1,
 ) -> dict:
-    """Play one greedy episode of ``method`` and write it to ``out`` (.gif); returns
-    {frames, decisions, outcome}. ``every``: keep every n-th simulation frame."""
-    if out.suffix.lower() != ".gif":
-        raise ValueError(f"{out}: only .gif is written (Pillow)")
+    """Play one greedy episode of ``method`` and write it to ``out`` (.gif, or .mp4 with
+    imageio's ffmpeg plugin); returns {frames, decisions, outcome}. ``every``: keep every
+    n-th simulation frame."""
+    if out.suffix.lower() not in VIDEO_FORMATS:
+        raise ValueError(f"{out}: give a .gif or .mp4 file")
+    if out.suffix.lower() == ".mp4":
+        _mp4_writer()  # refuse before playing the episode
     # SDL's offscreen driver renders without a display; its "dummy" one draws nothing
     os.environ.setdefault("SDL_VIDEODRIVER", "offscreen")
     env = make(scenario, {**(env_config or {}), "action_mode": method.action_mode},
@@ -181,9 +185,39 @@ def render_episode(
         )
     out.parent.mkdir(parents=True, exist_ok=True)
     sim_ms = 1000.0 / env.config["simulation_frequency"]
-    frames[0].save(out, save_all=True, append_images=frames[1:], duration=int(sim_ms * every),
-                   loop=0, optimize=True)  # fmt: skip
+    tmp = out.with_name(out.stem + ".tmp" + out.suffix)  # the suffix picks the encoder
+    if out.suffix.lower() == ".mp4":
+        write_mp4(frames, tmp, fps=1000.0 / (sim_ms * every))
+    else:
+        frames[0].save(tmp, save_all=True, append_images=frames[1:],
+                       duration=int(sim_ms * every), loop=0, optimize=True)  # fmt: skip
+    tmp.replace(out)
     return {"frames": len(frames), "decisions": decisions, "outcome": outcome}
+
+
+def _mp4_writer():
+    """imageio's ffmpeg writer (the ``video`` extra), or a ValueError saying so."""
+    try:
+        import imageio.v2 as imageio
+        import imageio_ffmpeg  # noqa: F401  (the plugin's ffmpeg binary)
+    except ImportError as exc:
+        hint = "pip install 'rampbench[video]'"
+        raise ValueError(f"mp4 needs imageio with its ffmpeg plugin: {hint} ({exc})") from exc
+    return imageio.get_writer
+
+
+def write_mp4(frames: list[Image.Image], path: Path, fps: float) -> None:
+    """H.264 (yuv420p, which every player opens) through imageio's ffmpeg plugin; frame
+    sides are padded to even sizes, as the codec needs."""
+    get_writer = _mp4_writer()
+    w, h = frames[0].size
+    even = (w + w % 2, h + h % 2)
+    with get_writer(path, format="FFMPEG", fps=fps, codec="libx264", quality=7,
+                    pixelformat="yuv420p", macro_block_size=1) as writer:  # fmt: skip
+        for frame in frames:
+            canvas = Image.new("RGB", even, (255, 255, 255))
+            canvas.paste(frame, (0, 0))
+            writer.append_data(np.asarray(canvas))
 
 
 def render_run(

@@ -34,8 +34,8 @@ def test_render_a_short_episode_of_each_action_mode(tmp_path):
 
 def test_render_refuses_what_it_cannot_write(tmp_path):
     bad = CliRunner().invoke(app, ["render", "--method", "random", "--scenario", "cut-in",
-                                   "--out", str(tmp_path / "a.mp4")])  # fmt: skip
-    assert bad.exit_code == 2 and ".gif" in bad.output
+                                   "--out", str(tmp_path / "a.webm")])  # fmt: skip
+    assert bad.exit_code == 2 and ".gif" in bad.output and ".mp4" in bad.output
     none = CliRunner().invoke(app, ["render", "--out", str(tmp_path / "a.gif")])
     assert none.exit_code == 2 and "--run" in none.output
 
@@ -90,3 +90,22 @@ def test_report_videos_render_each_seed_0_per_hrl_run(tmp_path, monkeypatch):
     assert written == [tmp_path / "episode_cut-in.gif"]
     (root / "cut-in" / "per-hrl" / "seed0" / "policy.pt").unlink()  # no weights: no video
     assert episode_gifs(load_runs(root), tmp_path) == []
+
+
+def test_render_an_mp4_players_open(tmp_path):
+    """.mp4: H.264 in yuv420p through imageio's ffmpeg plugin, read back frame by frame."""
+    import imageio.v2 as imageio
+
+    out = tmp_path / "episode.mp4"
+    result = CliRunner().invoke(app, [
+        "render", "--method", "random", "--scenario", "cut-in", "--seed", "10003",
+        "--decisions", "3", "--every", "2", "--out", str(out),
+    ])  # fmt: skip
+    assert result.exit_code == 0, result.output
+    reader = imageio.get_reader(out, format="FFMPEG")
+    meta = reader.get_meta_data()
+    frames = [f for f in reader]
+    reader.close()
+    assert meta["codec"] == "h264" and meta["pix_fmt"].startswith("yuv420p")
+    assert len(frames) >= 3 * 5 // 2 and frames[0].std() > 10
+    assert not list(tmp_path.glob("*.tmp*"))
