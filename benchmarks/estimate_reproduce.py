@@ -95,11 +95,14 @@ def estimate(profile: str, roots: list[Path], workers: int) -> tuple[float, list
     train, greedy, measured = _per_decision_costs(roots)
     per_episode = decisions_per_episode(roots)
     p = PROFILES[profile]
-    seconds, notes = [], []
+    seconds: list[float] = []
+    notes: list[str] = []
+    longest = (0.0, "")  # the critical path on a cluster with a worker per job
 
     def missing(job) -> None:
         notes.append(f"no timing for {job.label()}")
 
+    timed: list = []  # the job of each entry of seconds
     for job in reproduce_grid(profile):
         if job.scenario not in per_episode:
             missing(job)
@@ -113,6 +116,7 @@ def estimate(profile: str, roots: list[Path], workers: int) -> tuple[float, list
                 missing(job)
                 continue
             seconds.append(statistics.median(per) * job.episodes * n)
+            timed.append(job)
             continue
         label = f"{job.method}+{job.variant}" if job.variant else job.method
         if isinstance(job, ConditionJob):
@@ -121,12 +125,21 @@ def estimate(profile: str, roots: list[Path], workers: int) -> tuple[float, list
                 missing(job)
                 continue
             seconds.append(statistics.median(per) * job.episodes * n)
+            timed.append(job)
             continue
         done = measured.get((job.scenario, label, profile, job.seed))
         if done is not None:
             seconds.append(done)
+            timed.append(job)
             continue
         key = (job.scenario, label)
+        if key not in greedy and job.variant and (job.scenario, job.method) in greedy:
+            # an untimed ablation priced as its full method (each removes a part: at most
+            # the full method's cost)
+            note = f"{label} on {job.scenario}: not timed; priced as {job.method}"
+            if note not in notes:
+                notes.append(note)
+            key = (job.scenario, job.method)
         if key not in greedy:
             missing(job)
             continue
@@ -142,11 +155,17 @@ def estimate(profile: str, roots: list[Path], workers: int) -> tuple[float, list
         learning = statistics.median(train[key_train]) * job.episodes
         acting = statistics.median(greedy[key]) * greedy_episodes(job, p)
         seconds.append(n * (learning + acting))
+        timed.append(job)
+    for job_seconds, job in zip(seconds, timed, strict=True):
+        longest = max(longest, (job_seconds, job.label()))
     finish = [0.0] * workers
     heapq.heapify(finish)
     for s in sorted(seconds, reverse=True):
         heapq.heappush(finish, heapq.heappop(finish) + s)
-    return max(finish), notes + [f"{len(seconds)} jobs, {sum(seconds) / 3600:.1f} CPU-hours"]
+    critical = (f"critical path on a Ray cluster with a worker per job: the longest job,"
+                f" {longest[1]}, **{longest[0] / 3600:.2f} h**")  # fmt: skip
+    return max(finish), notes + [f"{len(seconds)} jobs, {sum(seconds) / 3600:.1f} CPU-hours",
+                                 critical]  # fmt: skip
 
 
 def decisions_per_episode(roots: list[Path]) -> dict[str, float]:
