@@ -209,10 +209,14 @@ def evaluate(
     except ValueError as exc:  # a variant of another method's switches
         fail(f"variant {variant!r} does not apply to {method}: {exc}")
     if out_dir is not None:
-        if (out_dir / "eval_episodes.csv").exists():
-            fail(f"{out_dir / 'eval_episodes.csv'} exists; choose another --out")
+        # a finished evaluation is never written over; rows without a summary are what a
+        # killed one left, and it starts again
+        if (out_dir / "eval_summary.json").exists():
+            fail(f"{out_dir / 'eval_summary.json'} exists; choose another --out")
         try:
             out_dir.mkdir(parents=True, exist_ok=True)
+            for stale in out_dir.glob("*.tmp"):
+                stale.unlink()
         except OSError as exc:
             fail(f"cannot create {out_dir}: {exc.strerror}")
     name = f"{method}+{variant}" if variant else method

@@ -129,3 +129,28 @@ def test_evaluate_applies_a_variant_to_a_reference_method():
     assert r.returncode == 0, r.stderr
     summary = json.loads(r.stdout)
     assert summary["variant"] == "no-kalman" and summary["sensing"] == "raw"
+
+
+def test_evaluate_out_restarts_what_an_interrupted_evaluation_left(tmp_path):
+    """Rows without a summary (an evaluation interrupted after its rows were renamed into
+    place, or a killed one's temporary file) start again; a finished evaluation is never
+    written over. (The defect: the partial rows were refused like a finished run.)"""
+    from typer.testing import CliRunner
+
+    from rampbench.cli import app
+
+    runner = CliRunner()
+    out = tmp_path / "eval"
+    out.mkdir()
+    (out / "eval_episodes.csv").write_text("episode,seed,outcome\n0,10000,success\n")
+    (out / "eval_episodes.csv.tmp").write_text("episode,seed\n0,")
+    args = ["evaluate", "--method", "random", "--scenario", "cut-in", "--episodes", "2",
+            "--out", str(out)]  # fmt: skip
+    first = runner.invoke(app, args)
+    assert first.exit_code == 0, first.output
+    assert len((out / "eval_episodes.csv").read_text().splitlines()) == 1 + 2
+    assert not list(out.glob("*.tmp"))
+    summary = (out / "eval_summary.json").read_bytes()
+    again = runner.invoke(app, args)
+    assert again.exit_code == 2 and "eval_summary.json exists" in again.output
+    assert (out / "eval_summary.json").read_bytes() == summary
