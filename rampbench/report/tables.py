@@ -238,8 +238,9 @@ HEADLINE_END = "<!-- headline end -->"
 def headline_markdown(runs: list[Run], references: list[Evaluation]) -> str:
     """Tables I and II side by side, success and ΔV only, with the paper's values and
     how many of the grid's runs they rest on: the README's headline (``headline.md``)."""
-    rows = {(r["table"], r["method"]): r for r in tables_rows(runs, references)}
-    methods = [r["method"] for r in tables_rows(runs, references) if r["table"] == "I"]
+    table_rows = tables_rows(runs, references)
+    rows = {(r["table"], r["method"]): r for r in table_rows}
+    methods = [r["method"] for r in table_rows if r["table"] == "I"]
     done = [r for r in runs if r.eval and "+" not in r.label]
     medium = [e for e in references if e.condition == "medium"]
     parts = sorted({shared_parts.of_run(r.config) for r in done}
