@@ -253,13 +253,13 @@ def render(
     the safety field, the attention, the decision, the waypoint and the outcome drawn on."""
     from rampbench.agents import get_method
     from rampbench.config import EnvSettings
-    from rampbench.render import render_episode, render_run
+    from rampbench.render import VIDEO_FORMATS, render_episode, render_run
     from rampbench.variants import method_overrides, resolve
 
     condition = _condition(density=density, obstacle=obstacle)
     if every < 1 or (decisions is not None and decisions < 1):
         fail("--every and --decisions must be at least 1")
-    if out.suffix.lower() not in (".gif", ".mp4"):
+    if out.suffix.lower() not in VIDEO_FORMATS:
         fail(f"--out {out}: give a .gif or .mp4 file")
     try:
         if run is not None:
