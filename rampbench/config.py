@@ -24,7 +24,7 @@ class EnvSettings(BaseModel):
     density: str = "medium"
     obstacle: bool = False
     sensing: str = "kalman"
-    reward: str = "v2"  # eq. 7's version (rampbench.scenarios.reward)
+    reward: str = "v3"  # eq. 7's version (rampbench.scenarios.reward)
 
     @field_validator("scenario", "density", "sensing", "reward")
     @classmethod

@@ -45,6 +45,12 @@ VARIANTS: dict[str, dict] = {
         "description": "eq. 7's first weights: a crash -1.5 alone, speed impact on every "
         "vehicle behind, unbounded (ours; any method)",
     },
+    "reward-v2": {
+        "method": {},
+        "env": {"reward": "v2"},
+        "description": "eq. 7 without v3's unsafe-lane-change charge: a change into a "
+        "gap under 5 m or a TTC under 2 s costs nothing (ours; any method)",
+    },
     "pad-first": {
         "method": {"history_padding": "first"},
         "env": {},

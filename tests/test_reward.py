@@ -36,7 +36,7 @@ def test_v2_speed_impact_is_bounded_per_episode_v1_is_not():
 
 def test_unknown_reward_version_is_refused():
     with pytest.raises(ValueError, match="reward version"):
-        _reward("v3")
+        _reward("v9")
 
 
 @pytest.mark.parametrize("scenario", ["cut-in", "cut-out"])
@@ -56,3 +56,51 @@ def test_action_mask_follows_lane_change_feasibility(scenario):
             break
     assert False in seen  # cut-in: on the ramp; cut-out: before the deceleration lane
     assert decode(CHANGE_ACTIONS[0])[0] == 1
+
+
+def _gaps(lead_gap, lead_closing, lag_gap, lag_closing) -> dict:
+    return {"lead_gap": lead_gap, "lead_closing": lead_closing,
+            "lag_gap": lag_gap, "lag_closing": lag_closing}  # fmt: skip
+
+
+def test_v3_charges_a_lane_change_started_into_an_unsafe_gap():
+    nan = float("nan")
+    r = _reward("v3")
+    assert r.is_unsafe_start(_gaps(3.0, 0.0, 40.0, 0.0))  # a leader 3 m ahead
+    assert r.is_unsafe_start(_gaps(40.0, 0.0, -1.0, 0.0))  # a car alongside
+    assert r.is_unsafe_start(_gaps(30.0, 0.0, 15.0, 10.0))  # a follower 1.5 s away
+    assert not r.is_unsafe_start(_gaps(30.0, 0.0, 15.0, 5.0))  # 3 s away
+    assert not r.is_unsafe_start(_gaps(15.0, -5.0, 15.0, -5.0))  # both opening
+    assert not r.is_unsafe_start(_gaps(nan, nan, nan, nan))  # an empty lane
+    w = default_config()
+    unsafe = r.parts({"lc_unsafe": 1.0}, None, 0.1)
+    assert unsafe["lc_fail"] == pytest.approx(w["lc_unsafe"])
+    assert sum(_reward("v2").parts({"lc_unsafe": 1.0}, None, 0.1).values()) == 0.0
+    # a price, not a ban: an unsafe change that reaches the goal still beats a timeout
+    unsafe_success = {"lc_success": 1.0, "lc_unsafe": 1.0}
+    assert sum(_reward("v3").parts(unsafe_success, "success", 1.0).values()) > 0.0
+
+
+def test_the_scenario_counts_unsafe_starts_in_lc_fail():
+    """Over random episodes the env charges ``lc_unsafe`` exactly at the lane-change
+    starts whose true gaps are unsafe, and v2 charges none."""
+    starts = charged = 0
+    for version in ("v3", "v2"):
+        env = make("cut-out", config={"reward": {"version": version}})
+        judge = EpisodeReward({**default_config(), "version": "v3"})
+        for seed in range(4):
+            env.reset(seed=seed)
+            rng = np.random.default_rng(seed)
+            done = False
+            while not done:
+                _, _, terminated, truncated, info = env.step(int(rng.integers(6)))
+                done = terminated or truncated
+                start = info["lane_change_start"]
+                unsafe = start is not None and judge.is_unsafe_start(start)
+                lc_fail = info["rewards"]["lc_fail"]
+                if version == "v3":  # an abort may share the decision: -0.2 more
+                    lc_fail -= -0.5 * unsafe
+                assert min(abs(lc_fail), abs(lc_fail + 0.2)) < 1e-9
+                starts += start is not None and version == "v3"
+                charged += unsafe and version == "v3"
+    assert starts > 0 and charged > 0

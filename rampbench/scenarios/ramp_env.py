@@ -37,7 +37,7 @@ from rampbench.scenarios.geometry import BUILDERS, Layout
 from rampbench.scenarios.observation import EGO_FEATURES, action_space, observation_space, observe
 from rampbench.scenarios.outcome import check_outcome
 from rampbench.scenarios.ramp_config import scenario_defaults
-from rampbench.scenarios.reward import REWARD_COMPONENTS, EpisodeReward
+from rampbench.scenarios.reward import REWARD_COMPONENTS, REWARD_EVENTS, EpisodeReward
 from rampbench.scenarios.trace import Trace
 from rampbench.scenarios.traffic import StationaryVehicle, Traffic
 from rampbench.scenarios.truth import others_rows, target_lane_gaps, truth_frame
@@ -118,7 +118,7 @@ class RampEnv(AbstractEnv):
         self._forks: list[Counterfactual] = []  # one per lane change, until 5 s after it
         self._view: tuple[float, dict] | None = None  # the sensed view of one time
         self._static_ids = [v.vid for v in self.road.vehicles if isinstance(v, StationaryVehicle)]
-        self._events = {k: 0.0 for k in REWARD_COMPONENTS}
+        self._events = dict.fromkeys(REWARD_EVENTS, 0.0)
         self._episode_reward = EpisodeReward(self.config["reward"])
         self._reward_parts = dict.fromkeys(REWARD_COMPONENTS, 0.0)
         self._lane_changes = 0
@@ -199,7 +199,7 @@ class RampEnv(AbstractEnv):
         if self.road is None or self.vehicle is None:
             raise RuntimeError("call reset() before step()")
         cfg = self.config
-        self._events = {k: 0.0 for k in REWARD_COMPONENTS}
+        self._events = dict.fromkeys(REWARD_EVENTS, 0.0)
         self._lc_started = None
         rear_before = self._rear_speeds()
         self._apply(self._command(action))
@@ -407,6 +407,8 @@ class RampEnv(AbstractEnv):
             self._lc_from = lane_id
             self._lc_to = target_id
             self._lc_started = target_lane_gaps(self.road, ego, self.time)
+            if self._episode_reward.is_unsafe_start(self._lc_started):
+                self._events["lc_unsafe"] += 1.0
             if self.config["counterfactual_dv"] and self.trace is not None:
                 self._forks.append(
                     Counterfactual(self.road, self.traffic, ego, lay.lane_ids, round(self.time, 9))
