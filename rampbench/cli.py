@@ -398,7 +398,8 @@ def diagnose(
         f" decision ({lc['first_decision_collided']} of those episodes ended in a collision);"
         f" {lc['short_gap']} into a gap under {lc['short_gap_m']:g} m (leader or"
         f" follower in the target lane, true, bumper to bumper), {lc['short_gap_collided']}"
-        f" of those episodes ended in a collision; median gap at the start: leader"
+        f" of those episodes ended in a collision; {lc['unsafe']} unsafe by eq. 7 v3's rule"
+        " (a short gap or a short closing TTC, config['reward']); median gap at the start: leader"
         f" {metres(lc['median_lead_gap'])}, follower {metres(lc['median_lag_gap'])}."
         " collisions: " + (", ".join(f"{k} {v}" for k, v in lc["collisions"].items()) or "none")
     )

@@ -17,12 +17,14 @@ leader and the follower in the target lane when the ego's target lane changed
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 
 from rampbench.config import DIAGNOSTIC_SEED_START, EnvSettings
 from rampbench.evaluation import make_env
+from rampbench.scenarios.reward import EpisodeReward
 
 
 def discounted_returns(rewards: list[float], gamma: float) -> np.ndarray:
@@ -124,7 +126,10 @@ def value_calibration(
         "outcomes": outcomes,
         "levels": levels,
         "lane_changes": lane_change_summary(
-            starts, phases, decision_s=1.0 / env.unwrapped.config["policy_frequency"]
+            starts,
+            phases,
+            decision_s=1.0 / env.unwrapped.config["policy_frequency"],
+            is_unsafe=EpisodeReward(env.unwrapped.config["reward"]).is_unsafe_start,
         ),
     }
 
@@ -135,13 +140,16 @@ def _median(values: list[float]) -> float | None:
 
 
 def lane_change_summary(
-    starts: list[dict], phases: dict[str, int], decision_s: float, short_m: float = 5.0
-) -> dict:
+    starts: list[dict], phases: dict[str, int], decision_s: float, short_m: float = 5.0,
+    is_unsafe: Callable[[dict], bool] | None = None,
+) -> dict:  # fmt: skip
     """Lane-change starts and collisions of diagnostic episodes: how many starts, how
     many in the first decision (``decision_s`` long) and how many of those episodes
     ended in a collision, how many into a short gap (leader
     or follower under ``short_m`` bumper to bumper) and how many of those episodes ended
-    in a collision, the median gaps (None without any), and the collisions by phase."""
+    in a collision, the median gaps (None without any), and the collisions by phase.
+    With ``is_unsafe`` (eq. 7 v3's rule, :meth:`EpisodeReward.is_unsafe_start`), also
+    how many starts it calls unsafe (``unsafe``; None without it)."""
 
     def shortest(s: dict) -> float:
         return min((g for g in (s["lead_gap"], s["lag_gap"]) if not np.isnan(g)),
@@ -156,6 +164,7 @@ def lane_change_summary(
         "short_gap_m": short_m,
         "short_gap": len(short),
         "short_gap_collided": sum(s["outcome"] == "collision" for s in short),
+        "unsafe": None if is_unsafe is None else sum(map(is_unsafe, starts)),
         "median_lead_gap": _median([s["lead_gap"] for s in starts]),
         "median_lag_gap": _median([s["lag_gap"] for s in starts]),
         "collisions": dict(sorted(phases.items())),

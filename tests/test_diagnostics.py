@@ -106,6 +106,9 @@ def test_lane_change_summary_counts_short_gaps_and_first_decisions():
     assert s["collisions"] == {"during a lane change": 1}
     empty = lane_change_summary([], {}, decision_s=0.5)
     assert empty["median_lead_gap"] is None and empty["starts"] == 0
+    assert s["unsafe"] is None
+    judged = lane_change_summary(starts, {}, decision_s=0.5, is_unsafe=lambda s: s["time"] > 1)
+    assert judged["unsafe"] == 2
 
 
 def test_diagnose_places_every_collision_in_a_lane_change_phase(run):
@@ -113,6 +116,7 @@ def test_diagnose_places_every_collision_in_a_lane_change_phase(run):
     lc = result["lane_changes"]
     assert sum(lc["collisions"].values()) == result["outcomes"].get("collision", 0)
     assert lc["starts"] >= lc["short_gap"] >= lc["short_gap_collided"] >= 0
+    assert lc["starts"] >= lc["unsafe"] >= lc["short_gap"]  # a short gap is unsafe
 
 
 def test_diagnose_reads_the_last_policy_when_asked(run, tmp_path):
