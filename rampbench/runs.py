@@ -21,6 +21,7 @@ from rampbench.config import EVAL_SEED_START, EnvSettings, EvalSettings
 from rampbench.evaluation import ProgressHook, evaluate
 from rampbench.training import ProgressHook as TrainProgressHook
 from rampbench.training import TrainingError, load_run, train
+from rampbench.variants import resolve
 
 EVALUATION_FILES = ("eval_episodes.csv", "eval_episodes.csv.tmp", "eval_summary.json")
 
@@ -93,7 +94,8 @@ def complete_run(
 ) -> dict | None:
     """Train (or resume) the run in ``folder`` and evaluate it; returns the evaluation
     summary (None when ``evaluate_after`` is off or the run was complete already)."""
-    _refuse_other_shared_parts(folder)
+    requested = env_settings.model_copy(update=resolve(train_kwargs.get("variant"))["env"])
+    _refuse_other_shared_parts(folder, requested.reward)
     if (folder / "eval_summary.json").exists():  # evaluated; DONE may be what a kill cut
         (folder / "DONE").write_text("done\n", encoding="utf-8")
         return None
@@ -103,11 +105,12 @@ def complete_run(
     return evaluate_run(folder, eval_episodes, progress=eval_progress)
 
 
-def _refuse_other_shared_parts(folder: Path) -> None:
-    """A run made on another traffic model or planner is neither continued nor counted
-    as this code's: a resumed run would mix two versions, and a finished one would sit
-    in tables beside runs of the current parts. (Eq. 7's version is the run's own
-    setting: a variant may choose v1.)"""
+def _refuse_other_shared_parts(folder: Path, reward: str) -> None:
+    """A run made on another traffic model, planner or eq. 7 than the one asked for
+    (``reward``: the requested settings' version, a variant's own included) is neither
+    continued nor counted as done: a resumed run would mix two versions, and a finished
+    one would sit in tables beside runs of the current parts (the defect: `train
+    --resume` answered "trained" for a reward-v2 run when v3 was asked for)."""
     path = folder / "config.json"
     if not path.exists():
         return
@@ -115,7 +118,7 @@ def _refuse_other_shared_parts(folder: Path) -> None:
         recorded = shared_parts.of_run(json.loads(path.read_text(encoding="utf-8")))
     except (ValueError, AttributeError):
         return  # a damaged config is load_run's to report
-    now = shared_parts.current(reward=recorded[2])
+    now = shared_parts.current(reward=reward)
     if recorded != now:
         raise TrainingError(
             f"{folder} was trained on {shared_parts.describe(recorded)}, this code runs "

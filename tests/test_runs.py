@@ -199,12 +199,13 @@ def test_killed_between_the_summary_and_done_the_run_completes(finished, tmp_pat
     assert (run / "DONE").exists() and (run / "eval_summary.json").read_bytes() == summary
 
 
-@pytest.mark.parametrize("part", ["traffic_version", "planner_version"])
+@pytest.mark.parametrize("part", ["traffic_version", "planner_version", "reward"])
 @pytest.mark.parametrize("finished_first", [True, False])
 def test_a_run_of_other_shared_parts_is_refused(finished, tmp_path, part, finished_first):
-    """A folder trained on another traffic model or planner is neither resumed (two
-    versions in one run) nor passed as this code's finished run (the defect: `train
-    --resume` answered "trained" for a traffic-1 run); its files stay as they were."""
+    """A folder trained on another traffic model, planner or eq. 7 is neither resumed
+    (two versions in one run) nor passed as this code's finished run (the defects:
+    `train --resume` answered "trained" for a traffic-1 run, and for a reward-v2 run
+    when v3 was asked for); its files stay as they were."""
     from rampbench.training import TrainingError
 
     run = tmp_path / "cut-in" / "per-hrl" / "seed1"
@@ -213,7 +214,10 @@ def test_a_run_of_other_shared_parts_is_refused(finished, tmp_path, part, finish
         for name in ("DONE", "eval_summary.json", "eval_episodes.csv", "selection.json"):
             (run / name).unlink(missing_ok=True)
     config = json.loads((run / "config.json").read_text())
-    config["env_config"][part] = 1
+    if part == "reward":
+        config["env_settings"]["reward"] = "v2"
+    else:
+        config["env_config"][part] = 1
     (run / "config.json").write_text(json.dumps(config))
     before = checksums(run)
     with pytest.raises(TrainingError, match="was trained on .* move the folder away"):
@@ -225,3 +229,20 @@ def test_a_run_of_other_shared_parts_is_refused(finished, tmp_path, part, finish
                                       "--out", str(tmp_path)])  # fmt: skip
     assert result.exit_code == 2 and "move the folder away" in result.output
     assert checksums(run) == before
+
+
+def test_a_variant_run_of_its_own_reward_is_not_refused(finished, tmp_path):
+    """The reward-v2 variant's folder records v2, which is what that variant asks for."""
+    from rampbench.training import TrainingError
+
+    run = tmp_path / "cut-in" / "per-hrl+reward-v2" / "seed1"
+    shutil.copytree(finished, run)
+    config = json.loads((run / "config.json").read_text())
+    config["env_settings"]["reward"] = "v2"
+    (run / "config.json").write_text(json.dumps(config))
+    assert complete_run("per-hrl", EnvSettings(scenario="cut-in"), run, eval_episodes=2,
+                        seed=1, episodes=2, method_config=TINY, resume=True,
+                        variant="reward-v2") is None  # fmt: skip
+    with pytest.raises(TrainingError, match="reward v2, this code runs .* reward v3"):
+        complete_run("per-hrl", EnvSettings(scenario="cut-in"), run, eval_episodes=2,
+                     seed=1, episodes=2, method_config=TINY, resume=True)  # fmt: skip
