@@ -50,7 +50,7 @@ def default_config() -> dict:
         "lc_safe_gap_m": 5.0,  # v3: the shortest safe gap, bumper to bumper
         "lc_safe_ttc_s": 2.0,  # v3: the shortest safe time to collision, when closing
         "goal_success": 1.0,
-        "goal_fail": -1.0,  # timeout, off-road and (v2) collision
+        "goal_fail": -1.0,  # timeout, off-road and (v2, v3) collision
         "collision": -1.5,
         "efficiency": 0.5,  # times the share of the time limit left at success
         "speed_impact": 0.1,  # per m/s of speed lost behind the ego
