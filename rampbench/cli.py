@@ -260,7 +260,7 @@ def render(
     if every < 1 or (decisions is not None and decisions < 1):
         fail("--every and --decisions must be at least 1")
     if out.suffix.lower() not in VIDEO_FORMATS:
-        fail(f"--out {out}: give a .gif or .mp4 file")
+        fail(f"--out {out}: give a {' or '.join(VIDEO_FORMATS)} file")
     try:
         if run is not None:
             result = render_run(run, out, seed, condition, max_decisions=decisions, every=every)

@@ -84,6 +84,7 @@ def test_v3_charges_a_lane_change_started_into_an_unsafe_gap():
 def test_the_scenario_counts_unsafe_starts_in_lc_fail():
     """Over random episodes the env charges ``lc_unsafe`` exactly at the lane-change
     starts whose true gaps are unsafe, and v2 charges none."""
+    w = default_config()
     starts = charged = 0
     for version in ("v3", "v2"):
         env = make("cut-out", config={"reward": {"version": version}})
@@ -98,9 +99,9 @@ def test_the_scenario_counts_unsafe_starts_in_lc_fail():
                 start = info["lane_change_start"]
                 unsafe = start is not None and judge.is_unsafe_start(start)
                 lc_fail = info["rewards"]["lc_fail"]
-                if version == "v3":  # an abort may share the decision: -0.2 more
-                    lc_fail -= -0.5 * unsafe
-                assert min(abs(lc_fail), abs(lc_fail + 0.2)) < 1e-9
+                if version == "v3":  # an abort may share the decision: lc_fail more
+                    lc_fail -= w["lc_unsafe"] * unsafe
+                assert min(abs(lc_fail), abs(lc_fail - w["lc_fail"])) < 1e-9
                 starts += start is not None and version == "v3"
                 charged += unsafe and version == "v3"
     assert starts > 0 and charged > 0
