@@ -163,3 +163,59 @@ def test_car_following_stops_before_a_lane_end():
         road.step(0.1)
     assert ego.speed < 0.1
     assert end_x - cfg["stop_margin_m"] - 3.0 < ego.position[0] + ego.LENGTH / 2 < end_x
+
+
+def _numpy_ceiling(v, v0, headway, view, lane, target_lane, to_lane_end, c):
+    """The car-following rules as numpy code (the kernels' first version): the oracle."""
+    import math
+
+    def idm(gap, v_lead):
+        root = 2.0 * math.sqrt(c["a_max"] * c["b_comfort"])
+        s_star = c["min_gap_m"] + max(0.0, v * headway + v * (v - v_lead) / root)
+        free = 1.0 - (max(v, 0.0) / max(v0, 0.1)) ** c["delta"]
+        return float(c["a_max"] * (free - (s_star / max(gap, 0.1)) ** 2))
+
+    ceiling = math.inf
+    rel_x = view["rel_x"]
+    for ln in {lane, target_lane}:
+        entering = (view["announced"] == ln) & (view["speed"] > 2.0)
+        ahead = ((view["lane"] == ln) | entering) & (rel_x > 0.0)
+        if ahead.any():
+            k = int(np.argmin(np.where(ahead, rel_x, np.inf)))
+            ceiling = min(ceiling, idm(float(rel_x[k] - 5.0), float(view["speed"][k])))
+    close = (
+        (np.abs(view["rel_y"]) < c["lateral_clearance_m"])
+        & (rel_x > 0.0)
+        & (rel_x < 5.0 + c["pass_lookahead_m"])
+    )
+    if close.any():
+        ceiling = min(ceiling, c["a_max"] * (c["pass_speed"] - v))
+    if to_lane_end is not None:
+        threshold = c["stop_decel"] if target_lane == lane else c["emergency_decel"]
+        room = to_lane_end - c["stop_margin_m"]
+        needed = v * v / (2.0 * room) if room > 0.5 else math.inf
+        brake = -1e3 if room <= 0.5 else (-needed if needed > threshold else math.inf)
+        ceiling = min(ceiling, brake)
+    return ceiling
+
+
+def test_compiled_car_following_equals_the_numpy_rules():
+    """The kernels give the numpy rules' ceiling to the bit, on random views."""
+    cfg = following_config()
+    rng = np.random.default_rng(0)
+    for _ in range(3000):
+        n = int(rng.integers(0, 25))
+        view = {
+            "rel_x": rng.uniform(-60, 80, n),
+            "rel_y": rng.uniform(-6, 6, n),
+            "lane": rng.integers(0, 3, n),
+            "announced": rng.integers(0, 3, n),
+            "speed": rng.uniform(0, 35, n) * (rng.random(n) > 0.1),
+        }
+        v, v0, headway = float(rng.uniform(0, 35)), float(rng.uniform(0, 35)), 1.5
+        lane = int(rng.integers(0, 3))
+        target = int(rng.integers(0, 3)) if rng.random() < 0.4 else lane
+        end = float(rng.uniform(-5, 300)) if rng.random() < 0.5 else None
+        expected = _numpy_ceiling(v, v0, headway, view, lane, target, end, cfg)
+        got = acceleration_ceiling(v, v0, headway, view, lane, target, end, cfg)
+        assert np.float64(got).tobytes() == np.float64(expected).tobytes()

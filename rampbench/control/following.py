@@ -16,7 +16,10 @@ V2V messages), never the ground truth.
   while the ego changes out of that lane it binds only as a last resort
   (``emergency_decel``), and not at all once the ego is in the other lane.
 
-Constants are ours (IDM's usual ones where it has them).
+Constants are ours (IDM's usual ones where it has them). The rules run at every
+simulation step, so they are numba kernels over the view's arrays (one call per step
+instead of a dozen small numpy ones); powers go through libm's ``pow`` as CPython's do,
+so the results are CPython's to the bit.
 """
 
 from __future__ import annotations
@@ -24,8 +27,18 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import njit
 
 VEHICLE_LENGTH = 5.0
+
+# the config as the kernels' constants array, in this order
+_KEYS = (
+    "a_max", "b_comfort", "min_gap_m", "delta", "stop_margin_m", "stop_decel",
+    "lateral_clearance_m", "pass_speed", "pass_lookahead_m", "emergency_decel",
+)  # fmt: skip
+A_MAX, B_COMFORT, MIN_GAP, DELTA, STOP_MARGIN, STOP_DECEL = range(6)
+LATERAL_CLEARANCE, PASS_SPEED, PASS_LOOKAHEAD, EMERGENCY_DECEL = range(6, 10)
+_SQUARE = np.array([2.0])  # a runtime exponent: libm's pow, not a folded x * x
 
 
 def default_config() -> dict:
@@ -43,55 +56,89 @@ def default_config() -> dict:
     }
 
 
-def idm_acceleration(
-    v: float, v0: float, gap: float, v_lead: float, headway: float, c: dict
-) -> float:
+def constants(c: dict) -> np.ndarray:
+    """A following config as the kernels' constants array."""
+    return np.array([float(c[key]) for key in _KEYS])
+
+
+@njit(cache=True)
+def idm_acceleration(v, v0, gap, v_lead, headway, c, square):
     """IDM acceleration behind a leader ``gap`` metres ahead (bumper to bumper)."""
-    s_star = c["min_gap_m"] + max(
-        0.0, v * headway + v * (v - v_lead) / (2.0 * math.sqrt(c["a_max"] * c["b_comfort"]))
+    s_star = c[MIN_GAP] + max(
+        0.0, v * headway + v * (v - v_lead) / (2.0 * math.sqrt(c[A_MAX] * c[B_COMFORT]))
     )
-    free = 1.0 - (max(v, 0.0) / max(v0, 0.1)) ** c["delta"]
-    return float(c["a_max"] * (free - (s_star / max(gap, 0.1)) ** 2))
+    free = 1.0 - (max(v, 0.0) / max(v0, 0.1)) ** c[DELTA]
+    return c[A_MAX] * (free - (s_star / max(gap, 0.1)) ** square)
 
 
-def lane_end_acceleration(v: float, distance: float, threshold: float, c: dict) -> float:
+@njit(cache=True)
+def lane_end_acceleration(v, distance, threshold, c):
     """The braking that stops ``stop_margin_m`` before a lane end ``distance`` ahead, once
     it exceeds ``threshold`` [m/s^2] (+inf: no constraint yet)."""
-    room = distance - c["stop_margin_m"]
+    room = distance - c[STOP_MARGIN]
     if room <= 0.5:
         return -1e3  # at the line: stop now
     needed = v * v / (2.0 * room)
     return -needed if needed > threshold else math.inf
 
 
-def leader(view: dict[str, np.ndarray], lane: int) -> tuple[float, float] | None:
-    """(bumper gap, speed) of the nearest sensed vehicle ahead that is in ``lane`` or
-    entering it (its V2V lane intention, ``announced``, is that lane, and it moves)."""
-    rel_x = view["rel_x"]
-    # a car that has all but stopped in its own lane while announcing ours (a stalled
-    # merger at a lane end) barely moves sideways: the sideswipe crawl covers it, and
-    # waiting for it would deadlock both
-    entering = (view["announced"] == lane) & (view["speed"] > 2.0)
-    ahead = ((view["lane"] == lane) | entering) & (rel_x > 0.0)
-    if not ahead.any():
-        return None
-    k = int(np.argmin(np.where(ahead, rel_x, np.inf)))
-    return float(rel_x[k] - VEHICLE_LENGTH), float(view["speed"][k])
+@njit(cache=True)
+def leader(rel_x, lane_of, announced, speed, lane):
+    """Index of the nearest sensed vehicle ahead that is in ``lane`` or entering it (its
+    V2V lane intention, ``announced``, is that lane, and it moves); -1: none."""
+    best = -1
+    for k in range(len(rel_x)):
+        # a car that has all but stopped in its own lane while announcing ours (a
+        # stalled merger at a lane end) barely moves sideways: the sideswipe crawl
+        # covers it, and waiting for it would deadlock both
+        entering = announced[k] == lane and speed[k] > 2.0
+        ahead = (lane_of[k] == lane or entering) and rel_x[k] > 0.0
+        if ahead and (best < 0 or rel_x[k] < rel_x[best]):
+            best = k
+    return best
 
 
-def sideswipe_ceiling(v: float, view: dict[str, np.ndarray], c: dict) -> float:
+@njit(cache=True)
+def sideswipe_ceiling(v, rel_x, rel_y, c):
     """A crawl past a car in another lane that is laterally within ``lateral_clearance_m``
     and overlapping ahead (the ego still off its lane's centre after a change): the ego
     may pass it at ``pass_speed`` at most, slowly enough to finish centring first. A
     stop would deadlock, since a stopped car cannot steer."""
-    close = (
-        (np.abs(view["rel_y"]) < c["lateral_clearance_m"])
-        & (view["rel_x"] > 0.0)
-        & (view["rel_x"] < VEHICLE_LENGTH + c["pass_lookahead_m"])
-    )
-    if not close.any():
+    for k in range(len(rel_x)):
+        if (
+            abs(rel_y[k]) < c[LATERAL_CLEARANCE]
+            and rel_x[k] > 0.0
+            and rel_x[k] < VEHICLE_LENGTH + c[PASS_LOOKAHEAD]
+        ):
+            return c[A_MAX] * (c[PASS_SPEED] - v)
+    return math.inf
+
+
+@njit(cache=True)
+def _leader_ceiling(v, v0, headway, rel_x, lane_of, announced, speed, lane, c, square):
+    """IDM behind the leader in ``lane`` (+inf: none)."""
+    k = leader(rel_x, lane_of, announced, speed, lane)
+    if k < 0:
         return math.inf
-    return c["a_max"] * (c["pass_speed"] - v)
+    return idm_acceleration(v, v0, rel_x[k] - VEHICLE_LENGTH, speed[k], headway, c, square)
+
+
+@njit(cache=True)
+def _ceiling(v, v0, headway, rel_x, rel_y, lane_of, announced, speed, lane, target_lane,
+             has_lane_end, to_lane_end, c, square):  # fmt: skip
+    ceiling = _leader_ceiling(v, v0, headway, rel_x, lane_of, announced, speed, lane, c, square)
+    if target_lane != lane:
+        ceiling = min(
+            ceiling,
+            _leader_ceiling(
+                v, v0, headway, rel_x, lane_of, announced, speed, target_lane, c, square
+            ),  # fmt: skip
+        )
+    ceiling = min(ceiling, sideswipe_ceiling(v, rel_x, rel_y, c))
+    if has_lane_end:
+        threshold = c[STOP_DECEL] if target_lane == lane else c[EMERGENCY_DECEL]
+        ceiling = min(ceiling, lane_end_acceleration(v, to_lane_end, threshold, c))
+    return ceiling
 
 
 def acceleration_ceiling(
@@ -102,17 +149,27 @@ def acceleration_ceiling(
     lane: int,
     target_lane: int,
     to_lane_end: float | None,
-    c: dict,
+    c: dict | np.ndarray,
 ) -> float:
     """The largest acceleration car following allows now [m/s^2]; ``view``: the sensed
-    tracks (``rel_x``, ``rel_y``, ``lane``, ``announced``, ``speed`` arrays)."""
-    ceiling = math.inf
-    for ln in {lane, target_lane}:
-        lead = leader(view, ln)
-        if lead is not None:
-            ceiling = min(ceiling, idm_acceleration(v, v0, lead[0], lead[1], headway, c))
-    ceiling = min(ceiling, sideswipe_ceiling(v, view, c))
-    if to_lane_end is not None:
-        threshold = c["stop_decel"] if target_lane == lane else c["emergency_decel"]
-        ceiling = min(ceiling, lane_end_acceleration(v, to_lane_end, threshold, c))
-    return ceiling
+    tracks (``rel_x``, ``rel_y``, ``lane``, ``announced``, ``speed`` arrays); ``c``: the
+    following config, or its :func:`constants`."""
+    consts = c if isinstance(c, np.ndarray) else constants(c)
+    return float(
+        _ceiling(
+            float(v),
+            float(v0),
+            float(headway),
+            np.asarray(view["rel_x"], dtype=float),
+            np.asarray(view["rel_y"], dtype=float),
+            np.asarray(view["lane"], dtype=np.int64),
+            np.asarray(view["announced"], dtype=np.int64),
+            np.asarray(view["speed"], dtype=float),
+            int(lane),
+            int(target_lane),
+            to_lane_end is not None,
+            float(to_lane_end) if to_lane_end is not None else 0.0,
+            consts,
+            _SQUARE[0],
+        )  # fmt: skip
+    )

@@ -24,6 +24,7 @@ from highway_env.envs.common.abstract import AbstractEnv
 from highway_env.road.road import LaneIndex
 
 from rampbench.control.following import acceleration_ceiling
+from rampbench.control.following import constants as following_constants
 from rampbench.control.planner import (
     Command,
     WaypointPlanner,
@@ -117,6 +118,7 @@ class RampEnv(AbstractEnv):
         self._lc_started: dict | None = None  # the gaps a lane change started into
         self._forks: list[Counterfactual] = []  # one per lane change, until 5 s after it
         self._view: tuple[float, dict] | None = None  # the sensed view of one time
+        self._following = following_constants(self.config["following"])
         self._static_ids = [v.vid for v in self.road.vehicles if isinstance(v, StationaryVehicle)]
         self._events = dict.fromkeys(REWARD_EVENTS, 0.0)
         self._episode_reward = EpisodeReward(self.config["reward"])
@@ -264,6 +266,8 @@ class RampEnv(AbstractEnv):
     def _sensed_view(self) -> dict[str, np.ndarray]:
         """The ego's sensed traffic now, per track: x and y relative to the ego, lane id,
         the lane it announces over V2V (its target lane) and speed."""
+        if self._view is not None and self._view[0] == self.time:
+            return self._view[1]  # (each sensing drops it: new messages)
         _, states, intents = self.sensor.estimates(self.time, prune=False)
         lanes = np.round(states[:, 6]).astype(int)
         view = {
@@ -306,7 +310,7 @@ class RampEnv(AbstractEnv):
             float(ego.speed), self._speed_limit(), ego.headway, self._sensed_view(),
             lane, target,
             (dead_end - float(ego.position[0])) if dead_end is not None else None,
-            self.config["following"],
+            self._following,
         )  # fmt: skip
 
     def action_mask(self) -> np.ndarray:
@@ -350,6 +354,7 @@ class RampEnv(AbstractEnv):
             self.sensor.prime(frame, ego.position)
         else:
             self.sensor.sense(frame, ego.position)
+        self._view = None  # new messages: a new view
         self._last_frame = frame
         if self.trace is None:
             return
