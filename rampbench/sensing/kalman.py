@@ -216,18 +216,17 @@ class KalmanBank:
 
     def update(self, t: float, ids, z: np.ndarray, lanes, targets) -> None:
         """Messages sent at ``t``: row i of ``z`` ([x, y, vx, vy, ax, ay]) from ``ids[i]``."""
-        old, old_i = [], []
-        for i, vid in enumerate(ids):
-            r = self.row.get(int(vid))
-            if r is None:
-                self._add(int(vid), t, z[i], lanes[i], targets[i])
-            elif not t < self.t[r] - 1e-9:  # an older message than the clock is dropped
-                old.append(r)
-                old_i.append(i)
-        if not old:
+        row = self.row
+        found = np.array([row.get(vid, -1) for vid in np.asarray(ids).tolist()], dtype=np.int64)
+        for i in np.flatnonzero(found < 0).tolist():
+            self._add(int(ids[i]), t, z[i], lanes[i], targets[i])
+        known = np.flatnonzero(found >= 0)
+        # an older message than the track's clock is dropped
+        old_i = known[~(t < self.t[found[known]] - 1e-9)]
+        if not len(old_i):
             return
-        rows = np.asarray(old, dtype=np.int64)
-        zi = np.ascontiguousarray(z[np.asarray(old_i)], dtype=float)
+        rows = found[old_i]
+        zi = np.ascontiguousarray(z[old_i], dtype=float)
         _predict_update(self.x, self.P, self.t, rows, float(t), zi, self.R, _MEAS_TO_STATE,
                         float(self.jerk_std))  # fmt: skip
         self.t_last[rows] = t

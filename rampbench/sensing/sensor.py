@@ -135,7 +135,8 @@ class Sensor:
                 intents.append(intent - state[6])
         else:
             ids, rows, targets = self.tracks.estimates(t, max_age, prune)
-            intents = [target - row[6] for target, row in zip(targets, rows, strict=True)]
+            if len(ids):
+                intents = np.asarray(targets, dtype=float) - np.asarray(rows, dtype=float)[:, 6]
         if not len(ids):
             return np.zeros(0, dtype=int), np.zeros((0, N_STATE)), np.zeros(0)
         intents_arr = np.asarray(intents, dtype=float)
