@@ -241,16 +241,11 @@ class CompiledTraffic:
         if self._lane_ids is None:
             self._lane_ids = np.asarray([lane_ids.get(key, -1) for key in self.table.keys])
         rows = state.truth_rows
-        ef, ei = state.ef[rows], state.ei[rows]
-        c, s = np.cos(ef[:, k.HEADING]), np.sin(ef[:, k.HEADING])
-        speed, acc = ef[:, k.SPEED], ef[:, k.ACC]
-        lane_id = self._lane_ids[ei[:, k.LANE]]
-        target = ei[:, k.TARGET_LANE]
-        target_id = np.where(target >= 0, self._lane_ids[target], lane_id)
-        states = np.column_stack(
-            [ef[:, k.X], ef[:, k.Y], speed * c, speed * s, acc * c, acc * s, lane_id]
-        ).astype(float)
-        return state.vids, states, target_id.astype(float)
+        heading = state.ef[rows][:, k.HEADING]  # (numpy's cos / sin of this strided view)
+        states, target = k.truth_states(
+            state.ef, state.ei, rows, self._lane_ids, np.cos(heading), np.sin(heading)
+        )
+        return state.vids, states, target
 
     # -- Road.act / Road.step -----------------------------------------------------------
     def act(self, road) -> None:

@@ -268,17 +268,7 @@ class RampEnv(AbstractEnv):
         the lane it announces over V2V (its target lane) and speed."""
         if self._view is not None and self._view[0] == self.time:
             return self._view[1]  # (each sensing drops it: new messages)
-        _, states, intents = self.sensor.estimates(self.time, prune=False)
-        lanes = np.round(states[:, 6]).astype(int)
-        view = {
-            "rel_x": states[:, 0] - float(self.vehicle.position[0]),
-            "rel_y": states[:, 1] - float(self.vehicle.position[1]),
-            "lane": lanes,
-            "announced": lanes + np.round(intents).astype(int),
-            "speed": np.hypot(states[:, 2], states[:, 3]),
-        }
-        for a in view.values():
-            a.flags.writeable = False
+        view = self.sensor.view(self.time, self.vehicle.position)
         self._view = (self.time, view)
         return view
 

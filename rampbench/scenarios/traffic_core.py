@@ -464,3 +464,29 @@ def collide(ef, ei, n_vehicles, dt):
             _handle_collision(ef, ei, a, b, dt)
         for b in range(n_vehicles, n):
             _handle_collision(ef, ei, a, b, dt)
+
+
+# -- readout ------------------------------------------------------------------------
+@njit(cache=True)
+def truth_states(ef, ei, rows, lane_ids, cos_h, sin_h):
+    """States ``[x, y, vx, vy, ax, ay, lane id]`` and target lane ids of the entities
+    ``rows`` (``lane_ids``: the scenario's id per lane; a vehicle without a target lane
+    targets its own). ``cos_h`` / ``sin_h``: their headings' cosines and sines, from
+    numpy as the object path takes them, so that both paths' messages agree to the bit."""
+    n = len(rows)
+    states = np.empty((n, 7))
+    target = np.empty(n)
+    for i in range(n):
+        r = rows[i]
+        speed, acc = ef[r, SPEED], ef[r, ACC]
+        lane_id = lane_ids[ei[r, LANE]]
+        states[i, 0] = ef[r, X]
+        states[i, 1] = ef[r, Y]
+        states[i, 2] = speed * cos_h[i]
+        states[i, 3] = speed * sin_h[i]
+        states[i, 4] = acc * cos_h[i]
+        states[i, 5] = acc * sin_h[i]
+        states[i, 6] = lane_id
+        t = ei[r, TARGET_LANE]
+        target[i] = lane_ids[t] if t >= 0 else lane_id
+    return states, target

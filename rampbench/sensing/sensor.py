@@ -10,6 +10,7 @@ Modes:
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
 from rampbench.sensing.kalman import FILTERS, FilterpyBank, KalmanBank
 from rampbench.sensing.truth import N_STATE, TruthFrame
@@ -144,6 +145,25 @@ class Sensor:
             intents_arr[:] = 0.0  # onboard sensors cannot read intentions
         return np.asarray(ids), np.asarray(rows, dtype=float), intents_arr
 
+    def view(self, t: float, ego_xy: np.ndarray) -> dict[str, np.ndarray]:
+        """The tracks at ``t`` as car following and the planner read them: x and y
+        relative to the ego, lane id, the lane each announces over V2V (its target lane)
+        and speed (read-only arrays, one entry per track)."""
+        _, states, intents = self.estimates(t, prune=False)
+        rel_x, rel_y, lane, announced = _relative(
+            states, intents, float(ego_xy[0]), float(ego_xy[1])
+        )
+        view = {
+            "rel_x": rel_x,
+            "rel_y": rel_y,
+            "lane": lane,
+            "announced": announced,
+            "speed": np.hypot(states[:, 2], states[:, 3]),
+        }
+        for a in view.values():
+            a.flags.writeable = False
+        return view
+
     def observe(
         self, t: float, ego_state: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -168,3 +188,18 @@ class Sensor:
             intent_out[:k] = intents[order]
             id_out[:k] = ids[order]
         return out, mask, intent_out, id_out
+
+
+@njit(cache=True)
+def _relative(states, intents, ego_x, ego_y):
+    """Sensor.view's positions relative to the ego and its lanes (lane ids are whole
+    numbers, so rounding them is exact)."""
+    n = len(states)
+    rel_x, rel_y = np.empty(n), np.empty(n)
+    lane, announced = np.empty(n, dtype=np.int64), np.empty(n, dtype=np.int64)
+    for i in range(n):
+        rel_x[i] = states[i, 0] - ego_x
+        rel_y[i] = states[i, 1] - ego_y
+        lane[i] = round(states[i, 6])
+        announced[i] = lane[i] + round(intents[i])
+    return rel_x, rel_y, lane, announced
