@@ -179,6 +179,18 @@ def _predicted(x, clock, rows, t, jerk_std):
     return out
 
 
+@njit(cache=True)
+def _predicted_states(x, clock, lane, rows, t, jerk_std, perm):
+    """:func:`_predicted` in message order ``[x, y, vx, vy, ax, ay]``, then the lane."""
+    predicted = _predicted(x, clock, rows, t, jerk_std)
+    states = np.empty((len(rows), 7))
+    for n in range(len(rows)):
+        for j in range(6):
+            states[n, j] = predicted[n, perm[j]]
+        states[n, 6] = lane[rows[n]]
+    return states
+
+
 class KalmanBank:
     """All tracks' filters in arrays: filterpy's predict and (Joseph-form) update for
     the vehicles of one broadcast in one compiled call."""
@@ -241,8 +253,9 @@ class KalmanBank:
             self._keep(live)
             n, live = self.n, np.ones(self.n, dtype=bool)
         rows = np.flatnonzero(live)
-        x = _predicted(self.x, self.t, rows, float(t), float(self.jerk_std))
-        states = np.concatenate([x[:, _MEAS_TO_STATE], self.lane[rows, None]], axis=1)
+        states = _predicted_states(
+            self.x, self.t, self.lane, rows, float(t), float(self.jerk_std), _MEAS_TO_STATE
+        )
         return self.ids[rows], states, self.target[rows]
 
     def _keep(self, keep: np.ndarray) -> None:
