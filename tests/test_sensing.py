@@ -126,3 +126,36 @@ def test_batched_filters_equal_filterpy(scenario):
 def test_unknown_filter_is_refused():
     with pytest.raises(ValueError, match="filter"):
         Sensor({"filter": "ukf"}, np.random.default_rng(0))
+
+
+def test_sensed_view_and_truth_frame_kernels_equal_their_numpy_forms():
+    """Sensor.view and the compiled core's truth frame give what the numpy expressions
+    they replaced give, on seeded traffic (the truth against the object path's loop)."""
+    from rampbench.scenarios.truth import truth_frame
+
+    env = make("cut-out", {"density": "high"})
+    env.reset(seed=3)
+    for _ in range(12):
+        env.step(1)
+        _, states, intents = env.sensor.estimates(env.time, prune=False)
+        ego = env.vehicle.position
+        view = env.sensor.view(env.time, ego)
+        lanes = np.round(states[:, 6]).astype(int)
+        assert np.array_equal(view["rel_x"], states[:, 0] - float(ego[0]))
+        assert np.array_equal(view["rel_y"], states[:, 1] - float(ego[1]))
+        assert np.array_equal(view["lane"], lanes)
+        assert np.array_equal(view["announced"], lanes + np.round(intents).astype(int))
+        assert np.array_equal(view["speed"], np.hypot(states[:, 2], states[:, 3]))
+        compiled = truth_frame(env.road, env.vehicle, env.layout.lane_ids, env.time)
+        core, env.road.core = env.road.core, None  # the object path's loop over vehicles
+        try:
+            objects = truth_frame(env.road, env.vehicle, env.layout.lane_ids, env.time)
+        finally:
+            env.road.core = core
+        # the arrays are the last simulation step's: vehicles spawned since are not in
+        # them yet (the scenario reads the truth right after each step)
+        both, a, b = np.intersect1d(compiled.ids, objects.ids, return_indices=True)
+        assert len(both) == len(compiled.ids) > 10
+        # scalar and array cosines may differ in the last bit where numpy vectorizes
+        np.testing.assert_allclose(compiled.states[a], objects.states[b], rtol=0, atol=1e-9)
+        assert np.array_equal(compiled.target_lane[a], objects.target_lane[b])
