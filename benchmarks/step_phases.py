@@ -39,8 +39,8 @@ PHASES = (
     ("traffic upkeep (spawn / remove)", "traffic", "maintain", False),
     ("observation", "env", "_observe", False),
     ("reward, ΔV, info", "env", "_reward", False),
-    ("", "env", "_speed_impact", False),
-    ("", "env", "_info", False),
+    ("reward, ΔV, info", "env", "_speed_impact", False),
+    ("reward, ΔV, info", "env", "_info", False),
 )
 
 
@@ -65,7 +65,6 @@ def measure(scenario: str, density: str, episodes: int, seed: int = 0):
     spent: Counter = Counter()
     originals = {name: getattr(ramp_env, name) for _, owner, name, _ in PHASES if owner == "module"}
     for label, owner, name, _ in PHASES:
-        label = label or "reward, ΔV, info"
         if owner == "env":
             setattr(env, name, _timed(getattr(env, name), label, spent))
         elif owner == "module":
@@ -116,7 +115,7 @@ def main() -> None:
         "| phase | " + " | ".join(results) + " |",
         "|---|" + "---|" * len(results),
     ]
-    labels = list(dict.fromkeys(label or "reward, ΔV, info" for label, *_ in PHASES))
+    labels = list(dict.fromkeys(label for label, *_ in PHASES))
     nested = {label for label, _, _, inner in PHASES if inner}
     for label in labels:
         cells = []

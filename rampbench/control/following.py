@@ -38,7 +38,7 @@ _KEYS = (
 )  # fmt: skip
 A_MAX, B_COMFORT, MIN_GAP, DELTA, STOP_MARGIN, STOP_DECEL = range(6)
 LATERAL_CLEARANCE, PASS_SPEED, PASS_LOOKAHEAD, EMERGENCY_DECEL = range(6, 10)
-_SQUARE = np.array([2.0])  # a runtime exponent: libm's pow, not a folded x * x
+_SQUARE = 2.0  # passed as an argument: a runtime exponent, libm's pow, not a folded x * x
 
 
 def default_config() -> dict:
@@ -132,7 +132,7 @@ def _ceiling(v, v0, headway, rel_x, rel_y, lane_of, announced, speed, lane, targ
             ceiling,
             _leader_ceiling(
                 v, v0, headway, rel_x, lane_of, announced, speed, target_lane, c, square
-            ),  # fmt: skip
+            ),
         )
     ceiling = min(ceiling, sideswipe_ceiling(v, rel_x, rel_y, c))
     if has_lane_end:
@@ -170,6 +170,6 @@ def acceleration_ceiling(
             to_lane_end is not None,
             float(to_lane_end) if to_lane_end is not None else 0.0,
             consts,
-            _SQUARE[0],
-        )  # fmt: skip
+            _SQUARE,
+        )
     )
