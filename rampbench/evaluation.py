@@ -17,6 +17,7 @@ from rampbench import metrics
 from rampbench.agents.base import Method
 from rampbench.config import EvalSettings
 from rampbench.control.planner import PLANNER_VERSION
+from rampbench.runtime import keep_freed_memory
 from rampbench.scenarios import ENV_IDS, REWARD_COMPONENTS, RampEnv, make
 from rampbench.scenarios.ramp_env import deep_update
 from rampbench.scenarios.trace import Trace
@@ -26,7 +27,9 @@ ProgressHook = Callable[[int, dict], None]
 
 
 def make_env(settings_env, action_mode: str, extra: dict | None = None) -> RampEnv:
-    """The environment of an :class:`~rampbench.config.EnvSettings` for a method."""
+    """The environment of an :class:`~rampbench.config.EnvSettings` for a method (and the
+    process set up to run it: :func:`~rampbench.runtime.keep_freed_memory`)."""
+    keep_freed_memory()
     config = settings_env.env_config(action_mode)
     if extra:
         deep_update(config, copy.deepcopy(extra))

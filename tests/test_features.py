@@ -197,3 +197,37 @@ def test_each_switch_changes_the_network(switch):
     assert full(seq).shape == ablated(seq).shape == (1, 64)
     assert not torch.allclose(full(seq), ablated(seq))
     assert featurize(obs).shape == (feature_dim(n),)
+
+
+@pytest.mark.parametrize("switches", [{}, {"use_gat": False}, {"use_lstm": False}])
+def test_shifted_histories_share_frames_and_equal_two_passes(switches):
+    """``forward_shifted`` (PER-HRL's learning step) equals ``forward(seq)`` and
+    ``forward(next_seq)`` to the bit, gradients included, whether or not the next history
+    is the shifted one; the shared frames' step features are computed once."""
+    n, t, b = 6, 4, 16
+    torch.manual_seed(3)
+    enc = Encoder(n, **switches)
+    frames = torch.randn(b, t + 1, feature_dim(n))
+    frames[..., enc.parts["mask"]] = (torch.rand(b, t + 1, n + 1) > 0.3).float()
+    seq, shifted = frames[:, :-1], frames[:, 1:]
+    unrelated = torch.randn_like(seq)
+    for next_seq in (shifted, unrelated):
+        enc.zero_grad()
+        z, next_z = enc.forward_shifted(seq, next_seq)
+        z.square().sum().backward()
+        grads = [p.grad.clone() for p in enc.parameters() if p.grad is not None]
+        assert not next_z.requires_grad
+        enc.zero_grad()
+        z_ref = enc(seq)
+        z_ref.square().sum().backward()
+        with torch.no_grad():
+            next_ref = enc(next_seq)
+        assert torch.equal(z, z_ref) and torch.equal(next_z, next_ref)
+        ref_grads = [p.grad for p in enc.parameters() if p.grad is not None]
+        assert all(torch.equal(g, r) for g, r in zip(grads, ref_grads, strict=True))
+    if enc.use_lstm:  # the shifted pair computes T + 1 frames' features, not 2 T
+        rows = []
+        step_features = enc.step_features
+        enc.step_features = lambda flat: rows.append(len(flat)) or step_features(flat)
+        enc.forward_shifted(seq, shifted)
+        assert sum(rows) == b * (t + 1)

@@ -126,10 +126,16 @@ def history_sequence(
 
 def seed_torch(seed: int, threads: int) -> None:
     """Seed torch, fix its thread count (one thread keeps runs reproducible) and ask for
-    deterministic kernels (warning where one has none; on the CPU they all do)."""
+    deterministic kernels (warning where one has none; on the CPU they all do).
+
+    Deterministic mode also fills every new tensor's memory with NaN by default, which
+    catches kernels that read memory they never wrote; torch's own kernels write every
+    element of their outputs, so the fill only costs time (about 5 % of a PER-HRL
+    learning step) and is switched off."""
     torch.manual_seed(seed)
     torch.set_num_threads(int(threads))
     torch.use_deterministic_algorithms(True, warn_only=True)
+    torch.utils.deterministic.fill_uninitialized_memory = False  # type: ignore[attr-defined]
 
 
 def torch_save(obj, path) -> None:

@@ -66,9 +66,20 @@ class HierarchicalQNet(nn.Module):
 
     def forward(self, seq: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """(B, T, F) -> (Q_upper (B, 2), Q_lower for each upper choice (B, 2, 3))."""
-        z = self.encoder(seq)
+        return self.heads(self.encoder(seq))
+
+    def forward_shifted(self, seq: torch.Tensor, next_seq: torch.Tensor):
+        """``forward(seq)`` and, without gradient, ``forward(next_seq)``, sharing the
+        frames the two histories have in common (:meth:`Encoder.forward_shifted`)."""
+        z, next_z = self.encoder.forward_shifted(seq, next_seq)
+        with torch.no_grad():
+            next_q = self.heads(next_z)
+        return self.heads(z), next_q
+
+    def heads(self, z: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Encoding (B, hidden) -> (Q_upper, Q_lower), as :meth:`forward`."""
         q_upper = self.upper(z)
-        onehots = torch.eye(N_UPPER, device=seq.device)
+        onehots = torch.eye(N_UPPER, device=z.device)
         z2 = z[:, None, :].expand(-1, N_UPPER, -1)
         q_lower = self.lower(torch.cat([z2, onehots.expand(len(z), -1, -1)], dim=-1))
         return q_upper, q_lower
@@ -227,11 +238,13 @@ class PERHRL(TorchStateMixin, Method):
         not_done = 1.0 - torch.from_numpy(b["done"])
         rows = torch.arange(len(index))
 
-        q_upper, q_lower_all = self.net(seq)
+        # the online net reads s and s' in one pass (their histories share all but one frame)
+        (q_upper, q_lower_all), (next_upper_online, next_lower_online) = self.net.forward_shifted(
+            seq, next_seq
+        )
         q_u = q_upper[rows, upper]
         q_l = q_lower_all[rows, upper, lower]
         with torch.no_grad():
-            next_upper_online, next_lower_online = self.net(next_seq)
             next_upper_target, next_lower_target = self.target(next_seq)
             infeasible = torch.zeros_like(next_upper_online, dtype=torch.bool)
             infeasible[:, LANE_CHANGE] = torch.from_numpy(b["next_change_ok"]) < 0.5

@@ -67,6 +67,33 @@ class Encoder(nn.Module):
         b, t, f = seq.shape
         if not self.use_lstm:
             return self.last(self.step_features(seq[:, -1]))
-        steps = self.step_features(seq.reshape(b * t, f)).reshape(b, t, self.hidden)
+        return self.temporal(self.step_features(seq.reshape(b * t, f)).reshape(b, t, self.hidden))
+
+    def temporal(self, steps: torch.Tensor) -> torch.Tensor:
+        """(B, T, hidden) step features -> (B, hidden): the LSTM's last output."""
         out, _ = self.lstm(steps)
         return out[:, -1]
+
+    def forward_shifted(
+        self, seq: torch.Tensor, next_seq: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """(encoding of ``seq``, encoding of ``next_seq`` without gradient) for a batch of
+        transitions whose next history is the history shifted by one decision
+        (``next_seq[:, :-1] == seq[:, 1:]``, as :func:`history_sequence` builds them).
+
+        The step features of the shared frames are computed once: ``next_seq`` needs only
+        those of its newest frame. Each frame's features are computed row by row, so the
+        result equals ``forward(seq), forward(next_seq)``; where the frames are not shared
+        (or there is no LSTM to read them), it is exactly that.
+        """
+        b, t, f = seq.shape
+        if not self.use_lstm or t < 2 or not torch.equal(next_seq[:, :-1], seq[:, 1:]):
+            z = self(seq)
+            with torch.no_grad():
+                return z, self(next_seq)
+        steps = self.step_features(seq.reshape(b * t, f)).reshape(b, t, self.hidden)
+        z = self.temporal(steps)
+        with torch.no_grad():
+            newest = self.step_features(next_seq[:, -1])
+            next_steps = torch.cat([steps[:, 1:].detach(), newest[:, None]], dim=1)
+            return z, self.temporal(next_steps)

@@ -44,13 +44,15 @@ class GraphAttention(nn.Module):
         b, m, _ = x.shape
         q = m if queries is None else queries
         h, d = self.heads, self.out_dim
-        keys = self.key(x).view(b, m, h, d).transpose(1, 2)  # (B, H, M, D)
-        qs = self.query(x[:, :q]).view(b, q, h, d).transpose(1, 2)  # (B, H, Q, D)
-        pair = F.leaky_relu(qs[:, :, :, None, :] + keys[:, :, None, :, :], self.slope)
-        e = (pair * self.attend[None, :, None, None, :]).sum(-1)  # (B, H, Q, M)
+        # The pair tensor (the layer's largest) is built node-major, (B, Q, M, H, D), so
+        # that no operand needs a transposed copy; only the scores turn head-major.
+        keys = self.key(x).view(b, m, h, d)  # (B, M, H, D)
+        qs = self.query(x[:, :q]).view(b, q, h, d)  # (B, Q, H, D)
+        pair = F.leaky_relu(qs[:, :, None] + keys[:, None], self.slope)  # (B, Q, M, H, D)
+        e = (pair * self.attend).sum(-1).permute(0, 3, 1, 2)  # (B, H, Q, M)
         valid = mask[:, None, None, :] > 0.5  # attend to valid nodes only
         e = e.masked_fill(~valid, float("-inf"))
         attn = torch.softmax(e, dim=-1)
         attn = torch.nan_to_num(attn, nan=0.0)  # rows of padded nodes: nothing to attend to
-        out = attn @ keys  # (B, H, Q, D)
+        out = attn @ keys.transpose(1, 2)  # (B, H, Q, D)
         return F.elu(out.transpose(1, 2).reshape(b, q, h * d)), attn
