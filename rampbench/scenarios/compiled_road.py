@@ -189,11 +189,8 @@ class CompiledTraffic:
         every time."""
         entities = road.vehicles + road.objects
         state = road.core_state
-        if (
-            state is None
-            or len(state.entities) != len(entities)
-            or any(a is not b for a, b in zip(state.entities, entities, strict=True))
-        ):
+        ids = tuple(map(id, entities))  # (the state keeps its objects alive: ids are unique)
+        if state is None or state.ids != ids:
             n = len(entities)
             ef = np.zeros((n, k.N_EF))
             ei = np.zeros((n, k.N_EI), dtype=np.int64)
@@ -208,7 +205,7 @@ class CompiledTraffic:
             n_vehicles = len(road.vehicles)
             own = [r for r in range(n_vehicles) if ei[r, k.KIND] in (k.PYTHON, k.KINEMATIC)]
             rows = {id(v): row for row, v in enumerate(entities)}
-            state = _RoadState(entities, n_vehicles, ef, ei, own, rows)
+            state = _RoadState(entities, ids, n_vehicles, ef, ei, own, rows)
             road.core_state = state
         for row in state.own:
             self._row(entities[row], state.ef[row], state.ei[row])
@@ -283,32 +280,41 @@ class CompiledTraffic:
         t = self.table
         k.step(ef, ei, t.lf, t.li, CONSTANTS, n_vehicles, dt)
         k.collide(ef, ei, n_vehicles, dt)
-        keys, lanes = t.keys, t.lanes
-        fl = ef.tolist()
-        il = ei.tolist()
-        for row, (v, floats, ints) in enumerate(zip(entities, fl, il, strict=True)):
-            v.crashed = bool(ints[k.CRASHED])
-            if row >= n_vehicles:  # objects only ever get crashed
-                continue
-            v.impact = (
-                np.array([floats[k.IMPACT_X], floats[k.IMPACT_Y]]) if ints[k.HAS_IMPACT] else None
-            )
-            kind = ints[k.KIND]
-            if kind == k.PYTHON:
+        self._write_back(state)
+
+    # The columns the write-back reads, taken out in one fancy index per array: a
+    # row-by-row ``tolist`` of all of them cost most of the write-back.
+    _FLOATS = [k.X, k.Y, k.HEADING, k.SPEED, k.STEER, k.ACC, k.TIMER, k.IMPACT_X, k.IMPACT_Y]
+    _INTS = [k.CRASHED, k.HAS_IMPACT, k.KIND, k.LANE, k.TARGET_LANE]
+
+    def _write_back(self, state: _RoadState) -> None:
+        """What ``Road.step`` changed, from the arrays into the objects."""
+        entities, n = state.entities, state.n_vehicles
+        for obj, crashed in zip(entities[n:], state.ei[n:, k.CRASHED].tolist(), strict=True):
+            obj.crashed = bool(crashed)  # objects only ever get crashed
+        keys, lanes = self.table.keys, self.table.lanes
+        python, kinematic = k.PYTHON, k.KINEMATIC
+        floats = state.ef[:n][:, self._FLOATS].tolist()
+        ints = state.ei[:n][:, self._INTS].tolist()
+        for v, (x, y, heading, speed, steer, acc, timer, ix, iy), (
+            crashed, has_impact, kind, lane, target
+        ) in zip(entities[:n], floats, ints, strict=True):
+            v.crashed = bool(crashed)
+            v.impact = np.array([ix, iy]) if has_impact else None
+            if kind == python:
                 continue
             position = v.position
-            position[0], position[1] = floats[k.X], floats[k.Y]
-            v.heading = floats[k.HEADING]
-            v.speed = floats[k.SPEED]
-            lane = ints[k.LANE]
+            position[0], position[1] = x, y
+            v.heading = heading
+            v.speed = speed
             v.lane_index, v.lane = keys[lane], lanes[lane]
-            if kind == k.KINEMATIC:  # its own act made the action; the step clipped it
-                v.action["steering"] = floats[k.STEER]
-                v.action["acceleration"] = floats[k.ACC]
+            if kind == kinematic:  # its own act made the action; the step clipped it
+                v.action["steering"] = steer
+                v.action["acceleration"] = acc
                 continue
-            v.timer = floats[k.TIMER]
-            v.action = {"steering": floats[k.STEER], "acceleration": floats[k.ACC]}
-            v.target_lane_index = keys[ints[k.TARGET_LANE]]
+            v.timer = timer
+            v.action = {"steering": steer, "acceleration": acc}
+            v.target_lane_index = keys[target]
 
 
 @dataclass
@@ -316,6 +322,7 @@ class _RoadState:
     """One road's entities and their arrays between steps."""
 
     entities: list
+    ids: tuple[int, ...]  # id() of each entity, to tell a changed road in one comparison
     n_vehicles: int
     ef: np.ndarray
     ei: np.ndarray
