@@ -61,19 +61,24 @@ def main() -> None:
         "",
         f"{args.episodes} episodes x {args.repeats} repeats per method, medium density,"
         " learning from the first decisions on at each method's documented update-to-data"
-        " ratio; decisions/s, median (min-max)",
+        " ratio; decisions/s, median (min-max); learning = what a decision of the"
+        " training loop costs above bare stepping (acting, features, replay, updates)",
         "",
-        "| method | scenario | bare stepping | training loop | ratio |",
-        "|---|---|---|---|---|",
+        "| method | scenario | bare stepping | training loop | ratio | learning ms / decision |",
+        "|---|---|---|---|---|---|",
     ]
     for method in methods:
         for scenario in ("cut-in", "cut-out"):
-            b, t, r = [], [], []
+            b, t, r, cost = [], [], [], []
             for rep in range(args.repeats):
                 b.append(bare(scenario, args.episodes, 100 * rep))
                 t.append(training(method, scenario, args.episodes, 100 * rep))
                 r.append(t[-1] / b[-1])
-            lines.append(f"| {method} | {scenario} | {spread(b)} | {spread(t)} | {spread(r, 2)} |")
+                cost.append(1e3 * (1.0 / t[-1] - 1.0 / b[-1]))
+            lines.append(
+                f"| {method} | {scenario} | {spread(b)} | {spread(t)} | {spread(r, 2)} "
+                f"| {spread(cost)} |"
+            )
             print(lines[-1], flush=True)
     emit(lines, args.out)
 
