@@ -140,10 +140,17 @@ def _transition_into(F, Q, dt, jerk_std):
 def _predict_update(x, P, clock, rows, t, z, R, perm, jerk_std):
     """Track._advance to ``t``, then filterpy's KalmanFilter.update (Joseph form), for
     the tracks ``rows`` with measurements ``z`` ([x, y, vx, vy, ax, ay] rows)."""
+    # H = eye[perm] and R is diagonal, so the products with H (H x, P Hᵀ, H P Hᵀ, K H)
+    # and K R are index permutations and column scalings, written as such: each output
+    # is one product by 1 (or R's diagonal) plus exact zeros in the matrix form, so the
+    # values are the same to the bit, at a third fewer BLAS calls.
     F = np.empty((6, 6))
     Q = np.empty((6, 6))
     eye = np.eye(6)
-    H = eye[perm]
+    y = np.empty(6)
+    PHT = np.empty((6, 6))
+    S = np.empty((6, 6))
+    KR = np.empty((6, 6))
     for n in range(len(rows)):
         r = rows[n]
         dt = np.round(t - clock[r], 6)
@@ -153,13 +160,19 @@ def _predict_update(x, P, clock, rows, t, z, R, perm, jerk_std):
             P[r] = (F @ P[r]) @ F.T + Q
             clock[r] = t
         xr, Pr = x[r], P[r]
-        y = z[n] - H @ xr
-        PHT = Pr @ H.T
-        S = H @ PHT + R
+        for i in range(6):
+            y[i] = z[n, i] - xr[perm[i]]  # z - H x
+            for j in range(6):
+                PHT[i, j] = Pr[i, perm[j]]  # P Hᵀ
+                S[i, j] = Pr[perm[i], perm[j]] + R[i, j]  # H P Hᵀ + R
         K = PHT @ np.linalg.inv(S)
         x[r] = xr + K @ y
-        I_KH = eye - K @ H
-        P[r] = (I_KH @ Pr) @ I_KH.T + (K @ R) @ K.T
+        I_KH = eye.copy()
+        for i in range(6):
+            for j in range(6):
+                I_KH[i, perm[j]] -= K[i, j]  # I - K H
+                KR[i, j] = K[i, j] * R[j, j]  # K R
+        P[r] = (I_KH @ Pr) @ I_KH.T + KR @ K.T
 
 
 @njit(cache=True)
