@@ -296,9 +296,9 @@ class CompiledTraffic:
         python, kinematic = k.PYTHON, k.KINEMATIC
         floats = state.ef[:n][:, self._FLOATS].tolist()
         ints = state.ei[:n][:, self._INTS].tolist()
-        for v, (x, y, heading, speed, steer, acc, timer, ix, iy), (
-            crashed, has_impact, kind, lane, target
-        ) in zip(entities[:n], floats, ints, strict=True):
+        for v, row_floats, row_ints in zip(entities[:n], floats, ints, strict=True):
+            x, y, heading, speed, steer, acc, timer, ix, iy = row_floats
+            crashed, has_impact, kind, lane, target = row_ints
             v.crashed = bool(crashed)
             v.impact = np.array([ix, iy]) if has_impact else None
             if kind == python:
