@@ -120,7 +120,8 @@ def estimate(profile: str, roots: list[Path], workers: int) -> tuple[float, list
             continue
         label = f"{job.method}+{job.variant}" if job.variant else job.method
         if isinstance(job, ConditionJob):
-            per = greedy.get((job.scenario, label)) or greedy.get((job.scenario, "*"))
+            # an untimed ablation's evaluations priced as its full method's, as its training
+            per = greedy.get((job.scenario, label)) or greedy.get((job.scenario, job.method))
             if not per:
                 missing(job)
                 continue
