@@ -32,9 +32,11 @@ def _run(env_value: str | None) -> tuple[bool, int]:
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc's mallopt")
 def test_freed_memory_is_reused_without_page_faults_unless_opted_out():
-    """A 1.1 MB tensor allocated and freed 50 times: with the default allocator every
-    allocation maps fresh pages (~270 faults each); kept, they are reused."""
+    """A 1.1 MB tensor allocated and freed 50 times: glibc's defaults map fresh pages for
+    each (~270 faults each, 13 500 in all); kept, the pages are reused (about none on an
+    idle machine; the kernel's proactive reclaim of cold pages adds some under load, so
+    the bound is relative)."""
     kept, kept_faults = _run(None)
     opted_out, default_faults = _run("0")
     assert kept and not opted_out
-    assert kept_faults < 200 < default_faults
+    assert 4 * kept_faults < default_faults
