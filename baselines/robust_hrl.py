@@ -44,6 +44,7 @@ from rampbench.agents.common import (
     time_left,
     upper_mask,
 )
+from rampbench.agents.lstm import lstm_last_output
 from rampbench.agents.replay import ReplayBuffer
 from rampbench.control.planner import LANE_CHANGE, decode, encode
 
@@ -68,8 +69,7 @@ class RecurrentQ(nn.Module):
         self.head = mlp([lstm, 256, 64, n_out])
 
     def forward(self, seq: torch.Tensor) -> torch.Tensor:
-        out, _ = self.lstm(seq)
-        return self.head(out[:, -1])
+        return self.head(lstm_last_output(self.lstm, seq))
 
 
 class RobustHRL(TorchStateMixin, Method):
