@@ -122,6 +122,47 @@ def test_forks_share_the_core_but_not_the_state():
     assert any(moved)
 
 
+def _array_states(road) -> dict[int, tuple]:
+    """Every vehicle's position, speed and lane as the kernels' arrays hold them."""
+    from rampbench.scenarios import traffic_core as k
+
+    state, keys = road.core_state, road.core.table.keys
+    return {
+        state.entities[r].vid: (state.ef[r, k.X], state.ef[r, k.Y], state.ef[r, k.SPEED],
+                                keys[state.ei[r, k.LANE]])
+        for r in state.driven
+    }  # fmt: skip
+
+
+def _object_states(vehicles) -> dict[int, tuple]:
+    return {v.vid: (v.position[0], v.position[1], v.speed, v.lane_index) for v in vehicles}
+
+
+def test_driven_vehicles_are_written_back_when_read():
+    """Between steps the driven vehicles' objects lag the arrays; every way of reaching
+    them (``road.vehicles``, a neighbour query, a copy) brings them up to date first."""
+    env = make("cut-in")
+    env.reset(seed=5)
+    road, ego = env.road, env.vehicle
+    for _ in range(3):
+        road.act()
+        road.step(0.1)
+    assert road.core_state.stale
+    in_arrays = _array_states(road)
+    lagging = _object_states(v for v in road._vehicles if v.vid in in_arrays)
+    assert lagging != in_arrays  # the objects were not written at every step
+    front, rear = road.neighbour_vehicles(ego, ego.lane_index)
+    for v in (front, rear):
+        if v is not None:
+            assert _object_states([v])[v.vid] == in_arrays[v.vid]
+    twin = copy.deepcopy(road)
+    assert _object_states(v for v in twin._vehicles if v.vid in in_arrays) == in_arrays
+    assert not road.core_state.stale  # the copy wrote the original's objects first
+    road.step(0.1)
+    in_arrays = _array_states(road)
+    assert _object_states(v for v in road.vehicles if v.vid in in_arrays) == in_arrays
+
+
 def test_kernels_compile_once_and_load_from_the_cache_in_a_new_process():
     """A second process (a test run, a grid worker, a Ray worker) reads the compiled
     kernels from numba's on-disk cache instead of compiling them again."""

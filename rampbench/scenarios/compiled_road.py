@@ -182,12 +182,12 @@ class CompiledTraffic:
         ef_row[:] = floats
         ei_row[:] = ints
 
-    def _state(self, road) -> _RoadState:
+    def _state(self, road, read_own: bool = True) -> _RoadState:
         """The road's arrays, kept from step to step. Rows of objects that stay are kept
         when vehicles enter or leave; ``FastRoad.invalidate`` (objects moved by hand)
         drops them all. Rows of vehicles with their own ``act`` (the ego) are read again
-        every time."""
-        entities = road.vehicles + road.objects
+        every time (``read_own``)."""
+        entities = road._vehicles + road.objects  # (not ``vehicles``: no write-back)
         state = road.core_state
         ids = tuple(map(id, entities))  # (the state keeps its objects alive: ids are unique)
         if state is None or state.ids != ids:
@@ -204,11 +204,13 @@ class CompiledTraffic:
                     ef[row], ei[row] = state.ef[old], state.ei[old]  # type: ignore[union-attr]
             n_vehicles = len(road.vehicles)
             own = [r for r in range(n_vehicles) if ei[r, k.KIND] in (k.PYTHON, k.KINEMATIC)]
+            driven = np.setdiff1d(np.arange(n_vehicles), own)
             rows = {id(v): row for row, v in enumerate(entities)}
-            state = _RoadState(entities, ids, n_vehicles, ef, ei, own, rows)
+            state = _RoadState(entities, ids, n_vehicles, ef, ei, own, driven, rows)
             road.core_state = state
-        for row in state.own:
-            self._row(entities[row], state.ef[row], state.ei[row])
+        if read_own:
+            for row in state.own:
+                self._row(entities[row], state.ef[row], state.ei[row])
         return state
 
     def neighbour_vehicles(self, road, vehicle, lane_index):
@@ -221,6 +223,9 @@ class CompiledTraffic:
             return None
         t = self.table
         front, rear = k.neighbours(state.ef, state.ei, t.lf, t.li, t.search, t.offsets, me, lane)
+        found = [row for row in (front, rear) if row >= 0]
+        if state.stale and found:
+            self._write_back(state, found)  # the caller reads the vehicles it gets
         entities = state.entities
         return (entities[front] if front >= 0 else None, entities[rear] if rear >= 0 else None)
 
@@ -252,10 +257,10 @@ class CompiledTraffic:
         ei[:, k.NEXT_TARGET] = k.NO_TARGET
         # follow_road: the next lane where a target lane ends (RoadNetwork.next_lane)
         for ending in np.flatnonzero(k.after_end(ef, ei, t.lf, t.li, n_vehicles)).tolist():
-            v = entities[ending]
+            position = ef[ending, [k.X, k.Y]]  # (the object may not be written back yet)
             nxt = road.network.next_lane(
-                t.keys[ei[ending, k.TARGET_LANE]], route=v.route, position=v.position,
-                np_random=road.np_random,
+                t.keys[ei[ending, k.TARGET_LANE]], route=entities[ending].route,
+                position=position, np_random=road.np_random,
             )  # fmt: skip
             ei[ending, k.NEXT_TARGET] = t.index[nxt]
         lo = 0
@@ -269,9 +274,14 @@ class CompiledTraffic:
             lo = i + 1
         # the decisions reach the objects with the step (Road.act is always followed by
         # Road.step), so they are written back once
+        state.acted = True
 
     def step(self, road, dt: float) -> None:
-        state = self._state(road)
+        # right after act the own rows are those act read or wrote (Road.act is followed
+        # by Road.step, nothing in between), so they are not read again
+        last = road.core_state
+        state = self._state(road, read_own=last is None or not last.acted)
+        state.acted = False
         entities, ef, ei, n_vehicles = state.entities, state.ef, state.ei, state.n_vehicles
         for row in state.own:
             if ei[row, k.KIND] == k.PYTHON:
@@ -280,23 +290,33 @@ class CompiledTraffic:
         t = self.table
         k.step(ef, ei, t.lf, t.li, CONSTANTS, n_vehicles, dt)
         k.collide(ef, ei, n_vehicles, dt)
-        self._write_back(state)
+        # the vehicles with their own act (their rows are read from them again) and the
+        # objects now; the driven ones when read (FastRoad.vehicles)
+        self._write_back(state, state.own)
+        crashed = ei[n_vehicles:, k.CRASHED].tolist()
+        for obj, hit in zip(entities[n_vehicles:], crashed, strict=True):
+            obj.crashed = bool(hit)  # objects only ever get crashed
+        state.stale = True
+
+    def write_back_driven(self, state: _RoadState) -> None:
+        """Write the vehicles the kernels drive back into their objects."""
+        self._write_back(state, state.driven)
+        state.stale = False
 
     # The columns the write-back reads, taken out in one fancy index per array: a
     # row-by-row ``tolist`` of all of them cost most of the write-back.
     _FLOATS = [k.X, k.Y, k.HEADING, k.SPEED, k.STEER, k.ACC, k.TIMER, k.IMPACT_X, k.IMPACT_Y]
     _INTS = [k.CRASHED, k.HAS_IMPACT, k.KIND, k.LANE, k.TARGET_LANE]
 
-    def _write_back(self, state: _RoadState) -> None:
-        """What ``Road.step`` changed, from the arrays into the objects."""
-        entities, n = state.entities, state.n_vehicles
-        for obj, crashed in zip(entities[n:], state.ei[n:, k.CRASHED].tolist(), strict=True):
-            obj.crashed = bool(crashed)  # objects only ever get crashed
+    def _write_back(self, state: _RoadState, rows) -> None:
+        """What ``Road.step`` changed in vehicle ``rows``, from the arrays into the objects."""
+        entities = state.entities
         keys, lanes = self.table.keys, self.table.lanes
         python, kinematic = k.PYTHON, k.KINEMATIC
-        floats = state.ef[:n][:, self._FLOATS].tolist()
-        ints = state.ei[:n][:, self._INTS].tolist()
-        for v, row_floats, row_ints in zip(entities[:n], floats, ints, strict=True):
+        floats = state.ef[rows][:, self._FLOATS].tolist()
+        ints = state.ei[rows][:, self._INTS].tolist()
+        vehicles = [entities[row] for row in rows]
+        for v, row_floats, row_ints in zip(vehicles, floats, ints, strict=True):
             x, y, heading, speed, steer, acc, timer, ix, iy = row_floats
             crashed, has_impact, kind, lane, target = row_ints
             v.crashed = bool(crashed)
@@ -327,7 +347,10 @@ class _RoadState:
     ef: np.ndarray
     ei: np.ndarray
     own: list[int]  # rows of vehicles with their own act / step
+    driven: np.ndarray  # the other vehicle rows: the kernels' act and step
     rows: dict[int, int]  # id(object) -> row
+    stale: bool = False  # driven vehicles' objects behind the arrays (FastRoad.sync)
+    acted: bool = False  # act ran since the last step: the own rows are current
     truth_rows: np.ndarray | None = None  # the rows and vehicle ids of CompiledTraffic.truth
     vids: np.ndarray | None = None
 

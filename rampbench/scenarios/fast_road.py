@@ -94,13 +94,14 @@ def project(lane: AbstractLane, positions: np.ndarray) -> tuple[np.ndarray, np.n
 class FastRoad(Road):
     """Road with a per-step neighbour cache and a vectorized collision pre-check."""
 
+    core_state = None  # the compiled core's arrays between steps (see ``vehicles``)
+
     def __init__(self, *args, fast: bool = True, **kwargs) -> None:
         super().__init__(*args, **kwargs)
         self.fast = fast
         # the compiled traffic core (scenarios.compiled_road), set by the scenario's
         # Traffic; None: highway-env's per-object act and step
         self.core: CompiledTraffic | None = None
-        self.core_state = None  # its arrays between steps
         self.steps = 0
         self._cache_key: tuple[int, int] | None = None
         self._objs: list = []
@@ -109,9 +110,34 @@ class FastRoad(Road):
         self._sorted: dict[LaneIndex, tuple[list[float], list]] = {}
         self._offsets: dict[LaneIndex, list[tuple[AbstractLane, float]]] = {}
 
+    # -- the objects, up to date ------------------------------------------------------
+    # The compiled core writes the vehicles it drives back into their objects only when
+    # something reads them: through ``vehicles`` (or a neighbour query, for the vehicles
+    # it returns). Between decisions nothing else does, so the write-back runs about
+    # once per decision instead of once per simulation step.
+    @property
+    def vehicles(self) -> list:
+        self.sync()
+        return self._vehicles
+
+    @vehicles.setter
+    def vehicles(self, value: list) -> None:
+        self._vehicles = value
+
+    def sync(self) -> None:
+        """Write what the compiled core's last steps did into the vehicle objects."""
+        state = self.core_state
+        if state is not None and state.stale and self.core is not None:
+            self.core.write_back_driven(state)
+
+    def __getstate__(self) -> dict:
+        self.sync()  # a copy (a counterfactual) or a pickle gets the current objects
+        return self.__dict__
+
     # -- neighbour search -------------------------------------------------------------
     def invalidate(self) -> None:
         """Forget cached positions (vehicles were added, removed or moved by hand)."""
+        self.sync()
         self._cache_key = None
         self.core_state = None
 
