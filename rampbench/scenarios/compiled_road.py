@@ -16,6 +16,7 @@ the stock one.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from operator import itemgetter
 
 import numpy as np
 from highway_env.road.lane import SineLane, StraightLane
@@ -303,18 +304,26 @@ class CompiledTraffic:
         self._write_back(state, state.driven)
         state.stale = False
 
-    # The columns the write-back reads, taken out in one fancy index per array: a
-    # row-by-row ``tolist`` of all of them cost most of the write-back.
+    # The columns the write-back reads, taken out of many rows in one fancy index per
+    # array (a row-by-row ``tolist`` of all of them cost most of the write-back), out of a
+    # few (the ego's, a neighbour query's) row by row (a fancy index costs more there).
     _FLOATS = [k.X, k.Y, k.HEADING, k.SPEED, k.STEER, k.ACC, k.TIMER, k.IMPACT_X, k.IMPACT_Y]
     _INTS = [k.CRASHED, k.HAS_IMPACT, k.KIND, k.LANE, k.TARGET_LANE]
+    _ROW_FLOATS = itemgetter(*_FLOATS)
+    _ROW_INTS = itemgetter(*_INTS)
+    _FEW_ROWS = 4
 
     def _write_back(self, state: _RoadState, rows) -> None:
         """What ``Road.step`` changed in vehicle ``rows``, from the arrays into the objects."""
         entities = state.entities
         keys, lanes = self.table.keys, self.table.lanes
         python, kinematic = k.PYTHON, k.KINEMATIC
-        floats = state.ef[rows][:, self._FLOATS].tolist()
-        ints = state.ei[rows][:, self._INTS].tolist()
+        if len(rows) > self._FEW_ROWS:
+            floats = state.ef[rows][:, self._FLOATS].tolist()
+            ints = state.ei[rows][:, self._INTS].tolist()
+        else:
+            floats = [self._ROW_FLOATS(state.ef[row].tolist()) for row in rows]
+            ints = [self._ROW_INTS(state.ei[row].tolist()) for row in rows]
         vehicles = [entities[row] for row in rows]
         for v, row_floats, row_ints in zip(vehicles, floats, ints, strict=True):
             x, y, heading, speed, steer, acc, timer, ix, iy = row_floats
