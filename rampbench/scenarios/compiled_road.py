@@ -203,7 +203,7 @@ class CompiledTraffic:
                     self._row(v, ef[row], ei[row])
                 else:
                     ef[row], ei[row] = state.ef[old], state.ei[old]  # type: ignore[union-attr]
-            n_vehicles = len(road.vehicles)
+            n_vehicles = len(road._vehicles)
             own = [r for r in range(n_vehicles) if ei[r, k.KIND] in (k.PYTHON, k.KINEMATIC)]
             driven = np.setdiff1d(np.arange(n_vehicles), own)
             rows = {id(v): row for row, v in enumerate(entities)}

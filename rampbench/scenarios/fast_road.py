@@ -113,8 +113,9 @@ class FastRoad(Road):
     # -- the objects, up to date ------------------------------------------------------
     # The compiled core writes the vehicles it drives back into their objects only when
     # something reads them: through ``vehicles`` (or a neighbour query, for the vehicles
-    # it returns). Between decisions nothing else does, so the write-back runs about
-    # once per decision instead of once per simulation step.
+    # it returns). Within a decision's simulation steps only the trace's leader lookup
+    # reads any, so the full write-back runs about once per decision (traffic upkeep)
+    # instead of once per simulation step.
     @property
     def vehicles(self) -> list:
         self.sync()
