@@ -14,7 +14,8 @@ same function is computed with what it needs:
 The parameters stay those of an ``nn.LSTM`` (its initialisation, its ``state_dict``
 keys), so a module keeps its policy files and seeds. The value equals ``nn.LSTM``'s up to
 float rounding (the products are summed in another order); ``tests/test_lstm.py`` checks
-values and gradients against it. Measured in ``docs/scaling.md`` ("Learning").
+values and gradients against it. Described in ``docs/scaling.md`` ("Learning"), measured
+in ``results/bench.md`` (the training loop).
 """
 
 from __future__ import annotations
@@ -37,6 +38,7 @@ class _LastOutput(torch.autograd.Function):
         projected = torch.addmm(b_ih + b_hh, steps, w_ih.t()).view(t, b, h4)
         gates = torch.empty_like(projected)  # activated gates, per step
         cells = torch.empty(t, b, hid, dtype=seq.dtype)
+        tanh_cells = torch.empty_like(cells)  # kept for backward
         outputs = torch.empty(t, b, hid, dtype=seq.dtype)  # h_t
         for k in range(t):
             z = projected[k] if k == 0 else torch.addmm(projected[k], outputs[k - 1], w_hh.t())
@@ -48,14 +50,15 @@ class _LastOutput(torch.autograd.Function):
                 torch.mul(i, g, out=cells[k])
             else:
                 torch.addcmul(i * g, f, cells[k - 1], out=cells[k])
-            torch.mul(o, torch.tanh(cells[k]), out=outputs[k])
-        ctx.save_for_backward(steps, w_ih, w_hh, gates, cells, outputs)
+            torch.tanh(cells[k], out=tanh_cells[k])
+            torch.mul(o, tanh_cells[k], out=outputs[k])
+        ctx.save_for_backward(steps, w_ih, w_hh, gates, cells, tanh_cells, outputs)
         ctx.shape = (b, t, n_in)
         return outputs[t - 1].clone()
 
     @staticmethod
     def backward(ctx, grad_h):  # type: ignore[override]
-        steps, w_ih, w_hh, gates, cells, outputs = ctx.saved_tensors
+        steps, w_ih, w_hh, gates, cells, tanh_cells, outputs = ctx.saved_tensors
         b, t, n_in = ctx.shape
         hid = w_hh.shape[1]
         grad_z = torch.empty_like(gates)  # dL/d(pre-activation gates), per step
@@ -64,7 +67,7 @@ class _LastOutput(torch.autograd.Function):
         for k in range(t - 1, -1, -1):
             a = gates[k]
             i, f, g, o = a[:, :hid], a[:, hid : 2 * hid], a[:, 2 * hid : 3 * hid], a[:, 3 * hid :]
-            tanh_c = torch.tanh(cells[k])
+            tanh_c = tanh_cells[k]
             dc_k = dh * o * (1.0 - tanh_c * tanh_c)
             dc = dc_k if dc is None else dc + dc_k
             dz = grad_z[k]
