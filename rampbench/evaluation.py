@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from rampbench import metrics
+from rampbench import metrics, trace_files
 from rampbench.agents.base import Method
 from rampbench.config import EvalSettings
 from rampbench.control.planner import PLANNER_VERSION
@@ -78,22 +78,14 @@ def run_episode(
 
 
 def write_trace(trace: Trace, path: Path) -> None:
-    """A trace as two CSV files (ego and neighbours), written atomically."""
+    """A trace as its tables (ego, neighbours, counterfactual traffic) next to ``path``."""
     path.parent.mkdir(parents=True, exist_ok=True)
     tables = [("ego", trace.ego()), ("others", trace.others())]
     counterfactual = trace.counterfactual()
     if counterfactual is not None:
         tables.append(("counterfactual", counterfactual))
-    for suffix, table in tables:
-        target = path.with_name(f"{path.name}_{suffix}.csv")
-        tmp = target.with_suffix(".csv.tmp")
-        keys = list(table)
-        with open(tmp, "w", newline="", encoding="utf-8") as fh:
-            w = csv.writer(fh)
-            w.writerow(keys)
-            for r in zip(*(table[k] for k in keys), strict=True):
-                w.writerow([f"{x:.4f}" if isinstance(x, float | np.floating) else x for x in r])
-        os.replace(tmp, target)
+    for name, table in tables:
+        trace_files.write_table(trace_files.table_path(path, name), table)
 
 
 class CsvRows:

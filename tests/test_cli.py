@@ -34,7 +34,7 @@ def test_evaluate_json_contract(tmp_path):
     assert 0 <= summary["success_rate"] <= 100
     lines = (out / "eval_episodes.csv").read_text().splitlines()
     assert len(lines) == 3 and lines[0].startswith("episode,seed,outcome")
-    assert (out / "traces" / "seed10000_ego.csv").exists()
+    assert (out / "traces" / "seed10000_ego.csv.gz").exists()
     # nothing existing is overwritten
     again = run("evaluate", "--method", "random", "--scenario", "cut-in", "--episodes", "1",
                 "--out", str(out))  # fmt: skip

@@ -4,12 +4,11 @@ Fig. 5 (a cut-in's speed and lane).
 
 from __future__ import annotations
 
-import csv
 from pathlib import Path
 
 import numpy as np
 
-from rampbench import metrics
+from rampbench import metrics, trace_files
 from rampbench.report.folders import Run
 from rampbench.report.statistics import FULL_METHOD, TABLES, label_order
 
@@ -136,10 +135,9 @@ def fig5_cut_in(trace_dirs: list[Path], path: Path) -> Path | None:
     """The paper's Fig. 5: speed of the ego and of the rear vehicle in the target lane
     during a cut-in, and both trajectories — from the first evaluation trace (in the
     order of ``trace_dirs``) with a completed merge and a vehicle behind it."""
-    candidates = [p for d in trace_dirs for p in sorted(d.glob("seed*_ego.csv"))]
-    for ego_csv in candidates:
-        with open(ego_csv, newline="", encoding="utf-8") as fh:
-            ego_rows = [{k: float(v) for k, v in r.items()} for r in csv.DictReader(fh)]
+    candidates = [p for d in trace_dirs for p in trace_files.ego_tables(d)]
+    for ego_table in candidates:
+        ego_rows = trace_files.read_table(ego_table)
         lane = np.array([r["lane_id"] for r in ego_rows])
         target = np.array([r["target_lane_id"] for r in ego_rows])
         lat = np.array([r["lat_to_target"] for r in ego_rows])
@@ -147,9 +145,7 @@ def fig5_cut_in(trace_dirs: list[Path], path: Path) -> Path | None:
         if not events:
             continue
         ev = events[0]
-        others_csv = ego_csv.with_name(ego_csv.name.replace("_ego", "_others"))
-        with open(others_csv, newline="", encoding="utf-8") as fh:
-            others = [{k: float(v) for k, v in r.items()} for r in csv.DictReader(fh)]
+        others = trace_files.read_table(trace_files.sibling(ego_table, "others"))
         t_end, x_end = ego_rows[ev.end]["t"], ego_rows[ev.end]["x"]
         behind = [o for o in others if o["t"] == t_end and o["lane_id"] == ev.to_lane
                   and o["x"] < x_end]  # fmt: skip
@@ -175,9 +171,9 @@ def fig5_cut_in(trace_dirs: list[Path], path: Path) -> Path | None:
         b.set_ylabel("y [m]")
         b.set_title("(b) trajectories")
         b.legend(fontsize=8)
-        source = ego_csv.parent.parent
+        source = ego_table.parent.parent
         fig.suptitle(f"cut-in, {source.parent.name}/{source.name}, evaluation episode "
-                     f"{ego_csv.stem[4:-4]}")  # fmt: skip
+                     f"{trace_files.seed_of(ego_table)}")  # fmt: skip
         fig.tight_layout()
         path.parent.mkdir(parents=True, exist_ok=True)
         fig.savefig(path, dpi=110, metadata={"Software": None})
