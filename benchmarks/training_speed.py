@@ -1,8 +1,10 @@
 """Training-loop throughput: decisions/s with learning vs bare stepping, same scenario.
 
 Bare: a random policy stepping the environment (nothing else). Training: a method's
-``act`` + ``observe`` with learning from the first decisions on (``learning_starts``
-small), its documented update-to-data ratio (``train_every``) unchanged. Both interleaved
+``act`` + ``observe``, timed once it learns (``learning_starts`` small, and warm-up
+episodes until its first update: a level may wait for longer, as D3QN-DDPG's upper level
+does for a batch of segments), its documented update-to-data ratio (``train_every``)
+unchanged and reported as measured. Both interleaved
 ``--repeats`` times; median, spread and the ratio.
 
     python benchmarks/training_speed.py [--methods per-hrl,robust-hrl,d3qn-ddpg,hids-drl]
@@ -22,6 +24,9 @@ from rampbench.evaluation import make_env, run_episode
 from rampbench.training import build_method
 
 
+MAX_WARM_UP_EPISODES = 50
+
+
 def bare(scenario: str, episodes: int, seed: int) -> float:
     env = make_env(EnvSettings(scenario=scenario), "hierarchical")
     rng = np.random.default_rng(seed)
@@ -36,16 +41,28 @@ def bare(scenario: str, episodes: int, seed: int) -> float:
     return n / (time.perf_counter() - t0)
 
 
-def training(method: str, scenario: str, episodes: int, seed: int) -> float:
+def training(method: str, scenario: str, episodes: int, seed: int) -> tuple[float, float]:
+    """Decisions/s of the training loop once learning is under way, and the updates per
+    decision it made (the method's documented update-to-data ratio)."""
     settings = EnvSettings(scenario=scenario)
     agent, info = build_method(method, settings, None, seed, {"learning_starts": 64})
     env = make_env(EnvSettings(**info["env"]), agent.action_mode)
-    run_episode(env, agent, seed + 999, deterministic=False, learn=True)  # fill to start
-    n, t0 = 0, time.perf_counter()
+    # fill until the method updates: a level may wait for more than learning_starts
+    # (D3QN-DDPG's upper level for a batch of 5-decision segments, ~320 decisions)
+    for warm in range(MAX_WARM_UP_EPISODES):
+        stats: list[dict] = []
+        run_episode(env, agent, seed + 999 + warm, deterministic=False, learn=True, stats=stats)
+        if stats:
+            break
+    else:
+        raise RuntimeError(f"{method} did not update in {MAX_WARM_UP_EPISODES} episodes")
+    n, updates, t0 = 0, 0, time.perf_counter()
     for ep in range(episodes):
-        row, _ = run_episode(env, agent, seed + ep, deterministic=False, learn=True)
+        stats = []
+        row, _ = run_episode(env, agent, seed + ep, deterministic=False, learn=True, stats=stats)
         n += int(row["decisions"])
-    return n / (time.perf_counter() - t0)
+        updates += len(stats)
+    return n / (time.perf_counter() - t0), updates / n
 
 
 def main() -> None:
@@ -60,24 +77,28 @@ def main() -> None:
         "## Training loop vs bare stepping (`benchmarks/training_speed.py`)",
         "",
         f"{args.episodes} episodes x {args.repeats} repeats per method, medium density,"
-        " learning from the first decisions on at each method's documented update-to-data"
-        " ratio; decisions/s, median (min-max); learning = what a decision of the"
-        " training loop costs above bare stepping (acting, features, replay, updates)",
+        " timed once every level learns (after warm-up episodes until the method's first"
+        " update; learning_starts 64), at each method's documented update-to-data ratio;"
+        " decisions/s, median (min-max); learning = what a decision of the training loop"
+        " costs above bare stepping (acting, features, replay, updates)",
         "",
-        "| method | scenario | bare stepping | training loop | ratio | learning ms / decision |",
-        "|---|---|---|---|---|---|",
+        "| method | scenario | bare stepping | training loop | ratio | learning ms / decision"
+        " | updates / decision |",
+        "|---|---|---|---|---|---|---|",
     ]
     for method in methods:
         for scenario in ("cut-in", "cut-out"):
-            b, t, r, cost = [], [], [], []
+            b, t, r, cost, ratio = [], [], [], [], []
             for rep in range(args.repeats):
                 b.append(bare(scenario, args.episodes, 100 * rep))
-                t.append(training(method, scenario, args.episodes, 100 * rep))
+                rate, per_decision = training(method, scenario, args.episodes, 100 * rep)
+                t.append(rate)
+                ratio.append(per_decision)
                 r.append(t[-1] / b[-1])
                 cost.append(1e3 * (1.0 / t[-1] - 1.0 / b[-1]))
             lines.append(
                 f"| {method} | {scenario} | {spread(b)} | {spread(t)} | {spread(r, 2)} "
-                f"| {spread(cost)} |"
+                f"| {spread(cost)} | {spread(ratio, 2)} |"
             )
             print(lines[-1], flush=True)
     emit(lines, args.out)
