@@ -40,6 +40,7 @@ from rampbench.agents.common import (
     critic_value,
     ego_features,
     ego_lanes,
+    frozen,
     gap_is_dangerous,
     hard_update,
     hold_choices,
@@ -321,7 +322,8 @@ class D3QNDDPG(TorchStateMixin, Method):
         self.critic_opt.zero_grad()
         critic_loss.backward()
         self.critic_opt.step()
-        actor_loss = -self.critic(torch.cat([ls, self.actor(ls)], 1)).mean()
+        with frozen(self.critic):
+            actor_loss = -self.critic(torch.cat([ls, self.actor(ls)], 1)).mean()
         self.actor_opt.zero_grad()
         actor_loss.backward()
         self.actor_opt.step()

@@ -37,6 +37,7 @@ from rampbench.agents.common import (
     adam,
     critic_value,
     ego_features,
+    frozen,
     hard_update,
     hold_choices,
     linear_epsilon,
@@ -198,7 +199,8 @@ class HIDSDRL(TorchStateMixin, Method):
         self.updates += 1
         stats = {"loss": float(critic_loss.item())}
         if self.updates % c["policy_delay"] == 0:
-            actor_loss = -self.critics[0](torch.cat([s, self.actor(s)], 1)).mean()
+            with frozen(self.critics[0]):
+                actor_loss = -self.critics[0](torch.cat([s, self.actor(s)], 1)).mean()
             self.actor_opt.zero_grad()
             actor_loss.backward()
             self.actor_opt.step()

@@ -6,7 +6,8 @@ from __future__ import annotations
 
 import io
 import os
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -167,10 +168,32 @@ def hard_update(target: nn.Module, source: nn.Module) -> None:
 
 
 def soft_update(target: nn.Module, source: nn.Module, tau: float) -> None:
-    """Polyak averaging: target <- (1 - tau) target + tau source."""
+    """Polyak averaging: target <- (1 - tau) target + tau source. The same two
+    elementwise operations as a loop over the parameters, in one call each."""
+    t: list[torch.Tensor] = list(target.parameters())
+    s: list[torch.Tensor] = list(source.parameters())
+    if len(t) != len(s):
+        raise ValueError("soft_update: target and source differ in their parameters")
     with torch.no_grad():
-        for t, s in zip(target.parameters(), source.parameters(), strict=True):
-            t.mul_(1.0 - tau).add_(s, alpha=tau)
+        torch._foreach_mul_(t, 1.0 - tau)
+        torch._foreach_add_(t, s, alpha=tau)
+
+
+@contextmanager
+def frozen(module: nn.Module) -> Iterator[None]:
+    """``module``'s parameters take no gradient in what is computed inside.
+
+    A policy loss read through a critic then skips the critic's weight gradients: its
+    optimizer never reads them (its next step starts from ``zero_grad``), and the
+    gradient that reaches the policy is the same."""
+    params = [p for p in module.parameters() if p.requires_grad]
+    for p in params:
+        p.requires_grad_(False)
+    try:
+        yield
+    finally:
+        for p in params:
+            p.requires_grad_(True)
 
 
 def lane_neighbours(obs: dict, lane: int) -> tuple[np.ndarray | None, np.ndarray | None]:
