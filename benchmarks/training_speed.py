@@ -23,7 +23,6 @@ from rampbench.config import EnvSettings
 from rampbench.evaluation import make_env, run_episode
 from rampbench.training import build_method
 
-
 MAX_WARM_UP_EPISODES = 50
 
 

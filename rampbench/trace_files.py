@@ -1,8 +1,8 @@
 """Trace tables on disk: one gzip-compressed CSV per table (ego, others, counterfactual).
 
-Compressed because traces are most of a run folder's bytes (a third of the plain CSV's
-size is digits repeated step after step); written with a zero gzip timestamp and no file
-name, so the same trace gives the same bytes on every machine. Plain ``.csv`` tables,
+Compressed because traces are most of a run folder's bytes (gzip takes the committed
+ones to about a fifth); written with a zero gzip timestamp and no file name, so the
+same trace gives the same bytes on every machine. Plain ``.csv`` tables,
 which runs before the compression wrote, are read too.
 """
 
