@@ -15,7 +15,10 @@ every job of the target profile's grid, takes
 
 Jobs are then packed onto ``--workers`` workers longest first (the local pool takes the
 next job when a worker frees up) and the makespan reported. Times were measured on the
-machine that ran them, under whatever else shared its cores.
+machine that ran them, under whatever else shared its cores: the machine can change
+between sessions, so ``--timed-at`` prices every job from the runs and evaluations made
+at the given commits alone (those of one session on one machine), and names what it had
+to price from other timings.
 
 With ``--bare-episodes N`` it also measures bare stepping (random policy, N episodes per
 scenario, nothing else) and reports the floor no learning speed-up can go below: every
@@ -24,7 +27,7 @@ episode as measured in the timed runs) simulated at that rate, on perfectly scal
 workers.
 
     python benchmarks/estimate_reproduce.py --profile paper results/quick results/paper \
-        results/paper-time-limit-truncated [--bare-episodes 6]
+        results/paper-time-limit-truncated [--bare-episodes 6] [--timed-at a8fbc1f]
 """
 
 from __future__ import annotations
@@ -51,8 +54,14 @@ def _per_decision(rows: list[dict], seconds: float | None = None) -> float | Non
     return total / decisions
 
 
-def _per_decision_costs(roots: list[Path]):
-    """(scenario, label) -> training s/decision, greedy s/decision; measured jobs."""
+def _at(commit: object, commits: tuple[str, ...] | None) -> bool:
+    """Whether a recorded commit is among ``commits`` (prefixes; None: every commit)."""
+    return commits is None or any(str(commit).startswith(c) for c in commits)
+
+
+def _per_decision_costs(roots: list[Path], commits: tuple[str, ...] | None = None):
+    """(scenario, label) -> training s/decision, greedy s/decision; measured jobs. Only
+    runs trained and evaluations made at ``commits`` (None: all)."""
     train: dict[tuple, list[float]] = {}
     greedy: dict[tuple, list[float]] = {}
     measured: dict[tuple, float] = {}
@@ -67,6 +76,8 @@ def _per_decision_costs(roots: list[Path]):
         for run in load_runs(root / "runs"):
             if not run.done or not (run.path / "eval_summary.json").exists():
                 continue
+            if not _at(run.config.get("git_commit"), commits):
+                continue
             key = (run.scenario, run.label)
             # runs too short to start learning say nothing about its cost
             add(train, key, _per_decision([r for r in run.train if float(r["updates"]) > 0]))
@@ -79,7 +90,7 @@ def _per_decision_costs(roots: list[Path]):
                 acting = [r for r in run.train if float(r["updates"]) == 0]
                 add(greedy, key, _per_decision(acting))
         for ev in load_evaluations(root / "reference"):
-            if ev.settings.get("wall_time_s"):
+            if ev.settings.get("wall_time_s") and _at(ev.settings.get("git_commit"), commits):
                 key = (ev.settings["scenario"], ev.settings["method"], ev.condition)
                 add(greedy, key, _per_decision(ev.rows, ev.settings["wall_time_s"]), False)
     return train, greedy, measured
@@ -91,74 +102,89 @@ def greedy_episodes(job, profile) -> int:
     return job.eval_episodes + validations * profile.validate_episodes
 
 
-def estimate(profile: str, roots: list[Path], workers: int) -> tuple[float, list[str]]:
-    train, greedy, measured = _per_decision_costs(roots)
+def _price(job, costs, n: float, p, notes: list[str]) -> float | None:
+    """Seconds of one grid job from per-decision ``costs``; None without a timing.
+    ``n``: the scenario's decisions per episode."""
+    train, greedy, measured = costs
+    if isinstance(job, EvalJob):
+        per = (greedy.get((job.scenario, job.method, job.condition))
+               or greedy.get((job.scenario, job.method, "medium"))
+               or greedy.get((job.scenario, "*")))  # fmt: skip
+        return statistics.median(per) * job.episodes * n if per else None
+    label = f"{job.method}+{job.variant}" if job.variant else job.method
+    if isinstance(job, ConditionJob):
+        # an untimed ablation's evaluations priced as its full method's, as its training
+        per = greedy.get((job.scenario, label)) or greedy.get((job.scenario, job.method))
+        return statistics.median(per) * job.episodes * n if per else None
+    done = measured.get((job.scenario, label, p.name, job.seed))
+    if done is not None:
+        return done
+    key = (job.scenario, label)
+    if key not in greedy and job.variant and (job.scenario, job.method) in greedy:
+        # an untimed ablation priced as its full method (each removes a part: at most
+        # the full method's cost)
+        note = f"{label} on {job.scenario}: not timed; priced as {job.method}"
+        if note not in notes:
+            notes.append(note)
+        key = (job.scenario, job.method)
+    if key not in greedy:
+        return None
+    key_train = key
+    if key not in train:
+        if (job.scenario, "*") not in train:
+            return None
+        note = f"{label} on {job.scenario}: no learning episode timed; the scenario's median"
+        if note not in notes:
+            notes.append(note)
+        key_train = (job.scenario, "*")
+    learning = statistics.median(train[key_train]) * job.episodes
+    acting = statistics.median(greedy[key]) * greedy_episodes(job, p)
+    return n * (learning + acting)
+
+
+def price_grid(
+    profile: str, roots: list[Path], commits: tuple[str, ...] | None = None
+) -> tuple[list[tuple], list[str]]:
+    """(job, seconds) of every job of the profile's grid that has a timing, and notes.
+    With ``commits``, jobs are priced from the runs and evaluations made at those
+    commits (one machine's, say); a job they leave untimed is priced from every timed
+    run, and the notes say how many."""
+    selected = _per_decision_costs(roots, commits)
+    everything = _per_decision_costs(roots) if commits else selected
     per_episode = decisions_per_episode(roots)
     p = PROFILES[profile]
-    seconds: list[float] = []
+    priced: list[tuple] = []
     notes: list[str] = []
-    longest = (0.0, "")  # the critical path on a cluster with a worker per job
-
-    def missing(job) -> None:
-        notes.append(f"no timing for {job.label()}")
-
-    timed: list = []  # the job of each entry of seconds
+    outside: list[float] = []  # seconds of the jobs priced outside ``commits``
     for job in reproduce_grid(profile):
-        if job.scenario not in per_episode:
-            missing(job)
+        s = None
+        if job.scenario in per_episode:
+            s = _price(job, selected, per_episode[job.scenario], p, notes)
+            if s is None and everything is not selected:
+                s = _price(job, everything, per_episode[job.scenario], p, notes)
+                if s is not None:
+                    outside.append(s)
+        if s is None:
+            notes.append(f"no timing for {job.label()}")
             continue
-        n = per_episode[job.scenario]  # decisions per episode
-        if isinstance(job, EvalJob):
-            per = (greedy.get((job.scenario, job.method, job.condition))
-                   or greedy.get((job.scenario, job.method, "medium"))
-                   or greedy.get((job.scenario, "*")))  # fmt: skip
-            if not per:
-                missing(job)
-                continue
-            seconds.append(statistics.median(per) * job.episodes * n)
-            timed.append(job)
-            continue
-        label = f"{job.method}+{job.variant}" if job.variant else job.method
-        if isinstance(job, ConditionJob):
-            # an untimed ablation's evaluations priced as its full method's, as its training
-            per = greedy.get((job.scenario, label)) or greedy.get((job.scenario, job.method))
-            if not per:
-                missing(job)
-                continue
-            seconds.append(statistics.median(per) * job.episodes * n)
-            timed.append(job)
-            continue
-        done = measured.get((job.scenario, label, profile, job.seed))
-        if done is not None:
-            seconds.append(done)
-            timed.append(job)
-            continue
-        key = (job.scenario, label)
-        if key not in greedy and job.variant and (job.scenario, job.method) in greedy:
-            # an untimed ablation priced as its full method (each removes a part: at most
-            # the full method's cost)
-            note = f"{label} on {job.scenario}: not timed; priced as {job.method}"
-            if note not in notes:
-                notes.append(note)
-            key = (job.scenario, job.method)
-        if key not in greedy:
-            missing(job)
-            continue
-        key_train = key
-        if key not in train:
-            if (job.scenario, "*") not in train:
-                missing(job)
-                continue
-            note = f"{label} on {job.scenario}: no learning episode timed; the scenario's median"
-            if note not in notes:
-                notes.append(note)
-            key_train = (job.scenario, "*")
-        learning = statistics.median(train[key_train]) * job.episodes
-        acting = statistics.median(greedy[key]) * greedy_episodes(job, p)
-        seconds.append(n * (learning + acting))
-        timed.append(job)
-    for job_seconds, job in zip(seconds, timed, strict=True):
-        longest = max(longest, (job_seconds, job.label()))
+        priced.append((job, s))
+    if commits:
+        notes.append(
+            f"priced from the runs and evaluations at {', '.join(commits)}; "
+            + (f"{len(outside)} jobs ({sum(outside) / 3600:.2f} CPU-hours) untimed there,"
+               " priced from the timings at other commits" if outside
+               else "every priced job timed there")
+        )  # fmt: skip
+    return priced, notes
+
+
+def estimate(
+    profile: str, roots: list[Path], workers: int, commits: tuple[str, ...] | None = None
+) -> tuple[float, list[str]]:
+    """Makespan of the profile's grid on ``workers`` (longest job first), and notes."""
+    priced, notes = price_grid(profile, roots, commits)
+    seconds = [s for _, s in priced]
+    longest = max(((s, job.label()) for job, s in priced), default=(0.0, ""))
     finish = [0.0] * workers
     heapq.heapify(finish)
     for s in sorted(seconds, reverse=True):
@@ -167,6 +193,31 @@ def estimate(profile: str, roots: list[Path], workers: int) -> tuple[float, list
                 f" {longest[1]}, **{longest[0] / 3600:.2f} h**")  # fmt: skip
     return max(finish), notes + [f"{len(seconds)} jobs, {sum(seconds) / 3600:.1f} CPU-hours",
                                  critical]  # fmt: skip
+
+
+def cost_table(profile: str, roots: list[Path], commits: tuple[str, ...] | None) -> list[str]:
+    """Where the grid's CPU time goes: per configuration, its training cost per decision
+    in the timed runs (learning episodes) and its share of the grid."""
+    priced, _ = price_grid(profile, roots, commits)
+    train, _, _ = _per_decision_costs(roots, commits)
+    hours: dict[str, float] = {}
+    for job, s in priced:
+        name = job.method if isinstance(job, EvalJob) else (
+            f"{job.method}+{job.variant}" if job.variant else job.method)  # fmt: skip
+        hours[name] = hours.get(name, 0.0) + s / 3600
+    total = sum(hours.values()) or 1.0
+    lines = [
+        "| configuration | training ms / decision, cut-in (runs) | cut-out (runs) |"
+        " CPU-hours in the grid | share |",
+        "|---|---|---|---|---|",
+    ]
+    for name, h in sorted(hours.items(), key=lambda kv: -kv[1]):
+        cells = []
+        for scenario in ("cut-in", "cut-out"):
+            per = train.get((scenario, name))
+            cells.append(f"{1e3 * statistics.median(per):.1f} ({len(per)})" if per else "—")
+        lines.append(f"| {name} | {cells[0]} | {cells[1]} | {h:.2f} | {100 * h / total:.0f} % |")
+    return lines
 
 
 def decisions_per_episode(roots: list[Path]) -> dict[str, float]:
@@ -233,9 +284,16 @@ def main() -> None:
         default=0,
         help="measure bare stepping over N episodes per scenario for the floor",
     )
+    parser.add_argument(
+        "--timed-at",
+        default="",
+        help="comma-separated commits: price jobs from the runs and evaluations made there"
+        " (one session's on one machine; jobs untimed there from the rest, and said so)",
+    )
     parser.add_argument("--out", default=None)
     args = parser.parse_args()
-    wall, notes = estimate(args.profile, args.roots, args.workers)
+    commits = tuple(c for c in args.timed_at.split(",") if c) or None
+    wall, notes = estimate(args.profile, args.roots, args.workers, commits)
     notes += measured_reproduce(args.profile, args.roots)
     if args.bare_episodes:
         notes += simulation_floor(args.profile, args.roots, args.workers, args.bare_episodes)
@@ -248,6 +306,11 @@ def main() -> None:
         "",
         f"- estimated wall time: **{wall / 3600:.1f} h**",
         *[f"- {n}" for n in notes],
+        "",
+        "training cost per decision: each timed run's learning episodes, their wall time over"
+        " their decisions (simulation, acting, replay and updates); the median over runs",
+        "",
+        *cost_table(args.profile, args.roots, commits),
     ]
     emit(lines, args.out)
 
