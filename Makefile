@@ -59,8 +59,9 @@ bench: setup
 	nice -n 10 $(BIN)/python benchmarks/core_equivalence.py --out results/bench.md.new
 	nice -n 10 $(BIN)/python benchmarks/compile_time.py --out results/bench.md.new
 	# the estimates time the committed runs of each root that exists (superseded roots left
-	# results/ with planner 1; see results/README.md)
-	$(if $(wildcard results/paper/runs),$(BIN)/python benchmarks/estimate_reproduce.py --profile paper $(wildcard results/quick results/paper) --bare-episodes 6 --out results/bench.md.new)
+	# results/ with planner 1; see results/README.md); TIMED_AT=COMMIT[,COMMIT] prices the
+	# paper grid from the runs made at those commits alone (one session's, on one machine)
+	$(if $(wildcard results/paper/runs),$(BIN)/python benchmarks/estimate_reproduce.py --profile paper $(wildcard results/quick results/paper) --bare-episodes 6 $(if $(TIMED_AT),--timed-at $(TIMED_AT)) --out results/bench.md.new)
 	$(if $(wildcard results/quick/runs),$(BIN)/python benchmarks/estimate_reproduce.py --profile quick results/quick --bare-episodes 6 --out results/bench.md.new)
 	mv results/bench.md.new results/bench.md
 
