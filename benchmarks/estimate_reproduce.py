@@ -102,25 +102,28 @@ def greedy_episodes(job, profile) -> int:
     return job.eval_episodes + validations * profile.validate_episodes
 
 
-def _price(job, costs, n: float, p, notes: list[str]) -> float | None:
+def _price(job, costs, n: float, p, notes: list[str], strict: bool = False) -> float | None:
     """Seconds of one grid job from per-decision ``costs``; None without a timing.
-    ``n``: the scenario's decisions per episode."""
+    ``n``: the scenario's decisions per episode. ``strict``: from the job's own method
+    or configuration only (no ablation priced as its full method, no scenario median)."""
     train, greedy, measured = costs
     if isinstance(job, EvalJob):
         per = (greedy.get((job.scenario, job.method, job.condition))
                or greedy.get((job.scenario, job.method, "medium"))
-               or greedy.get((job.scenario, "*")))  # fmt: skip
+               or (None if strict else greedy.get((job.scenario, "*"))))  # fmt: skip
         return statistics.median(per) * job.episodes * n if per else None
     label = f"{job.method}+{job.variant}" if job.variant else job.method
     if isinstance(job, ConditionJob):
         # an untimed ablation's evaluations priced as its full method's, as its training
-        per = greedy.get((job.scenario, label)) or greedy.get((job.scenario, job.method))
+        per = greedy.get((job.scenario, label)) or (
+            None if strict else greedy.get((job.scenario, job.method))
+        )
         return statistics.median(per) * job.episodes * n if per else None
     done = measured.get((job.scenario, label, p.name, job.seed))
     if done is not None:
         return done
     key = (job.scenario, label)
-    if key not in greedy and job.variant and (job.scenario, job.method) in greedy:
+    if not strict and key not in greedy and job.variant and (job.scenario, job.method) in greedy:
         # an untimed ablation priced as its full method (each removes a part: at most
         # the full method's cost)
         note = f"{label} on {job.scenario}: not timed; priced as {job.method}"
@@ -131,7 +134,7 @@ def _price(job, costs, n: float, p, notes: list[str]) -> float | None:
         return None
     key_train = key
     if key not in train:
-        if (job.scenario, "*") not in train:
+        if strict or (job.scenario, "*") not in train:
             return None
         note = f"{label} on {job.scenario}: no learning episode timed; the scenario's median"
         if note not in notes:
@@ -159,7 +162,9 @@ def price_grid(
     for job in reproduce_grid(profile):
         s = None
         if job.scenario in per_episode:
-            s = _price(job, selected, per_episode[job.scenario], p, notes)
+            # at ``commits``, only the job's own configuration: a cross-configuration
+            # guess there would hide that the job was never timed on that machine
+            s = _price(job, selected, per_episode[job.scenario], p, notes, strict=bool(commits))
             if s is None and everything is not selected:
                 s = _price(job, everything, per_episode[job.scenario], p, notes)
                 if s is not None:
