@@ -102,6 +102,12 @@ def greedy_episodes(job, profile) -> int:
     return job.eval_episodes + validations * profile.validate_episodes
 
 
+def _configuration(job) -> str:
+    """A grid job's method, with its ablation: ``per-hrl+no-gat``."""
+    variant = getattr(job, "variant", "")
+    return f"{job.method}+{variant}" if variant else job.method
+
+
 def _price(job, costs, n: float, p, notes: list[str], strict: bool = False) -> float | None:
     """Seconds of one grid job from per-decision ``costs``; None without a timing.
     ``n``: the scenario's decisions per episode. ``strict``: from the job's own method
@@ -112,7 +118,7 @@ def _price(job, costs, n: float, p, notes: list[str], strict: bool = False) -> f
                or greedy.get((job.scenario, job.method, "medium"))
                or (None if strict else greedy.get((job.scenario, "*"))))  # fmt: skip
         return statistics.median(per) * job.episodes * n if per else None
-    label = f"{job.method}+{job.variant}" if job.variant else job.method
+    label = _configuration(job)
     if isinstance(job, ConditionJob):
         # an untimed ablation's evaluations priced as its full method's, as its training
         per = greedy.get((job.scenario, label)) or (
@@ -147,11 +153,11 @@ def _price(job, costs, n: float, p, notes: list[str], strict: bool = False) -> f
 
 def price_grid(
     profile: str, roots: list[Path], commits: tuple[str, ...] | None = None
-) -> tuple[list[tuple], list[str]]:
-    """(job, seconds) of every job of the profile's grid that has a timing, and notes.
-    With ``commits``, jobs are priced from the runs and evaluations made at those
-    commits (one machine's, say); a job they leave untimed is priced from every timed
-    run, and the notes say how many."""
+) -> tuple[list[tuple], list[str], dict]:
+    """(job, seconds) of every job of the profile's grid that has a timing, notes, and
+    the training s/decision it priced from. With ``commits``, jobs are priced from the
+    runs and evaluations made at those commits (one machine's, say); a job they leave
+    untimed is priced from every timed run, and the notes say how many."""
     selected = _per_decision_costs(roots, commits)
     everything = _per_decision_costs(roots) if commits else selected
     per_episode = decisions_per_episode(roots)
@@ -180,14 +186,19 @@ def price_grid(
                " priced from the timings at other commits" if outside
                else "every priced job timed there")
         )  # fmt: skip
-    return priced, notes
+    return priced, notes, selected[0]
 
 
 def estimate(
     profile: str, roots: list[Path], workers: int, commits: tuple[str, ...] | None = None
 ) -> tuple[float, list[str]]:
     """Makespan of the profile's grid on ``workers`` (longest job first), and notes."""
-    priced, notes = price_grid(profile, roots, commits)
+    priced, notes, _ = price_grid(profile, roots, commits)
+    return makespan(priced, workers, notes)
+
+
+def makespan(priced: list[tuple], workers: int, notes: list[str]) -> tuple[float, list[str]]:
+    """The wall time of priced jobs on ``workers``, longest first, and notes."""
     seconds = [s for _, s in priced]
     longest = max(((s, job.label()) for job, s in priced), default=(0.0, ""))
     finish = [0.0] * workers
@@ -200,15 +211,12 @@ def estimate(
                                  critical]  # fmt: skip
 
 
-def cost_table(profile: str, roots: list[Path], commits: tuple[str, ...] | None) -> list[str]:
+def cost_table(priced: list[tuple], train: dict) -> list[str]:
     """Where the grid's CPU time goes: per configuration, its training cost per decision
-    in the timed runs (learning episodes) and its share of the grid."""
-    priced, _ = price_grid(profile, roots, commits)
-    train, _, _ = _per_decision_costs(roots, commits)
+    in the timed runs (learning episodes, ``train``) and its share of the grid."""
     hours: dict[str, float] = {}
     for job, s in priced:
-        name = job.method if isinstance(job, EvalJob) else (
-            f"{job.method}+{job.variant}" if job.variant else job.method)  # fmt: skip
+        name = _configuration(job)
         hours[name] = hours.get(name, 0.0) + s / 3600
     total = sum(hours.values()) or 1.0
     lines = [
@@ -298,7 +306,8 @@ def main() -> None:
     parser.add_argument("--out", default=None)
     args = parser.parse_args()
     commits = tuple(c for c in args.timed_at.split(",") if c) or None
-    wall, notes = estimate(args.profile, args.roots, args.workers, commits)
+    priced, notes, train = price_grid(args.profile, args.roots, commits)
+    wall, notes = makespan(priced, args.workers, notes)
     notes += measured_reproduce(args.profile, args.roots)
     if args.bare_episodes:
         notes += simulation_floor(args.profile, args.roots, args.workers, args.bare_episodes)
@@ -315,7 +324,7 @@ def main() -> None:
         "training cost per decision: each timed run's learning episodes, their wall time over"
         " their decisions (simulation, acting, replay and updates); the median over runs",
         "",
-        *cost_table(args.profile, args.roots, commits),
+        *cost_table(priced, train),
     ]
     emit(lines, args.out)
 
