@@ -219,3 +219,80 @@ def test_compiled_car_following_equals_the_numpy_rules():
         expected = _numpy_ceiling(v, v0, headway, view, lane, target, end, cfg)
         got = acceleration_ceiling(v, v0, headway, view, lane, target, end, cfg)
         assert np.float64(got).tobytes() == np.float64(expected).tobytes()
+
+
+class _PythonPIDVehicle(PIDVehicle):
+    """The ego's controller as Python (before it was compiled): the oracle."""
+
+    def act(self, action=None):
+        from highway_env import utils
+
+        if self.crashed:
+            return
+        self.follow_road()
+        lane = self.road.network.get_lane(self.target_lane_index)
+        s, _ = lane.local_coordinates(self.position)
+        dx, dy = lane.position(s + self.lookahead, 0.0) - self.position
+        heading_error = utils.wrap_to_pi(np.arctan2(dy, dx) - self.heading)
+        heading_rate = _python_pid(self.lateral_pid.loop, float(heading_error), self.dt)
+        slip = np.arcsin(
+            min(max(self.LENGTH / 2 / utils.not_zero(self.speed) * heading_rate, -1), 1)
+        )
+        limit = self.MAX_STEERING_ANGLE
+        steering = float(min(max(np.arctan(2 * np.tan(slip)), -limit), limit))
+        acceleration = _python_pid(self.speed_pid.loop, self.target_speed - self.speed, self.dt)
+        acceleration = max(
+            min(acceleration, self.acceleration_ceiling), -self.config["max_deceleration"]
+        )
+        acceleration = max(acceleration, -self.speed / self.dt)
+        self.action = {"steering": steering, "acceleration": float(acceleration)}
+
+
+def _python_pid(loop, error, dt):
+    kp, ki, kd, limit, lo, hi, integral, previous, has_previous = loop.tolist()
+    integral = min(max(integral + error * dt, -limit), limit)
+    derivative = 0.0 if not has_previous else (error - previous) / dt
+    loop[6:] = integral, error, 1.0
+    return min(max(kp * error + ki * integral + kd * derivative, lo), hi)
+
+
+@pytest.mark.parametrize("lanes", ["straight", "sine", "circular"])
+def test_compiled_controller_equals_python_to_the_bit(lanes):
+    """Steering, throttle and the whole trajectory of the compiled ego controller equal
+    the Python one's to the bit over lane changes, a lane's end (follow_road) and speed
+    changes, on the lane kinds it projects itself (straight, sine) and on one it takes
+    the waypoint of from the lane object (circular)."""
+    from highway_env.road.lane import CircularLane, SineLane
+
+    def road_of():
+        net = FastRoadNetwork(fast=False)
+        for i in range(2):
+            if lanes == "sine":
+                lane = SineLane([0, 4.0 * i], [300, 4.0 * i], 2.0, 0.02, 0.3)
+            elif lanes == "circular":
+                lane = CircularLane([0, 0], 200.0 + 4.0 * i, -np.pi / 2, 0.5, clockwise=True)
+            else:
+                lane = StraightLane([0, 4.0 * i], [300, 4.0 * i], speed_limit=30)
+            net.add_lane("a", "b", lane)
+            net.add_lane("b", "c", StraightLane(lane.position(lane.length, 0), [2000, 4.0 * i]))
+        return FastRoad(network=net, np_random=np.random.default_rng(0))
+
+    runs = []
+    for cls in (PIDVehicle, _PythonPIDVehicle):
+        road = road_of()
+        start = road.network.get_lane(("a", "b", 0)).position(10.0, 0.0)
+        ego = cls(road, start, road.network.get_lane(("a", "b", 0)).heading_at(10.0), 18.0)
+        road.vehicles.append(ego)
+        rows = []
+        for k in range(250):
+            if k % 40 == 0:  # a new command: the other lane, another speed and lookahead
+                lane = ego.lane_index[:2] + ((k // 40) % 2,)
+                ego.set_command(lane, 15.0 + k % 30, 12.0 + (k % 7) * 3.0)
+            ego.acceleration_ceiling = 1.5 if k % 50 > 40 else float("inf")
+            road.act()
+            road.step(0.1)
+            rows.append((*ego.position, ego.heading, ego.speed, *ego.action.values()))
+        runs.append((np.array(rows), ego.target_lane_index))
+    (compiled, lane_compiled), (python, lane_python) = runs
+    assert lane_compiled == lane_python and lane_compiled[0] == "b"  # followed the road
+    np.testing.assert_array_equal(compiled, python)

@@ -159,3 +159,29 @@ def test_sensed_view_and_truth_frame_kernels_equal_their_numpy_forms():
         # scalar and array cosines may differ in the last bit where numpy vectorizes
         np.testing.assert_allclose(compiled.states[a], objects.states[b], rtol=0, atol=1e-9)
         assert np.array_equal(compiled.target_lane[a], objects.target_lane[b])
+
+
+def test_kalman_products_equal_blas_to_the_bit():
+    """The filters' 6 x 6 products written out (kalman._product, kalman._matvec) give
+    the bits of numba's ``@`` (BLAS) on these matrices, so the batched filters' tracks
+    are those the BLAS calls gave (and every committed run's sensing with them)."""
+    from numba import njit
+
+    from rampbench.sensing.kalman import _matvec, _product
+
+    @njit
+    def blas(a, b, v):
+        return a @ b, a @ b.T, a @ v
+
+    rng = np.random.default_rng(0)
+    out, out_t, out_v = np.empty((6, 6)), np.empty((6, 6)), np.empty(6)
+    for _ in range(2000):
+        a, b = rng.normal(size=(6, 6)) * 50.0, rng.normal(size=(6, 6))
+        v = rng.normal(size=6) * 30.0
+        _product(a, b, out, False)
+        _product(a, b, out_t, True)
+        _matvec(a, v, out_v)
+        expected, expected_t, expected_v = blas(a, b, v)
+        assert np.array_equal(out, expected)
+        assert np.array_equal(out_t, expected_t)
+        assert np.array_equal(out_v, expected_v)

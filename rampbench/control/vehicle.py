@@ -1,13 +1,26 @@
 """The ego vehicle: a highway-env vehicle whose steering and throttle come from PID loops
-tracking a waypoint and a target speed at the simulation rate."""
+tracking a waypoint and a target speed at the simulation rate.
+
+The controller runs every simulation step, so it is one compiled call
+(:func:`ego_controls`): the waypoint on the target lane (straight and sine lanes, the
+lanes our roads use, computed as highway-env computes them, to the bit; other lanes get
+their waypoint from the lane object), the heading error, both PID loops and the limits.
+"""
 
 from __future__ import annotations
 
 import numpy as np
-from highway_env import utils
+from highway_env.road.lane import AbstractLane, SineLane, StraightLane
 from highway_env.vehicle.controller import ControlledVehicle
+from numba import njit
 
-from rampbench.control.pid import PID
+from rampbench.control.pid import PID, pid_step
+
+# a target lane's row for ego_controls: its kind, its geometry (highway-env's
+# StraightLane / SineLane attributes), or, for another lane, the waypoint itself
+OTHER, STRAIGHT, SINE = 0, 1, 2
+N_LANE_ROW = 11
+HALF_VEHICLE_LENGTH = AbstractLane.VEHICLE_LENGTH / 2  # after_end's margin
 
 
 def default_config() -> dict:
@@ -19,6 +32,74 @@ def default_config() -> dict:
         "max_acceleration": 3.0,
         "max_deceleration": 6.0,
     }
+
+
+def lane_row(lane: AbstractLane) -> np.ndarray | None:
+    """The geometry ego_controls reads for a straight or sine lane (None for others)."""
+    if not isinstance(lane, StraightLane):
+        return None
+    row = np.zeros(N_LANE_ROW)
+    sine = isinstance(lane, SineLane)
+    row[0] = SINE if sine else STRAIGHT
+    row[1:3], row[3:5], row[5:7] = lane.start, lane.direction, lane.direction_lateral
+    if sine:
+        row[7:10] = lane.amplitude, lane.pulsation, lane.phase
+    row[10] = lane.length
+    return row
+
+
+@njit(cache=True)
+def _wrap_to_pi(x):
+    return ((x + np.pi) % (2 * np.pi)) - np.pi  # highway_env.utils.wrap_to_pi
+
+
+@njit(cache=True)
+def _not_zero(x, eps=1e-2):  # highway_env.utils.not_zero
+    if abs(x) > eps:
+        return x
+    if x >= 0:
+        return eps
+    return -eps
+
+
+@njit(cache=True)
+def ego_controls(
+    lane, check_end, x, y, heading, speed, target_speed, lookahead, ceiling, limits, lateral,
+    longitudinal,
+):  # fmt: skip
+    """(ended, steering, acceleration) of PIDVehicle.act; ``ended`` (with ``check_end``):
+    the target lane ends here, follow_road must pick the next one first (nothing else is
+    computed, no loop is stepped).
+
+    ``lane``: the target lane's row (:func:`lane_row`, or kind OTHER with the waypoint
+    in columns 1-2); ``limits``: (half length, max steering, max deceleration, dt);
+    ``lateral`` / ``longitudinal``: the PID loops' arrays, stepped in place."""
+    kind = lane[0]
+    if kind == OTHER:
+        wx, wy = lane[1], lane[2]
+    else:
+        # StraightLane / SineLane.local_coordinates, after_end and position(s, 0)
+        dx, dy = x - lane[1], y - lane[2]
+        s = dx * lane[3] + dy * lane[4]
+        if check_end and s > lane[10] - HALF_VEHICLE_LENGTH:
+            return True, 0.0, 0.0
+        s = s + lookahead
+        lat = 0.0
+        if kind == SINE:
+            lat = lat + lane[7] * np.sin(lane[8] * s + lane[9])
+        wx = lane[1] + s * lane[3] + lat * lane[5]
+        wy = lane[2] + s * lane[4] + lat * lane[6]
+    half_length, max_steering, max_deceleration, dt = limits[0], limits[1], limits[2], limits[3]
+    heading_error = _wrap_to_pi(np.arctan2(wy - y, wx - x) - heading)
+    heading_rate = pid_step(lateral, heading_error, dt)
+    # heading rate -> steering through the kinematic bicycle model (as highway-env)
+    slip = np.arcsin(min(max(half_length / _not_zero(speed) * heading_rate, -1.0), 1.0))
+    steering = min(max(np.arctan(2 * np.tan(slip)), -max_steering), max_steering)
+    acceleration = pid_step(longitudinal, target_speed - speed, dt)
+    acceleration = max(min(acceleration, ceiling), -max_deceleration)
+    # never reverse: brake at most to a standstill within one step
+    acceleration = max(acceleration, -speed / dt)
+    return False, steering, acceleration
 
 
 class PIDVehicle(ControlledVehicle):
@@ -43,6 +124,7 @@ class PIDVehicle(ControlledVehicle):
         # set every simulation step by the scenario from the ego's sensed view
         # (rampbench.control.following): the most acceleration car following allows
         self.acceleration_ceiling = float("inf")
+        self._lane_rows: dict = {}  # target lane index -> its lane_row
 
     def set_command(
         self, target_lane_index, lookahead: float, target_speed: float, headway: float = 1.5
@@ -58,24 +140,35 @@ class PIDVehicle(ControlledVehicle):
         s, _ = lane.local_coordinates(self.position)
         return lane.position(s + self.lookahead, 0.0)
 
+    def _target_row(self, follow: bool) -> np.ndarray:
+        """The target lane's :func:`lane_row`, or for a lane ego_controls cannot project
+        on, its waypoint (after follow_road, with ``follow``, as act orders them)."""
+        row = self._lane_rows.get(self.target_lane_index)
+        if row is None:
+            row = lane_row(self.road.network.get_lane(self.target_lane_index))
+            if row is None:
+                if follow:
+                    self.follow_road()
+                row = np.zeros(N_LANE_ROW)
+                row[0] = OTHER
+                row[1:3] = self.waypoint()
+                return row
+            self._lane_rows[self.target_lane_index] = row
+        return row
+
     def act(self, action=None) -> None:
         if self.crashed:
             return
-        self.follow_road()
-        dx, dy = self.waypoint() - self.position
-        heading_error = utils.wrap_to_pi(np.arctan2(dy, dx) - self.heading)
-        heading_rate = self.lateral_pid(float(heading_error), self.dt)
-        # Heading rate -> steering through the kinematic bicycle model (as highway-env).
-        # (min / max: np.clip's value on scalars at a fraction of its cost)
-        slip = np.arcsin(
-            min(max(self.LENGTH / 2 / utils.not_zero(self.speed) * heading_rate, -1), 1)
+        x, y = self.position
+        limits = np.array(
+            [self.LENGTH / 2, self.MAX_STEERING_ANGLE, self.config["max_deceleration"], self.dt]
         )
-        limit = self.MAX_STEERING_ANGLE
-        steering = float(min(max(np.arctan(2 * np.tan(slip)), -limit), limit))
-        acceleration = self.speed_pid(self.target_speed - self.speed, self.dt)
-        acceleration = max(
-            min(acceleration, self.acceleration_ceiling), -self.config["max_deceleration"]
-        )
-        # Never reverse: brake at most to a standstill within one step.
-        acceleration = max(acceleration, -self.speed / self.dt)
-        self.action = {"steering": steering, "acceleration": float(acceleration)}
+        args = (float(x), float(y), float(self.heading), float(self.speed),
+                float(self.target_speed), float(self.lookahead),
+                float(self.acceleration_ceiling), limits, self.lateral_pid.loop,
+                self.speed_pid.loop)  # fmt: skip
+        ended, steering, acceleration = ego_controls(self._target_row(True), True, *args)
+        if ended:  # ControlledVehicle.follow_road: at the lane's end, on to the next one
+            self.follow_road()
+            _, steering, acceleration = ego_controls(self._target_row(False), False, *args)
+        self.action = {"steering": steering, "acceleration": acceleration}

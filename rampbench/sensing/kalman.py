@@ -136,6 +136,36 @@ def _transition_into(F, Q, dt, jerk_std):
         F[k, k + 2] = 0.5 * dt * dt
 
 
+@njit(cache=True, fastmath={"contract"})
+def _product(a, b, out, b_transposed):
+    """``out = a @ b`` (or ``a @ b.T``) for 6 x 6 matrices, each entry one fused
+    multiply-add chain in k order: how OpenBLAS's dgemm forms these products (the BLAS
+    numba calls for ``@``), so the values are those of ``@`` to the bit, without a BLAS
+    call and a fresh array per product. ``contract`` lets LLVM fuse ``s + x * y``."""
+    for i in range(6):
+        for j in range(6):
+            s = 0.0
+            for k in range(6):
+                s += a[i, k] * (b[j, k] if b_transposed else b[k, j])
+            out[i, j] = s
+
+
+@njit(cache=True, fastmath={"contract"})
+def _fused(a, b, c):
+    """``a * b + c`` with one rounding (``contract`` lets LLVM fuse it)."""
+    return a * b + c
+
+
+@njit(cache=True)
+def _matvec(a, v, out):
+    """``out = a @ v`` for a 6 x 6 matrix: the sums of OpenBLAS's dgemv for a length-6
+    dot product (the first four products summed pairwise across vector lanes, the last
+    two in one fused multiply-add), so the values are those of ``@`` to the bit."""
+    for i in range(6):
+        p0, p1, p2, p3 = a[i, 0] * v[0], a[i, 1] * v[1], a[i, 2] * v[2], a[i, 3] * v[3]
+        out[i] = ((p0 + p2) + (p1 + p3)) + _fused(a[i, 4], v[4], a[i, 5] * v[5])
+
+
 @njit(cache=True)
 def _predict_update(x, P, clock, rows, t, z, R, perm, jerk_std):
     """Track._advance to ``t``, then filterpy's KalmanFilter.update (Joseph form), for
@@ -143,7 +173,9 @@ def _predict_update(x, P, clock, rows, t, z, R, perm, jerk_std):
     # H = eye[perm] and R is diagonal, so the products with H (H x, P Hᵀ, H P Hᵀ, K H)
     # and K R are index permutations and column scalings, written as such: each output
     # is one product by 1 (or R's diagonal) plus exact zeros in the matrix form, so the
-    # values are the same to the bit, at a third fewer BLAS calls.
+    # values are the same to the bit, at a third fewer BLAS calls. The products are
+    # :func:`_product`'s and :func:`_matvec`'s (the same bits as ``@``, without a BLAS
+    # call each); the inverse stays LAPACK's.
     F = np.empty((6, 6))
     Q = np.empty((6, 6))
     eye = np.eye(6)
@@ -151,13 +183,21 @@ def _predict_update(x, P, clock, rows, t, z, R, perm, jerk_std):
     PHT = np.empty((6, 6))
     S = np.empty((6, 6))
     KR = np.empty((6, 6))
+    K = np.empty((6, 6))
+    left = np.empty((6, 6))
+    right = np.empty((6, 6))
+    noise = np.empty((6, 6))
+    moved = np.empty(6)
     for n in range(len(rows)):
         r = rows[n]
         dt = np.round(t - clock[r], 6)
         if dt > 0:
             _transition_into(F, Q, dt, jerk_std)
-            x[r] = F @ x[r]
-            P[r] = (F @ P[r]) @ F.T + Q
+            _matvec(F, x[r], moved)
+            x[r] = moved
+            _product(F, P[r], left, False)
+            _product(left, F, right, True)
+            P[r] = right + Q
             clock[r] = t
         xr, Pr = x[r], P[r]
         for i in range(6):
@@ -165,14 +205,18 @@ def _predict_update(x, P, clock, rows, t, z, R, perm, jerk_std):
             for j in range(6):
                 PHT[i, j] = Pr[i, perm[j]]  # P Hᵀ
                 S[i, j] = Pr[perm[i], perm[j]] + R[i, j]  # H P Hᵀ + R
-        K = PHT @ np.linalg.inv(S)
-        x[r] = xr + K @ y
+        _product(PHT, np.linalg.inv(S), K, False)
+        _matvec(K, y, moved)
+        x[r] = xr + moved
         I_KH = eye.copy()
         for i in range(6):
             for j in range(6):
                 I_KH[i, perm[j]] -= K[i, j]  # I - K H
                 KR[i, j] = K[i, j] * R[j, j]  # K R
-        P[r] = (I_KH @ Pr) @ I_KH.T + KR @ K.T
+        _product(I_KH, Pr, left, False)
+        _product(left, I_KH, right, True)
+        _product(KR, K, noise, True)
+        P[r] = right + noise
 
 
 @njit(cache=True)
@@ -186,7 +230,7 @@ def _predicted(x, clock, rows, t, jerk_std):
         dt = np.round(t - clock[r], 6)
         if dt > 0:
             _transition_into(F, Q, dt, jerk_std)
-            out[n] = F @ x[r]
+            _matvec(F, x[r], out[n])
         else:
             out[n] = x[r]
     return out
