@@ -230,6 +230,17 @@ class CompiledTraffic:
         entities = state.entities
         return (entities[front] if front >= 0 else None, entities[rear] if rear >= 0 else None)
 
+    def lead_and_offset(self, road, vehicle) -> tuple[float, float, float] | None:
+        """:func:`rampbench.scenarios.truth.lead_and_offset` from the arrays of the last
+        step, or None when the road has none (or ``vehicle`` is not on it)."""
+        state = road.core_state
+        me = None if state is None else state.rows.get(id(vehicle))
+        target = self.table.index.get(vehicle.target_lane_index)
+        if me is None or target is None or state.ei[me, k.LANE] < 0:
+            return None
+        t = self.table
+        return k.lead_and_offset(state.ef, state.ei, t.lf, t.li, t.search, t.offsets, me, target)
+
     def truth(self, road, skip, lane_ids: dict) -> tuple[np.ndarray, ...] | None:
         """(vids, states [x, y, vx, vy, ax, ay, lane id], target lane ids) of every vehicle
         on the road but ``skip``, from the arrays of the last step; None without them.

@@ -41,7 +41,7 @@ from rampbench.scenarios.ramp_config import scenario_defaults
 from rampbench.scenarios.reward import REWARD_COMPONENTS, REWARD_EVENTS, EpisodeReward
 from rampbench.scenarios.trace import Trace
 from rampbench.scenarios.traffic import StationaryVehicle, Traffic
-from rampbench.scenarios.truth import others_rows, target_lane_gaps, truth_frame
+from rampbench.scenarios.truth import lead_and_offset, others_rows, target_lane_gaps, truth_frame
 from rampbench.sensing import Sensor
 
 
@@ -349,11 +349,7 @@ class RampEnv(AbstractEnv):
         if self.trace is None:
             return
         lane_ids = self.layout.lane_ids
-        target_lane = self.road.network.get_lane(ego.target_lane_index)
-        _, lat = target_lane.local_coordinates(ego.position)
-        front, _ = self.road.neighbour_vehicles(ego, ego.lane_index)
-        gap = ego.lane_distance_to(front) if front is not None else np.nan
-        lead_speed = front.speed if front is not None else np.nan
+        lat, gap, lead_speed = lead_and_offset(self.road, ego)
         self.trace.record(
             (
                 self.time,
@@ -364,9 +360,9 @@ class RampEnv(AbstractEnv):
                 float(ego.heading),
                 lane_ids.get(ego.lane_index, -1),
                 lane_ids.get(ego.target_lane_index, -1),
-                float(lat),
-                float(gap),
-                float(lead_speed),
+                lat,
+                gap,
+                lead_speed,
             ),  # fmt: skip
             others_rows(frame, self._static_ids),
         )

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
 EGO_COLUMNS = (
     "t", "x", "y", "speed", "accel", "heading", "lane_id", "target_lane_id",
@@ -25,11 +26,7 @@ class Trace:
         """``others`` has OTHER_COLUMNS without t; rows farther than ``radius`` are dropped."""
         self._ego.append(ego_row)
         if len(others):
-            near = np.abs(others[:, 1] - ego_row[1]) <= self.radius
-            block = np.empty((int(near.sum()), others.shape[1] + 1))
-            block[:, 0] = ego_row[0]
-            block[:, 1:] = others[near]
-            self._others.append(block)
+            self._others.append(_near(others, ego_row[0], ego_row[1], self.radius))
 
     def add_counterfactual(self, rows: np.ndarray) -> None:
         """One lane change's counterfactual traffic (CF_COLUMNS), from its start to 5 s
@@ -50,3 +47,20 @@ class Trace:
     def others(self) -> dict[str, np.ndarray]:
         arr = np.concatenate(self._others) if self._others else np.zeros((0, len(OTHER_COLUMNS)))
         return {c: arr[:, i] for i, c in enumerate(OTHER_COLUMNS)}
+
+
+@njit(cache=True)
+def _near(others, t, x, radius):
+    """The rows of ``others`` within ``radius`` of ``x`` (along the road), ``t`` first."""
+    n, width = others.shape
+    keep = 0
+    for i in range(n):
+        keep += abs(others[i, 1] - x) <= radius
+    block = np.empty((keep, width + 1))
+    row = 0
+    for i in range(n):
+        if abs(others[i, 1] - x) <= radius:
+            block[row, 0] = t
+            block[row, 1:] = others[i]
+            row += 1
+    return block

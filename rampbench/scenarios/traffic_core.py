@@ -140,6 +140,18 @@ def neighbours(ef, ei, lf, li, search, offsets, me, lane):
     return front, rear
 
 
+@njit(cache=True)
+def lead_and_offset(ef, ei, lf, li, search, offsets, me, target):
+    """(lateral offset to lane ``target``, gap to the leader in ``me``'s lane, its speed)
+    for the trace: LaneTable.local_coordinates, Road.neighbour_vehicles and
+    Vehicle.lane_distance_to (NaN without a leader)."""
+    _, lat = local_coordinates(lf, li, target, ef[me, X], ef[me, Y])
+    front, _ = neighbours(ef, ei, lf, li, search, offsets, me, ei[me, LANE])
+    if front < 0:
+        return lat, np.nan, np.nan
+    return lat, _lane_distance(ef, ei, lf, li, me, front), ef[front, SPEED]
+
+
 # -- IDMVehicle ---------------------------------------------------------------------------
 @njit(cache=True)
 def desired_gap(ef, c, ego, front):

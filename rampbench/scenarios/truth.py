@@ -32,6 +32,21 @@ def truth_frame(road, ego, lane_ids: dict, time: float) -> TruthFrame:
     return TruthFrame(time, ids, states, target)
 
 
+def lead_and_offset(road, ego) -> tuple[float, float, float]:
+    """The trace's (lateral offset of ``ego`` to its target lane's centre, gap to the
+    leader in its lane, the leader's speed; NaN without one), from the compiled core's
+    arrays when it runs the traffic."""
+    if road.core is not None:
+        found = road.core.lead_and_offset(road, ego)
+        if found is not None:
+            return found
+    _, lat = road.network.get_lane(ego.target_lane_index).local_coordinates(ego.position)
+    front, _ = road.neighbour_vehicles(ego, ego.lane_index)
+    if front is None:
+        return float(lat), np.nan, np.nan
+    return float(lat), float(ego.lane_distance_to(front)), float(front.speed)
+
+
 def others_rows(frame: TruthFrame, static_ids: list[int]) -> np.ndarray:
     """The trace's rows of the other vehicles (trace.OTHER_COLUMNS without t)."""
     states = frame.states

@@ -220,6 +220,24 @@ def _predict_update(x, P, clock, rows, t, z, R, perm, jerk_std):
 
 
 @njit(cache=True)
+def _correct(x, P, clock, t_last, lane, target, found, t, z, lanes, targets, R, perm, jerk_std):
+    """KalmanBank.update for the messages of known tracks (``found``: each message's
+    track row, -1 for a new one): an older message than the track's clock is dropped;
+    the others predict and correct their tracks (:func:`_predict_update`) and set their
+    clocks of the last message, lanes and target lanes."""
+    keep = np.flatnonzero((found >= 0) & ~(t < clock[np.maximum(found, 0)] - 1e-9))
+    if len(keep) == 0:
+        return
+    rows = found[keep]
+    _predict_update(x, P, clock, rows, t, z[keep], R, perm, jerk_std)
+    for n in range(len(keep)):
+        r = rows[n]
+        t_last[r] = t
+        lane[r] = lanes[keep[n]]
+        target[r] = targets[keep[n]]
+
+
+@njit(cache=True)
 def _predicted(x, clock, rows, t, jerk_std):
     """Track.state_at for the tracks ``rows`` (filter state order)."""
     out = np.empty((len(rows), 6))
@@ -289,18 +307,10 @@ class KalmanBank:
         found = np.array([row.get(vid, -1) for vid in np.asarray(ids).tolist()], dtype=np.int64)
         for i in np.flatnonzero(found < 0).tolist():
             self._add(int(ids[i]), t, z[i], lanes[i], targets[i])
-        known = np.flatnonzero(found >= 0)
-        # an older message than the track's clock is dropped
-        old_i = known[~(t < self.t[found[known]] - 1e-9)]
-        if not len(old_i):
-            return
-        rows = found[old_i]
-        zi = np.ascontiguousarray(z[old_i], dtype=float)
-        _predict_update(self.x, self.P, self.t, rows, float(t), zi, self.R, _MEAS_TO_STATE,
-                        float(self.jerk_std))  # fmt: skip
-        self.t_last[rows] = t
-        self.lane[rows] = np.asarray(lanes, dtype=float)[old_i]
-        self.target[rows] = np.asarray(targets, dtype=float)[old_i]
+        _correct(self.x, self.P, self.t, self.t_last, self.lane, self.target, found, float(t),
+                 np.asarray(z, dtype=float), np.asarray(lanes, dtype=float),
+                 np.asarray(targets, dtype=float), self.R, _MEAS_TO_STATE,
+                 float(self.jerk_std))  # fmt: skip
 
     def estimates(self, t: float, max_age: float, prune: bool):
         """(ids, states [x, y, vx, vy, ax, ay, lane] at ``t``, target lanes) of live tracks."""

@@ -6,6 +6,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from rampbench.sensing.truth import TruthFrame
 
@@ -59,20 +60,16 @@ class V2VChannel:
         if n == 0:
             return
         dist = np.hypot(frame.states[:, 0] - ego_xy[0], frame.states[:, 1] - ego_xy[1])
-        noise = self.rng.normal(size=(n, 6)) * self.sigma
-        lost = self.rng.random(n) < self.loss_prob
-        sent = np.flatnonzero((dist <= self.range_m) & ~lost)
-        if len(sent) == 0:
-            return
-        states = frame.states[sent].copy()
-        states[:, :6] += noise[sent]
-        self._queue.append(
-            (
-                frame.t + self.latency_s,
-                Broadcast(frame.t, frame.ids[sent].astype(np.int64), states,
-                          frame.target_lane[sent].astype(float)),
-            )
+        noise = self.rng.normal(size=(n, 6))
+        drawn = self.rng.random(n)
+        senders, states, target_lane = _messages(
+            frame.ids, frame.states, frame.target_lane, dist, self.range_m, noise, self.sigma,
+            drawn, self.loss_prob,
         )  # fmt: skip
+        if len(senders):
+            self._queue.append(
+                (frame.t + self.latency_s, Broadcast(frame.t, senders, states, target_lane))
+            )
 
     def deliver(self, t: float) -> list[Broadcast]:
         """Broadcasts that have arrived by time ``t``, in send order."""
@@ -80,3 +77,22 @@ class V2VChannel:
         if arrived:
             self._queue = [(ta, b) for ta, b in self._queue if ta > t + 1e-9]
         return arrived
+
+
+@njit(cache=True)
+def _messages(ids, states, target_lane, dist, range_m, noise, sigma, drawn, loss_prob):
+    """The messages that get through: senders within range whose draw is not a loss,
+    their states plus noise (``noise`` standard normal, scaled by ``sigma``)."""
+    sent = np.flatnonzero((dist <= range_m) & ~(drawn < loss_prob))
+    m = len(sent)
+    senders = np.empty(m, dtype=np.int64)
+    out = np.empty((m, states.shape[1]))
+    targets = np.empty(m)
+    for k in range(m):
+        i = sent[k]
+        senders[k] = ids[i]
+        targets[k] = target_lane[i]
+        out[k] = states[i]
+        for j in range(6):
+            out[k, j] += noise[i, j] * sigma[j]
+    return senders, out, targets
