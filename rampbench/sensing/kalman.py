@@ -102,9 +102,11 @@ class FilterpyBank:
             else:
                 track.update(t, zi, lane, target)
 
-    def estimates(self, t: float, max_age: float, prune: bool):
-        """(ids, states [x, y, vx, vy, ax, ay, lane] at ``t``, target lanes) of live tracks."""
-        ids, rows, targets = [], [], []
+    def live(self, t: float, max_age: float, prune: bool):
+        """(ids, states [x, y, vx, vy, ax, ay, lane] at ``t``, intentions: target lane
+        minus lane) of the tracks heard from within ``max_age`` (``prune``: drop the
+        others)."""
+        ids, rows, intents = [], [], []
         for vid, track in list(self.tracks.items()):
             if t - track.t_last_message > max_age:
                 if prune:
@@ -112,8 +114,9 @@ class FilterpyBank:
                 continue
             ids.append(vid)
             rows.append(np.append(track.state_at(t), track.lane))
-            targets.append(track.target_lane)
-        return ids, rows, targets
+            intents.append(float(track.target_lane) - float(track.lane))
+        return (np.asarray(ids, dtype=np.int64), np.asarray(rows, dtype=float).reshape(-1, 7),
+                np.asarray(intents, dtype=float))  # fmt: skip
 
     def last_message(self, vid: int) -> float | None:
         track = self.tracks.get(vid)
@@ -255,15 +258,21 @@ def _predicted(x, clock, rows, t, jerk_std):
 
 
 @njit(cache=True)
-def _predicted_states(x, clock, lane, rows, t, jerk_std, perm):
-    """:func:`_predicted` in message order ``[x, y, vx, vy, ax, ay]``, then the lane."""
+def _live(x, clock, lane, target, t_last, ids, n, t, max_age, jerk_std, perm):
+    """KalmanBank.live: the tracks among the first ``n`` heard from within ``max_age``,
+    :func:`_predicted` to ``t`` in message order ``[x, y, vx, vy, ax, ay]`` and the
+    lane, and their intentions."""
+    rows = np.flatnonzero(~(t - t_last[:n] > max_age))
     predicted = _predicted(x, clock, rows, t, jerk_std)
     states = np.empty((len(rows), 7))
-    for n in range(len(rows)):
+    intents = np.empty(len(rows))
+    for k in range(len(rows)):
+        r = rows[k]
         for j in range(6):
-            states[n, j] = predicted[n, perm[j]]
-        states[n, 6] = lane[rows[n]]
-    return states
+            states[k, j] = predicted[k, perm[j]]
+        states[k, 6] = lane[r]
+        intents[k] = target[r] - lane[r]
+    return ids[rows], states, intents
 
 
 class KalmanBank:
@@ -312,18 +321,14 @@ class KalmanBank:
                  np.asarray(targets, dtype=float), self.R, _MEAS_TO_STATE,
                  float(self.jerk_std))  # fmt: skip
 
-    def estimates(self, t: float, max_age: float, prune: bool):
-        """(ids, states [x, y, vx, vy, ax, ay, lane] at ``t``, target lanes) of live tracks."""
-        n = self.n
-        live = ~(t - self.t_last[:n] > max_age)
-        if prune and not live.all():
-            self._keep(live)
-            n, live = self.n, np.ones(self.n, dtype=bool)
-        rows = np.flatnonzero(live)
-        states = _predicted_states(
-            self.x, self.t, self.lane, rows, float(t), float(self.jerk_std), _MEAS_TO_STATE
-        )
-        return self.ids[rows], states, self.target[rows]
+    def live(self, t: float, max_age: float, prune: bool):
+        """FilterpyBank.live, in one compiled call (and one more to prune)."""
+        if prune:
+            live = ~(t - self.t_last[: self.n] > max_age)
+            if not live.all():
+                self._keep(live)
+        return _live(self.x, self.t, self.lane, self.target, self.t_last, self.ids, self.n,
+                     float(t), float(max_age), float(self.jerk_std), _MEAS_TO_STATE)  # fmt: skip
 
     def _keep(self, keep: np.ndarray) -> None:
         rows = np.flatnonzero(keep)

@@ -124,42 +124,34 @@ class Sensor:
 
     def _estimates(self, t: float, prune: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         max_age = self.config["max_track_age_s"]
-        if self.mode == "raw":
-            ids, rows, intents = [], [], []
-            for vid, (ts, state, intent) in list(self.last.items()):
-                if t - ts > max_age:
-                    if prune:
-                        del self.last[vid]
-                    continue
-                ids.append(vid)
-                rows.append(state)
-                intents.append(intent - state[6])
-        else:
-            ids, rows, targets = self.tracks.estimates(t, max_age, prune)
-            if len(ids):
-                intents = np.asarray(targets, dtype=float) - np.asarray(rows, dtype=float)[:, 6]
+        if self.mode != "raw":
+            ids, states, intents = self.tracks.live(t, max_age, prune)
+            if self.mode == "onboard":
+                intents[:] = 0.0  # onboard sensors cannot read intentions
+            return ids, states, intents
+        ids, rows, intents = [], [], []
+        for vid, (ts, state, intent) in list(self.last.items()):
+            if t - ts > max_age:
+                if prune:
+                    del self.last[vid]
+                continue
+            ids.append(vid)
+            rows.append(state)
+            intents.append(intent - state[6])
         if not len(ids):
             return np.zeros(0, dtype=int), np.zeros((0, N_STATE)), np.zeros(0)
-        intents_arr = np.asarray(intents, dtype=float)
-        if self.mode == "onboard":
-            intents_arr[:] = 0.0  # onboard sensors cannot read intentions
-        return np.asarray(ids), np.asarray(rows, dtype=float), intents_arr
+        return np.asarray(ids), np.asarray(rows, dtype=float), np.asarray(intents, dtype=float)
 
     def view(self, t: float, ego_xy: np.ndarray) -> dict[str, np.ndarray]:
         """The tracks at ``t`` as car following and the planner read them: x and y
         relative to the ego, lane id, the lane each announces over V2V (its target lane)
         and speed (read-only arrays, one entry per track)."""
         _, states, intents = self.estimates(t, prune=False)
-        rel_x, rel_y, lane, announced = _relative(
+        rel_x, rel_y, lane, announced, speed = _relative(
             states, intents, float(ego_xy[0]), float(ego_xy[1])
         )
-        view = {
-            "rel_x": rel_x,
-            "rel_y": rel_y,
-            "lane": lane,
-            "announced": announced,
-            "speed": np.hypot(states[:, 2], states[:, 3]),
-        }
+        view = {"rel_x": rel_x, "rel_y": rel_y, "lane": lane, "announced": announced,
+                "speed": speed}  # fmt: skip
         for a in view.values():
             a.flags.writeable = False
         return view
@@ -192,14 +184,15 @@ class Sensor:
 
 @njit(cache=True)
 def _relative(states, intents, ego_x, ego_y):
-    """Sensor.view's positions relative to the ego and its lanes (lane ids are whole
-    numbers, so rounding them is exact)."""
+    """Sensor.view's positions relative to the ego, its lanes (lane ids are whole
+    numbers, so rounding them is exact) and speeds (libm's hypot, as numpy's)."""
     n = len(states)
-    rel_x, rel_y = np.empty(n), np.empty(n)
+    rel_x, rel_y, speed = np.empty(n), np.empty(n), np.empty(n)
     lane, announced = np.empty(n, dtype=np.int64), np.empty(n, dtype=np.int64)
     for i in range(n):
         rel_x[i] = states[i, 0] - ego_x
         rel_y[i] = states[i, 1] - ego_y
         lane[i] = round(states[i, 6])
         announced[i] = lane[i] + round(intents[i])
-    return rel_x, rel_y, lane, announced
+        speed[i] = np.hypot(states[i, 2], states[i, 3])
+    return rel_x, rel_y, lane, announced, speed
