@@ -99,8 +99,11 @@ def closest_lane(lf, li, x, y, heading):
     best, best_d = -1, np.inf
     for lane in range(lf.shape[0]):
         s, r = local_coordinates(lf, li, lane, x, y)
+        d = abs(r) + max(s - lf[lane, L_LENGTH], 0.0) + max(0.0 - s, 0.0)
+        if not d < best_d:
+            continue  # the angle term is >= 0 and rounding is monotone: d cannot win
         angle = abs(_wrap_to_pi(heading - heading_at(lf, li, lane, s)))
-        d = abs(r) + max(s - lf[lane, L_LENGTH], 0.0) + max(0.0 - s, 0.0) + 1.0 * angle
+        d = d + 1.0 * angle
         if d < best_d:
             best, best_d = lane, d
     return best
@@ -444,7 +447,10 @@ def _handle_collision(ef, ei, a, b, dt):
     if not (ei[a, COLLIDABLE] and ei[b, COLLIDABLE]):
         return
     dx, dy = ef[b, X] - ef[a, X], ef[b, Y] - ef[a, Y]
-    if np.sqrt(dx * dx + dy * dy) > (ef[a, DIAGONAL] + ef[b, DIAGONAL]) / 2 + ef[a, SPEED] * dt:
+    reach = (ef[a, DIAGONAL] + ef[b, DIAGONAL]) / 2 + ef[a, SPEED] * dt
+    if abs(dx) > 1.000001 * reach + 1e-9:
+        return  # farther apart along x alone (a margin over the rounding of the norm)
+    if np.sqrt(dx * dx + dy * dy) > reach:
         return
     # (speed * direction) * dt, the order of Vehicle.velocity * dt
     sa, sb = ef[a, SPEED], ef[b, SPEED]
