@@ -183,6 +183,16 @@ class CompiledTraffic:
         ef_row[:] = floats
         ei_row[:] = ints
 
+    def _acted(self, v, ef_row: np.ndarray, ei_row: np.ndarray) -> None:
+        """What a vehicle's own ``act`` writes into its rows: its action and target lane
+        (highway-env's act decides; the step moves)."""
+        action = v.action
+        if isinstance(action, dict):
+            ef_row[k.STEER] = action.get("steering", 0.0)
+            ef_row[k.ACC] = action.get("acceleration", 0.0)
+        target = getattr(v, "target_lane_index", None)
+        ei_row[k.TARGET_LANE] = self.table.index.get(target, -1) if target is not None else -1
+
     def _state(self, road, read_own: bool = True) -> _RoadState:
         """The road's arrays, kept from step to step. Rows of objects that stay are kept
         when vehicles enter or leave; ``FastRoad.invalidate`` (objects moved by hand)
@@ -282,7 +292,7 @@ class CompiledTraffic:
             if i < n_vehicles:  # a vehicle with its own act, in its place in the order
                 v = entities[i]
                 v.act()
-                self._row(v, ef[i], ei[i])
+                self._acted(v, ef[i], ei[i])
             lo = i + 1
         # the decisions reach the objects with the step (Road.act is always followed by
         # Road.step), so they are written back once
