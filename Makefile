@@ -53,6 +53,7 @@ bench: setup
 	nice -n 10 $(BIN)/python benchmarks/scenario_speed.py --out results/bench.md.new
 	nice -n 10 $(BIN)/python benchmarks/step_phases.py --out results/bench.md.new
 	nice -n 10 $(BIN)/python benchmarks/training_speed.py --out results/bench.md.new
+	nice -n 10 $(BIN)/python benchmarks/learning_floor.py --out results/bench.md.new
 	nice -n 10 $(REPLAY_PYTHON) benchmarks/replay_speed.py --out results/bench.md.new
 	nice -n 10 $(BIN)/python benchmarks/scaling.py --out results/bench.md.new
 	nice -n 10 $(BIN)/python benchmarks/grid_workers.py --out results/bench.md.new
