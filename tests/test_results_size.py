@@ -2,7 +2,11 @@
 
 from pathlib import Path
 
-BUDGET_MB = 60.0
+# The paper grid at its 3 seeds: 42 run folders of 1.2-4 MB (a Robust-HRL policy alone is
+# 2.9 MB), about 85 MB, the reference evaluations (5 MB) and the report's figures and
+# videos (3 MB). Raised from 60 MB when the second seeds had filled that; what else
+# lands in results/ has to fit beside the grid.
+BUDGET_MB = 100.0
 
 
 def test_results_stay_within_the_size_budget():
