@@ -176,3 +176,28 @@ def test_kernels_compile_once_and_load_from_the_cache_in_a_new_process():
     out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True)
     hits, misses = map(int, out.stdout.split())
     assert hits >= 1 and misses == 0
+
+
+@pytest.mark.parametrize("scenario", ["cut-in", "cut-out"])
+def test_trace_lead_and_offset_from_the_arrays_equal_the_objects(scenario):
+    """The trace's target-lane offset, leader gap and leader speed read from the compiled
+    core's arrays equal those of the objects' own methods (lane.local_coordinates,
+    Road.neighbour_vehicles, Vehicle.lane_distance_to), to the bit."""
+    from rampbench.scenarios.truth import lead_and_offset
+
+    env = make(scenario, {"density": "high"})
+    env.reset(seed=4)
+    leaders = 0
+    for k in range(30):
+        env.step(3 if k % 10 == 5 else 1)  # lane changes now and then
+        compiled = lead_and_offset(env.road, env.vehicle)
+        core, env.road.core = env.road.core, None  # the objects' methods
+        try:
+            objects = lead_and_offset(env.road, env.vehicle)
+        finally:
+            env.road.core = core
+        np.testing.assert_array_equal(np.array(compiled), np.array(objects))
+        leaders += not np.isnan(compiled[1])
+        if env._outcome is not None:
+            break
+    assert leaders > 5  # there was a leader to measure most of the time
