@@ -23,11 +23,9 @@ import time
 import torch
 from _common import emit, spread  # benchmarks run as scripts: python benchmarks/NAME.py
 from torch.utils.flop_counter import FlopCounterMode
-from training_speed import MAX_WARM_UP_EPISODES, bare
+from training_speed import bare, learning_agent
 
-from rampbench.config import EnvSettings
-from rampbench.evaluation import make_env, run_episode
-from rampbench.training import build_method
+from rampbench.evaluation import run_episode
 
 
 def product_rate(repeats: int = 5) -> list[float]:
@@ -49,16 +47,7 @@ def product_rate(repeats: int = 5) -> list[float]:
 def learning(method: str, scenario: str, episodes: int, seed: int) -> tuple[float, float]:
     """(products in GFLOP per decision, learning ms per decision above bare stepping) of
     the training loop once every level learns."""
-    settings = EnvSettings(scenario=scenario)
-    agent, info = build_method(method, settings, None, seed, {"learning_starts": 64})
-    env = make_env(EnvSettings(**info["env"]), agent.action_mode)
-    for warm in range(MAX_WARM_UP_EPISODES):
-        stats: list[dict] = []
-        run_episode(env, agent, seed + 999 + warm, deterministic=False, learn=True, stats=stats)
-        if stats:
-            break
-    else:
-        raise RuntimeError(f"{method} did not update in {MAX_WARM_UP_EPISODES} episodes")
+    agent, env = learning_agent(method, scenario, seed)
     n, t0 = 0, time.perf_counter()
     for ep in range(episodes):  # timed without the counter (it slows every operation)
         row, _ = run_episode(env, agent, seed + ep, deterministic=False, learn=True)

@@ -40,9 +40,8 @@ def bare(scenario: str, episodes: int, seed: int) -> float:
     return n / (time.perf_counter() - t0)
 
 
-def training(method: str, scenario: str, episodes: int, seed: int) -> tuple[float, float]:
-    """Decisions/s of the training loop once learning is under way, and the updates per
-    decision it made (the method's documented update-to-data ratio)."""
+def learning_agent(method: str, scenario: str, seed: int):
+    """(method, its environment) once the method updates (learning_starts 64)."""
     settings = EnvSettings(scenario=scenario)
     agent, info = build_method(method, settings, None, seed, {"learning_starts": 64})
     env = make_env(EnvSettings(**info["env"]), agent.action_mode)
@@ -52,9 +51,14 @@ def training(method: str, scenario: str, episodes: int, seed: int) -> tuple[floa
         stats: list[dict] = []
         run_episode(env, agent, seed + 999 + warm, deterministic=False, learn=True, stats=stats)
         if stats:
-            break
-    else:
-        raise RuntimeError(f"{method} did not update in {MAX_WARM_UP_EPISODES} episodes")
+            return agent, env
+    raise RuntimeError(f"{method} did not update in {MAX_WARM_UP_EPISODES} episodes")
+
+
+def training(method: str, scenario: str, episodes: int, seed: int) -> tuple[float, float]:
+    """Decisions/s of the training loop once learning is under way, and the updates per
+    decision it made (the method's documented update-to-data ratio)."""
+    agent, env = learning_agent(method, scenario, seed)
     n, updates, t0 = 0, 0, time.perf_counter()
     for ep in range(episodes):
         stats = []

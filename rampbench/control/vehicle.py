@@ -15,6 +15,7 @@ from highway_env.vehicle.controller import ControlledVehicle
 from numba import njit
 
 from rampbench.control.pid import PID, pid_step
+from rampbench.numerics import not_zero, wrap_to_pi
 
 # a target lane's row for ego_controls: its kind, its geometry (highway-env's
 # StraightLane / SineLane attributes), or, for another lane, the waypoint itself
@@ -49,20 +50,6 @@ def lane_row(lane: AbstractLane) -> np.ndarray | None:
 
 
 @njit(cache=True)
-def _wrap_to_pi(x):
-    return ((x + np.pi) % (2 * np.pi)) - np.pi  # highway_env.utils.wrap_to_pi
-
-
-@njit(cache=True)
-def _not_zero(x, eps=1e-2):  # highway_env.utils.not_zero
-    if abs(x) > eps:
-        return x
-    if x >= 0:
-        return eps
-    return -eps
-
-
-@njit(cache=True)
 def ego_controls(
     lane, check_end, x, y, heading, speed, target_speed, lookahead, ceiling, limits, lateral,
     longitudinal,
@@ -90,10 +77,10 @@ def ego_controls(
         wx = lane[1] + s * lane[3] + lat * lane[5]
         wy = lane[2] + s * lane[4] + lat * lane[6]
     half_length, max_steering, max_deceleration, dt = limits[0], limits[1], limits[2], limits[3]
-    heading_error = _wrap_to_pi(np.arctan2(wy - y, wx - x) - heading)
+    heading_error = wrap_to_pi(np.arctan2(wy - y, wx - x) - heading)
     heading_rate = pid_step(lateral, heading_error, dt)
     # heading rate -> steering through the kinematic bicycle model (as highway-env)
-    slip = np.arcsin(min(max(half_length / _not_zero(speed) * heading_rate, -1.0), 1.0))
+    slip = np.arcsin(min(max(half_length / not_zero(speed) * heading_rate, -1.0), 1.0))
     steering = min(max(np.arctan(2 * np.tan(slip)), -max_steering), max_steering)
     acceleration = pid_step(longitudinal, target_speed - speed, dt)
     acceleration = max(min(acceleration, ceiling), -max_deceleration)

@@ -18,6 +18,10 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from rampbench.numerics import clip as _clip
+from rampbench.numerics import not_zero as _not_zero
+from rampbench.numerics import wrap_to_pi as _wrap_to_pi
+
 # -- entity columns -----------------------------------------------------------------
 # float columns of ``ef``
 X, Y, HEADING, SPEED, TARGET_SPEED, DELTA, TIMER, STEER, ACC = range(9)
@@ -48,25 +52,6 @@ VEHICLE_LENGTH = 5.0  # AbstractLane.VEHICLE_LENGTH
     C_TAU_PURSUIT, C_KP_LATERAL, C_KP_HEADING, C_MAX_STEERING, C_MAX_SPEED, C_MIN_SPEED,
 ) = range(11)  # fmt: skip
 N_C = 11
-
-
-@njit(cache=True)
-def _clip(x, lo, hi):
-    return lo if x < lo else hi if x > hi else x
-
-
-@njit(cache=True)
-def _not_zero(x, eps=1e-2):
-    if abs(x) > eps:
-        return x
-    if x >= 0:
-        return eps
-    return -eps
-
-
-@njit(cache=True)
-def _wrap_to_pi(x):
-    return ((x + np.pi) % (2 * np.pi)) - np.pi
 
 
 # -- lanes (highway_env.road.lane) ------------------------------------------------------
