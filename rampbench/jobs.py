@@ -225,8 +225,10 @@ def run_job(job: Job, root: str) -> JobResult:
                 raise FileNotFoundError(f"{run} is not a finished run")
             sensing = json.loads((run / "config.json").read_text())["env_settings"]["sensing"]
             env_settings = condition_settings(job.scenario, job.condition, sensing)
+            # no traces: the report draws the run's own evaluation traces, and a
+            # condition is complete with its summary
             evaluate_run(run, job.episodes, out_dir=job.folder(base),
-                         env_overrides=env_settings.model_dump(), traces=1)  # fmt: skip
+                         env_overrides=env_settings.model_dump(), traces=0)  # fmt: skip
         else:
             from rampbench.agents import get_method
             from rampbench.evaluation import evaluate, make_env

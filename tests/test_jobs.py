@@ -37,6 +37,9 @@ def test_condition_jobs_evaluate_finished_runs_and_feed_the_report(tmp_path):
     assert result.ok, result.message
     summary = json.loads((early.folder(tmp_path) / "eval_summary.json").read_text())
     assert summary["obstacle"] is True and summary["episodes"] == 1
+    # a condition keeps its rows and summary; traces are the run's own evaluation's
+    assert sorted(p.name for p in early.folder(tmp_path).iterdir()) == [
+        "eval_episodes.csv", "eval_summary.json"]  # fmt: skip
     rows = condition_rows(load_runs(tmp_path / "runs"), load_evaluations(tmp_path))
     assert {(r["condition"], r["method"]) for r in rows} == {
         ("medium", "per-hrl"), ("obstacle", "per-hrl")}  # fmt: skip

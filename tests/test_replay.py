@@ -92,3 +92,38 @@ def test_state_round_trip_continues_identically():
     ib, wb, _ = b.sample(16)
     np.testing.assert_array_equal(ia, ib)
     np.testing.assert_array_equal(wa, wb)
+
+
+def test_checkpoint_state_is_a_tensor_snapshot_and_numpy_states_still_restore(tmp_path):
+    """The state's arrays are tensors (torch.save writes them without pickling), copied
+    from the buffer; a state saved before that (numpy arrays) restores the same."""
+    import torch
+
+    a = _buffer()
+    a.update_td(np.arange(8), np.arange(8, dtype=float), np.arange(8, 0, -1, dtype=float))
+    state = a.state()
+    assert all(isinstance(v, torch.Tensor) for v in state["data"].values())
+    assert isinstance(state["prev_td"], torch.Tensor) and isinstance(state["tree"], torch.Tensor)
+    torch.save(state, tmp_path / "replay.pt")
+    a.data["x"][:] = -1  # the state is a copy, not a view of the live arrays
+    assert state["data"]["x"].tolist() == list(range(8))
+    as_numpy = {**state, "data": {k: v.numpy() for k, v in state["data"].items()},
+                "prev_td": state["prev_td"].numpy(), "tree": state["tree"].numpy()}  # fmt: skip
+    for saved in (torch.load(tmp_path / "replay.pt", weights_only=False), as_numpy):
+        b = _buffer(n=0)
+        b.restore(saved)
+        assert b.data["x"].tolist() == list(range(8))
+        np.testing.assert_array_equal(b.prev_td, a.prev_td)
+        np.testing.assert_array_equal(b.tree.leaf, a.tree.leaf)
+        assert (b.pos, b.size, b.max_priority) == (a.pos, a.size, a.max_priority)
+        ia, wa, _ = _buffer_like(a, state).sample(16)
+        ib, wb, _ = b.sample(16)
+        np.testing.assert_array_equal(ia, ib)
+        np.testing.assert_array_equal(wa, wb)
+
+
+def _buffer_like(buf, state):
+    """A fresh buffer restored from ``state`` (``buf``'s arrays were overwritten)."""
+    fresh = _buffer(n=0, prioritized=buf.prioritized, capacity=buf.capacity)
+    fresh.restore(state)
+    return fresh

@@ -20,6 +20,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import torch
 
 
 class SumTree:
@@ -178,12 +179,17 @@ class ReplayBuffer:
 
     # -- checkpoints --------------------------------------------------------------
     def state(self) -> dict:
-        """Everything needed to continue exactly (only the filled part of the arrays)."""
+        """Everything needed to continue exactly (only the filled part of the arrays).
+
+        The arrays go out as tensors: ``torch.save`` writes a tensor's storage as it is
+        but pickles a numpy array, which made a checkpoint of PER-HRL's full buffer
+        (470 MB) take about 10 s, against 1.4 s as tensors (``benchmarks/replay_speed.py``).
+        """
         n = self.size
         return {
-            "data": {k: v[:n].copy() for k, v in self.data.items()},
-            "prev_td": self.prev_td[:n].copy(),
-            "tree": self.tree.leaf.copy() if self.tree is not None else None,
+            "data": {k: _snapshot(v[:n]) for k, v in self.data.items()},
+            "prev_td": _snapshot(self.prev_td[:n]),
+            "tree": _snapshot(self.tree.leaf) if self.tree is not None else None,
             "max_priority": self.max_priority,
             "pos": self.pos,
             "size": self.size,
@@ -193,10 +199,10 @@ class ReplayBuffer:
     def restore(self, state: dict) -> None:
         n = state["size"]
         for k, v in state["data"].items():
-            self.data[k][:n] = v
-        self.prev_td[:n] = state["prev_td"]
+            self.data[k][:n] = _array(v)
+        self.prev_td[:n] = _array(state["prev_td"])
         if self.tree is not None and state["tree"] is not None:
-            saved = np.asarray(state["tree"])
+            saved = _array(state["tree"])
             if len(saved) != len(self.tree.leaf):
                 # checkpoints of the first release: a binary tree, leaves in its 2nd half
                 saved = saved[len(saved) // 2 :][: len(self.tree.leaf)]
@@ -206,3 +212,13 @@ class ReplayBuffer:
         self.max_priority = state["max_priority"]
         self.pos, self.size = state["pos"], n
         self.rng.bit_generator.state = state["rng"]
+
+
+def _snapshot(a: np.ndarray) -> torch.Tensor:
+    """A copy of ``a`` as a tensor (sharing the copy's memory)."""
+    return torch.from_numpy(a.copy())
+
+
+def _array(v) -> np.ndarray:
+    """A checkpoint's array: a tensor, or a numpy array (checkpoints before tensors)."""
+    return v.numpy() if isinstance(v, torch.Tensor) else np.asarray(v)
