@@ -231,3 +231,50 @@ def test_shifted_histories_share_frames_and_equal_two_passes(switches):
         enc.step_features = lambda flat: rows.append(len(flat)) or step_features(flat)
         enc.forward_shifted(seq, shifted)
         assert sum(rows) == b * (t + 1)
+
+
+def test_compiled_field_values_equal_the_numpy_formulas_to_the_bit():
+    """field_kernel against the numpy formulas (the oracle): real observations of both
+    scenarios with the obstacle, then random scenes — vehicles on the sample points and
+    at rest relative to the ego, masked rows, 1 to 16 vehicles (numpy's pairwise sums
+    start at 8 terms) — under the default constants and others (exponents numpy
+    fast-paths or not)."""
+    observations = []
+    for scenario in ("cut-in", "cut-out"):
+        env = make(scenario, {"obstacle": True})
+        for seed in range(2):
+            obs, _ = env.reset(seed=seed)
+            for _ in range(25):
+                observations.append(obs)
+                obs, _, terminated, truncated, _ = env.step(env.action_space.sample())
+                if terminated or truncated:
+                    break
+    rng = np.random.default_rng(7)
+    base = observations[0]
+    for _ in range(300):
+        obs = {k: v.copy() for k, v in base.items()}
+        n = int(rng.integers(0, 17))
+        cars = rng.normal(0.0, [30.0, 4.0, 8.0, 1.0], (16, 4)).astype(np.float32)
+        cars[: int(rng.integers(0, 3)), :2] = 0.0  # on the ego's point
+        cars[0, 2:4] = obs["ego"][[sf.EGO["vx"], sf.EGO["vy"]]]  # at rest relative to it
+        obs["vehicles"][:, :4] = cars
+        obs["mask"][:] = (np.arange(16) < n) * (rng.random(16) < 0.9)
+        obs["statics"][:] = np.abs(rng.normal(0.0, [20.0, 4.0, 2.0], (2, 3))).astype(np.float32)
+        obs["statics_mask"][:] = rng.random(2) < 0.5
+        ego = obs["ego"]
+        for name, scale in (("lane_offset", 1.5), ("left_marking", 2.0), ("speed", 10.0)):
+            ego[sf.EGO[name]] = np.float32(abs(rng.normal(0.0, scale)))
+        ego[sf.EGO["goal_direction"]] = rng.choice([-1.0, 0.0, 1.0])
+        ego[sf.EGO["left_solid"]], ego[sf.EGO["right_solid"]] = rng.random(2) < 0.5
+        observations.append(obs)
+    configs = [
+        C,
+        {**C, "k_l": 1.5, "k_s": 2.0, "k_k1": 0.5, "k_k2": 0.3, "R": 0.7},
+        {**C, "k_l": 3.0, "k_s": -1.0, "k_k1": 1.0, "M_dashed": 0.4, "min_distance": 2.5},
+    ]
+    for config in configs:
+        for obs in observations:
+            compiled = sf.field_values(obs, config)  # float64, before log(1 + ·)
+            oracle = sf.field_values(obs, config, compiled=False)
+            assert compiled.dtype == oracle.dtype == np.float64
+            assert compiled.tobytes() == oracle.tobytes(), (config, obs)

@@ -31,6 +31,7 @@ from __future__ import annotations
 import numpy as np
 
 from rampbench.control.planner import default_config as planner_defaults
+from rampbench.features import field_kernel
 from rampbench.scenarios.observation import EGO_FEATURES
 
 EGO = {name: i for i, name in enumerate(EGO_FEATURES)}
@@ -176,10 +177,18 @@ def candidate_targets(obs: dict, planner: dict | None = None) -> np.ndarray:
 
 
 def field_features(obs: dict, config: dict | None = None) -> np.ndarray:
-    """The agent's field features, log(1 + ·), ordered as FIELD_FEATURES: E and its parts
-    at the ego; E beside it (toward the goal alongside, 10 m behind, 10 m ahead; the other
+    """The agent's field features, log(1 + ·) of :func:`field_values`."""
+    return np.log1p(field_values(obs, config)).astype(np.float32)
+
+
+def field_values(obs: dict, config: dict | None = None, compiled: bool = True) -> np.ndarray:
+    """The field where the agent reads it, ordered as FIELD_FEATURES: E and its parts at
+    the ego; E beside it (toward the goal alongside, 10 m behind, 10 m ahead; the other
     side alongside); E at each class's predicted position after 1, 2, 3 s, lane keep then
-    lane change."""
+    lane change. ``compiled``: in one call (:mod:`rampbench.features.field_kernel`, the
+    same bits); False evaluates the numpy formulas here, its test oracle."""
+    if compiled:
+        return _compiled_values(obs, config or default_config())
     y_keep, y_change = lane_offsets(obs)
     y_other = y_keep - (y_change - y_keep)
     now = np.array([(0.0, 0.0), *((dx, y_change) for dx in TARGET_OFFSETS_M), (0.0, y_other)])
@@ -189,7 +198,24 @@ def field_features(obs: dict, config: dict | None = None) -> np.ndarray:
                   for t in HORIZONS_S]  # fmt: skip
     for k in range(6):  # keep danger / moderate / safe, change danger / moderate / safe
         out.extend(float(e[k]) for e in by_horizon)
-    return np.log1p(np.asarray(out, dtype=float)).astype(np.float32)
+    return np.asarray(out, dtype=float)
+
+
+_LANE_KEYS = [EGO[k] for k in ("lane_offset", "goal_direction", "left_marking",
+                               "right_marking", "left_solid", "right_solid")]  # fmt: skip
+_MOTION_KEYS = [EGO[k] for k in ("speed", "vx", "vy")]
+_TARGET_OFFSETS = np.array(TARGET_OFFSETS_M)
+_HORIZONS = np.array(HORIZONS_S)
+_SPEED_DELTAS = np.array([CLASS_SPEED_DELTA[c] for c in CLASSES])
+
+
+def _compiled_values(obs: dict, config: dict) -> np.ndarray:
+    ego = obs["ego"]
+    return field_kernel.field_values(
+        ego[_LANE_KEYS], ego[_MOTION_KEYS], obs["statics"], obs["statics_mask"],
+        obs["vehicles"], obs["mask"], field_kernel.constants(config), _TARGET_OFFSETS,
+        _HORIZONS, _SPEED_DELTAS, LANE_WIDTH,
+    )  # fmt: skip
 
 
 def field_grid(obs: dict, xs: np.ndarray, ys: np.ndarray, config: dict | None = None) -> np.ndarray:
