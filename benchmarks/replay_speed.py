@@ -9,18 +9,30 @@ importance weights, gathering the batch (16 floats, an action, a reward) and set
 (|δ| + ε)^α. A third row adds PER-HRL's combined two-level TD error (eqs. 5-6). Median
 and spread of repeated timings, side by side in one run.
 
-    python benchmarks/replay_speed.py [--size 100000] [--batch 64] [--out results/bench.md]
+A second section times a checkpoint of a full PER-HRL buffer (50 000 transitions, s and
+s' as 4 frames of 293 features): writing (``torch_save``, as training does) and loading
+the buffer's state, its arrays as tensors (what ``ReplayBuffer.state`` gives) against the
+same arrays as numpy arrays (what it gave before, which ``torch.save`` pickles).
+
+    python benchmarks/replay_speed.py [--size 100000] [--batch 64] [--checkpoint-repeats 3]
+        [--out results/bench.md]
 """
 
 from __future__ import annotations
 
 import argparse
 import statistics
+import tempfile
+import time
+from pathlib import Path
 
 import numpy as np
 from _common import emit, spread, time_it  # benchmarks run as scripts: python benchmarks/NAME.py
 
+from rampbench.agents.common import torch_save
 from rampbench.agents.replay import ReplayBuffer
+
+PER_HRL_FRAMES = (4, 293)  # PER-HRL's history: 4 decisions of 293 features
 
 
 class LoopSumTree:
@@ -83,12 +95,58 @@ class LoopPrioritizedReplay:
             self.max_priority = max(self.max_priority, priority)
 
 
+def checkpoint_section(capacity: int, repeats: int) -> list[str]:
+    """Write and load times of a full PER-HRL-shaped buffer's state, as tensors and as
+    numpy arrays."""
+    import torch
+
+    fields = {"seq": (PER_HRL_FRAMES, "float32"), "next_seq": (PER_HRL_FRAMES, "float32"),
+              "upper": ((), "int64"), "lower": ((), "int64"), "reward": ((), "float32"),
+              "done": ((), "float32"), "next_change_ok": ((), "float32")}  # fmt: skip
+    buffer = ReplayBuffer(capacity, fields, prioritized=True, seed=0)
+    rng = np.random.default_rng(0)
+    for array in buffer.data.values():
+        array[:] = rng.random(array.shape).astype(array.dtype)
+    buffer.size = capacity
+    tensors = buffer.state()
+    as_numpy = {**tensors, "data": {k: v.numpy() for k, v in tensors["data"].items()},
+                "prev_td": tensors["prev_td"].numpy(), "tree": tensors["tree"].numpy()}  # fmt: skip
+    megabytes = sum(a.nbytes for a in buffer.data.values()) / 1e6
+    lines = [
+        "## Checkpoint of a full PER-HRL replay buffer (`benchmarks/replay_speed.py`)",
+        "",
+        f"{capacity} transitions, s and s' as {PER_HRL_FRAMES[0]} x {PER_HRL_FRAMES[1]}"
+        f" float32 ({megabytes:.0f} MB of arrays); seconds, median (min-max) of {repeats};"
+        " a paper-profile run writes 30 checkpoints",
+        "",
+        "| the buffer's arrays | write s | load s | file MB |",
+        "|---|---|---|---|",
+    ]
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "checkpoint.pt"
+        states = {"as tensors (ours)": tensors, "as numpy arrays (before)": as_numpy}
+        for label, state in states.items():
+            writes, loads = [], []
+            for _ in range(repeats):
+                t0 = time.perf_counter()
+                torch_save({"replay": state}, path)
+                writes.append(time.perf_counter() - t0)
+                t0 = time.perf_counter()
+                torch.load(path, map_location="cpu", weights_only=False)
+                loads.append(time.perf_counter() - t0)
+            size = path.stat().st_size / 1e6
+            lines.append(f"| {label} | {spread(writes, 2)} | {spread(loads, 2)} | {size:.0f} |")
+    return lines
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--size", type=int, default=100_000)
     parser.add_argument("--batch", type=int, default=64)
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--inner", type=int, default=200)
+    parser.add_argument("--checkpoint-repeats", type=int, default=3)
+    parser.add_argument("--checkpoint-size", type=int, default=50_000)
     parser.add_argument("--out", default=None)
     args = parser.parse_args()
     n, b = args.size, args.batch
@@ -168,6 +226,7 @@ def main() -> None:
     if torchrl_note:
         lines += ["", torchrl_note]
     emit(lines, args.out)
+    emit(checkpoint_section(args.checkpoint_size, args.checkpoint_repeats), args.out)
 
 
 if __name__ == "__main__":
