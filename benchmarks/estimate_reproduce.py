@@ -43,6 +43,7 @@ from _common import emit  # benchmarks run as scripts: python benchmarks/NAME.py
 from rampbench.config import PROFILES
 from rampbench.jobs import ConditionJob, EvalJob, reproduce_grid
 from rampbench.report import load_evaluations, load_runs
+from rampbench.report.folders import training_seconds
 
 
 def _per_decision(rows: list[dict], seconds: float | None = None) -> float | None:
@@ -84,7 +85,7 @@ def _per_decision_costs(roots: list[Path], commits: tuple[str, ...] | None = Non
             summary = json.loads((run.path / "eval_summary.json").read_text(encoding="utf-8"))
             if summary.get("wall_time_s") and run.eval:
                 add(greedy, key, _per_decision(run.eval, summary["wall_time_s"]), pooled=False)
-                total = float(run.train[-1]["wall_time_s"]) + summary["wall_time_s"]
+                total = training_seconds(run.train) + summary["wall_time_s"]
                 measured[(*key, run.config.get("profile"), run.seed)] = total
             else:  # evaluations without a wall time: the acting-only training episodes
                 acting = [r for r in run.train if float(r["updates"]) == 0]

@@ -139,3 +139,16 @@ def test_report_writes_the_headline_into_a_readme(tmp_path, monkeypatch):
     result = CliRunner().invoke(app, [*args, "--readme", str(plain)])
     assert result.exit_code == 2 and "no headline block" in result.output
     assert plain.read_text() == "no block here\n"
+
+
+def test_training_time_adds_up_the_stretches_of_a_resumed_run():
+    """A resumed process counts wall_time_s from 0 again; the run's training time is the
+    sum of each stretch's last value (the report's minutes, the estimate's pricing)."""
+    import math
+
+    from rampbench.report.folders import training_seconds
+
+    assert training_seconds([{"wall_time_s": w} for w in (1.0, 2.5, 4.0)]) == 4.0
+    resumed = [{"wall_time_s": w} for w in (1.0, 2.5, 4.0, 0.5, 1.5, 0.25, 3.0)]
+    assert training_seconds(resumed) == 4.0 + 1.5 + 3.0
+    assert math.isnan(training_seconds([]))

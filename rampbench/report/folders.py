@@ -115,5 +115,17 @@ def load_runs(root: Path) -> list[Run]:
     return runs
 
 
+def training_seconds(rows: list[dict]) -> float:
+    """Wall time of a run's training from its episode rows, over resumes: a resumed
+    process counts ``wall_time_s`` from 0 again, so each stretch's last value is added."""
+    total, last = 0.0, math.nan
+    for row in rows:
+        wall = float(row.get("wall_time_s", math.nan))
+        if wall < last:  # a resumed process's first episode
+            total += last
+        last = wall
+    return total + last if rows else math.nan
+
+
 def training_minutes(run: Run) -> float:
-    return float(run.train[-1].get("wall_time_s", math.nan)) / 60.0 if run.train else math.nan
+    return training_seconds(run.train) / 60.0
