@@ -183,7 +183,7 @@ class ReplayBuffer:
 
         The arrays go out as tensors: ``torch.save`` writes a tensor's storage as it is
         but pickles a numpy array, which made a checkpoint of PER-HRL's full buffer
-        (470 MB) take about 10 s, against 1.4 s as tensors (``benchmarks/replay_speed.py``).
+        (470 MB) take 11 s to write, against 1.7 s as tensors (results/bench.md).
         """
         n = self.size
         return {
