@@ -236,7 +236,11 @@ def run_job(job: Job, root: str) -> JobResult:
             folder = job.folder(base)
             shutil.rmtree(folder, ignore_errors=True)  # an unfinished evaluation restarts
             env_settings = condition_settings(job.scenario, job.condition)
-            settings = EvalSettings(method=job.method, env=env_settings, episodes=job.episodes)
+            from rampbench.runs import kept_traces
+
+            traces = kept_traces(job.scenario, job.method, condition=job.condition)
+            settings = EvalSettings(method=job.method, env=env_settings, episodes=job.episodes,
+                                    traces=traces)  # fmt: skip
             cls = get_method(job.method)
             env = make_env(env_settings, cls.action_mode)
             agent = cls(env.observation_space, env.action_space, seed=EVAL_SEED_START)

@@ -24,6 +24,20 @@ from rampbench.training import TrainingError, load_run, train
 from rampbench.variants import resolve
 
 EVALUATION_FILES = ("eval_episodes.csv", "eval_episodes.csv.tmp", "eval_summary.json")
+FIGURE_TRACES = 3  # evaluation traces kept where the report draws from
+
+
+def kept_traces(scenario: str, method: str, variant: str = "", condition: str = "medium") -> int:
+    """Evaluation traces a run or reference evaluation keeps: only those the report
+    draws (``report.figures.fig5_traces``: PER-HRL's cut-in runs, then the rule-based
+    cut-in reference). Any other episode's trace comes back from the policy and the
+    seed (``rampbench evaluate --run DIR --out DIR2``)."""
+    drawn = (
+        scenario == "cut-in"
+        and condition == "medium"
+        and ((method == "per-hrl" and not variant) or method == "rule-based")
+    )
+    return FIGURE_TRACES if drawn else 0
 
 
 class EvaluationExistsError(FileExistsError):
@@ -102,7 +116,8 @@ def complete_run(
     train(method, env_settings, folder, progress=train_progress, **train_kwargs)
     if not evaluate_after:
         return None
-    return evaluate_run(folder, eval_episodes, progress=eval_progress)
+    traces = kept_traces(env_settings.scenario, method, train_kwargs.get("variant") or "")
+    return evaluate_run(folder, eval_episodes, traces=traces, progress=eval_progress)
 
 
 def _refuse_other_shared_parts(folder: Path, reward: str) -> None:

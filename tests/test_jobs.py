@@ -37,6 +37,7 @@ def test_condition_jobs_evaluate_finished_runs_and_feed_the_report(tmp_path):
     assert result.ok, result.message
     summary = json.loads((early.folder(tmp_path) / "eval_summary.json").read_text())
     assert summary["obstacle"] is True and summary["episodes"] == 1
+    assert (early.run_folder(tmp_path) / "traces").is_dir()  # PER-HRL cut-in: Fig. 5's
     # a condition keeps its rows and summary; traces are the run's own evaluation's
     assert sorted(p.name for p in early.folder(tmp_path).iterdir()) == [
         "eval_episodes.csv", "eval_summary.json"]  # fmt: skip
@@ -69,3 +70,14 @@ def test_a_profile_overrides_every_method_config_of_its_runs(tmp_path, monkeypat
     assert config["method_config"]["learning_starts"] == 64
     episodes = (run / "train_episodes.csv").read_text().splitlines()
     assert float(episodes[-1].split(",")[episodes[0].split(",").index("updates")]) > 0
+
+
+def test_evaluations_keep_only_the_traces_the_report_draws():
+    from rampbench.runs import FIGURE_TRACES, kept_traces
+
+    assert kept_traces("cut-in", "per-hrl") == FIGURE_TRACES
+    assert kept_traces("cut-in", "rule-based", condition="medium") == FIGURE_TRACES
+    for args in (("cut-out", "per-hrl"), ("cut-in", "per-hrl", "no-gat"),
+                 ("cut-in", "robust-hrl"), ("cut-out", "rule-based")):  # fmt: skip
+        assert kept_traces(*args) == 0
+    assert kept_traces("cut-in", "rule-based", condition="obstacle") == 0

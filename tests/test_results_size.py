@@ -2,11 +2,11 @@
 
 from pathlib import Path
 
-# The paper grid at its 3 seeds: 42 run folders of 1.2-4 MB (a Robust-HRL policy alone is
-# 2.9 MB), about 85 MB, the reference evaluations (5 MB) and the report's figures and
-# videos (3 MB). Raised from 60 MB when the second seeds had filled that; what else
-# lands in results/ has to fit beside the grid.
-BUDGET_MB = 100.0
+# The paper grid at its 3 seeds is 54 MB: 42 run folders (policies 33 MB, a Robust-HRL
+# one alone 2.7 MB; training rows 13 MB), the reference evaluations, the report's
+# figures and videos. Evaluations keep only the traces the report draws
+# (runs.kept_traces); what else lands in results/ has to fit beside the grid.
+BUDGET_MB = 70.0
 
 
 def test_results_stay_within_the_size_budget():

@@ -15,7 +15,7 @@ from rampbench.report.statistics import FULL_METHOD, TABLES, label_order
 
 def fig5_traces(runs: list[Run], reference_root: Path) -> list[Path]:
     """Where to look for a cut-in with a merge: PER-HRL's evaluation traces by seed,
-    then the rule-based reference's."""
+    then the rule-based reference's (the only traces runs keep: ``runs.kept_traces``)."""
     dirs = [
         r.path / "traces"
         for r in sorted(runs, key=lambda r: r.seed)
