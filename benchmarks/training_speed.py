@@ -4,11 +4,12 @@ Bare: a random policy stepping the environment (nothing else). Training: a metho
 ``act`` + ``observe``, timed once it learns (``learning_starts`` small, and warm-up
 episodes until its first update: a level may wait for longer, as D3QN-DDPG's upper level
 does for a batch of segments), its documented update-to-data ratio (``train_every``)
-unchanged and reported as measured. Both interleaved
-``--repeats`` times; median, spread and the ratio.
+unchanged and reported as measured. Each of the ``--repeats`` measures every method and
+scenario once, in turn, so a drift of the machine's speed reaches them alike; median,
+spread, and each method's learning cost over PER-HRL's in the same repeat.
 
     python benchmarks/training_speed.py [--methods per-hrl,robust-hrl,d3qn-ddpg,hids-drl]
-        [--episodes 6] [--out results/bench.md]
+        [--episodes 6] [--repeats 5] [--out results/bench.md]
 """
 
 from __future__ import annotations
@@ -72,10 +73,11 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--methods", default="per-hrl,robust-hrl,d3qn-ddpg,hids-drl")
     parser.add_argument("--episodes", type=int, default=6)
-    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--out", default=None)
     args = parser.parse_args()
     methods = args.methods.split(",")
+    reference = "per-hrl" if "per-hrl" in methods else methods[0]
     lines = [
         "## Training loop vs bare stepping (`benchmarks/training_speed.py`)",
         "",
@@ -83,27 +85,41 @@ def main() -> None:
         " timed once every level learns (after warm-up episodes until the method's first"
         " update; learning_starts 64), at each method's documented update-to-data ratio;"
         " decisions/s, median (min-max); learning = what a decision of the training loop"
-        " costs above bare stepping (acting, features, replay, updates)",
+        " costs above bare stepping (acting, features, replay, updates). Each repeat"
+        " measures every method and scenario once, in turn, so the machine's drift"
+        f" reaches them alike; / {reference} = a method's learning cost over {reference}'s"
+        " in the same repeat",
         "",
         "| method | scenario | bare stepping | training loop | ratio | learning ms / decision"
-        " | updates / decision |",
-        "|---|---|---|---|---|---|---|",
+        f" | / {reference} | updates / decision |",
+        "|---|---|---|---|---|---|---|---|",
     ]
-    for method in methods:
+    cells = [(m, sc) for m in methods for sc in ("cut-in", "cut-out")]
+    b: dict = {c: [] for c in cells}
+    t: dict = {c: [] for c in cells}
+    ratio: dict = {c: [] for c in cells}
+    for rep in range(args.repeats):
         for scenario in ("cut-in", "cut-out"):
-            b, t, r, cost, ratio = [], [], [], [], []
-            for rep in range(args.repeats):
-                b.append(bare(scenario, args.episodes, 100 * rep))
+            for method in methods:
+                cell = (method, scenario)
+                b[cell].append(bare(scenario, args.episodes, 100 * rep))
                 rate, per_decision = training(method, scenario, args.episodes, 100 * rep)
-                t.append(rate)
-                ratio.append(per_decision)
-                r.append(t[-1] / b[-1])
-                cost.append(1e3 * (1.0 / t[-1] - 1.0 / b[-1]))
-            lines.append(
-                f"| {method} | {scenario} | {spread(b)} | {spread(t)} | {spread(r, 2)} "
-                f"| {spread(cost)} | {spread(ratio, 2)} |"
-            )
-            print(lines[-1], flush=True)
+                t[cell].append(rate)
+                ratio[cell].append(per_decision)
+        print(f"repeat {rep + 1} of {args.repeats} done", flush=True)
+
+    def cost(cell) -> list[float]:
+        return [1e3 * (1.0 / tr - 1.0 / br) for tr, br in zip(t[cell], b[cell], strict=True)]
+
+    for method, scenario in cells:
+        cell = (method, scenario)
+        own, ref = cost(cell), cost((reference, scenario))
+        relative = [a / r for a, r in zip(own, ref, strict=True)]
+        r = [tr / br for tr, br in zip(t[cell], b[cell], strict=True)]
+        lines.append(
+            f"| {method} | {scenario} | {spread(b[cell])} | {spread(t[cell])} | {spread(r, 2)} "
+            f"| {spread(own)} | {spread(relative, 2)} | {spread(ratio[cell], 2)} |"
+        )
     emit(lines, args.out)
 
 
