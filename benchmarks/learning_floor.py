@@ -9,7 +9,8 @@ machine's single-thread float32 rate (a 64 x 256 @ 256 x 1024 product, the large
 shape here, measured in the same run) is the floor of its learning cost per decision;
 the measured cost above bare stepping stands beside it. A method whose floor alone is
 close to another's whole cost cannot get below it without fewer products (a smaller
-network, batch or update ratio).
+network, batch or update ratio): the last column is each floor over PER-HRL's whole
+learning cost in the same run.
 
     python benchmarks/learning_floor.py [--methods per-hrl,robust-hrl,d3qn-ddpg,hids-drl]
         [--episodes 3] [--out results/bench.md]
@@ -69,6 +70,8 @@ def main() -> None:
     parser.add_argument("--scenario", default="cut-in")
     parser.add_argument("--out", default=None)
     args = parser.parse_args()
+    methods = args.methods.split(",")
+    reference = "per-hrl" if "per-hrl" in methods else methods[0]
     rates = product_rate()
     rate = sorted(rates)[len(rates) // 2]
     lines = [
@@ -83,14 +86,16 @@ def main() -> None:
         " 256 x 1024); learning = the measured cost above bare stepping",
         "",
         "| method | products, MFLOP / decision | their time, ms / decision (the floor)"
-        " | learning, ms / decision | floor / learning |",
-        "|---|---|---|---|---|",
+        f" | learning, ms / decision | floor / learning | floor / {reference}'s learning |",
+        "|---|---|---|---|---|---|",
     ]
-    for method in args.methods.split(","):
-        gflop, cost = learning(method, args.scenario, args.episodes, 0)
+    measured = {m: learning(m, args.scenario, args.episodes, 0) for m in methods}
+    for method, (gflop, cost) in measured.items():
         floor = 1e3 * gflop / rate
+        reference_cost = measured[reference][1]
         lines.append(
-            f"| {method} | {1e3 * gflop:.0f} | {floor:.1f} | {cost:.1f} | {floor / cost:.2f} |"
+            f"| {method} | {1e3 * gflop:.0f} | {floor:.1f} | {cost:.1f} | {floor / cost:.2f} "
+            f"| {floor / reference_cost:.2f} |"
         )
         print(lines[-1], flush=True)
     emit(lines, args.out)
