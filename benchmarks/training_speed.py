@@ -95,30 +95,34 @@ def main() -> None:
         "|---|---|---|---|---|---|---|---|",
     ]
     cells = [(m, sc) for m in methods for sc in ("cut-in", "cut-out")]
-    b: dict = {c: [] for c in cells}
-    t: dict = {c: [] for c in cells}
-    ratio: dict = {c: [] for c in cells}
+    bare_rates: dict = {c: [] for c in cells}
+    training_rates: dict = {c: [] for c in cells}
+    update_ratios: dict = {c: [] for c in cells}
     for rep in range(args.repeats):
         for scenario in ("cut-in", "cut-out"):
             for method in methods:
                 cell = (method, scenario)
-                b[cell].append(bare(scenario, args.episodes, 100 * rep))
+                bare_rates[cell].append(bare(scenario, args.episodes, 100 * rep))
                 rate, per_decision = training(method, scenario, args.episodes, 100 * rep)
-                t[cell].append(rate)
-                ratio[cell].append(per_decision)
+                training_rates[cell].append(rate)
+                update_ratios[cell].append(per_decision)
         print(f"repeat {rep + 1} of {args.repeats} done", flush=True)
 
-    def cost(cell) -> list[float]:
-        return [1e3 * (1.0 / tr - 1.0 / br) for tr, br in zip(t[cell], b[cell], strict=True)]
+    def pairs(cell) -> list[tuple[float, float]]:
+        return list(zip(training_rates[cell], bare_rates[cell], strict=True))
+
+    def learning_ms(cell) -> list[float]:
+        return [1e3 * (1.0 / train - 1.0 / bare) for train, bare in pairs(cell)]
 
     for method, scenario in cells:
         cell = (method, scenario)
-        own, ref = cost(cell), cost((reference, scenario))
+        own, ref = learning_ms(cell), learning_ms((reference, scenario))
         relative = [a / r for a, r in zip(own, ref, strict=True)]
-        r = [tr / br for tr, br in zip(t[cell], b[cell], strict=True)]
+        speed_ratio = [train / bare for train, bare in pairs(cell)]
         lines.append(
-            f"| {method} | {scenario} | {spread(b[cell])} | {spread(t[cell])} | {spread(r, 2)} "
-            f"| {spread(own)} | {spread(relative, 2)} | {spread(ratio[cell], 2)} |"
+            f"| {method} | {scenario} | {spread(bare_rates[cell])} "
+            f"| {spread(training_rates[cell])} | {spread(speed_ratio, 2)} | {spread(own)} "
+            f"| {spread(relative, 2)} | {spread(update_ratios[cell], 2)} |"
         )
     emit(lines, args.out)
 
