@@ -1,7 +1,8 @@
 """First-call cost of the compiled kernels: compiled anew vs loaded from numba's cache.
 
-Each measurement is a fresh Python process that builds a cut-in environment and plays
-its first decisions (every kernel runs at least once): with an empty cache directory
+Each measurement is a fresh Python process that builds a cut-in environment, plays its
+first decisions and computes PER-HRL's safety-field features of the last observation
+(every kernel runs at least once): with an empty cache directory
 (``NUMBA_CACHE_DIR``: what the first process on a node pays), then again with that
 directory filled (what every later process pays: a test run, a grid worker, a Ray worker
 on the same node), against the object fast path, which compiles nothing.
@@ -24,18 +25,20 @@ import time
 t0 = time.perf_counter()
 from rampbench.scenarios import make
 from rampbench.scenarios import traffic_core
+from rampbench.features import field_kernel, safety_field
 env = make("cut-in", {PATHS})
 env.reset(seed=0)
 for _ in range(4):
-    env.step(1)
-hits = len(traffic_core.act.stats.cache_hits)
+    obs, *_ = env.step(1)
+safety_field.field_values(obs, compiled={COMPILED})
+hits = len(traffic_core.act.stats.cache_hits) + len(field_kernel.field_values.stats.cache_hits)
 print(time.perf_counter() - t0, hits)
 """
 
 
-def first_decisions(config: str, cache_dir: str) -> tuple[float, int]:
+def first_decisions(config: str, cache_dir: str, compiled: bool = True) -> tuple[float, int]:
     env = {**os.environ, "NUMBA_CACHE_DIR": cache_dir}
-    code = PROBE.replace("{PATHS}", config)
+    code = PROBE.replace("{PATHS}", config).replace("{COMPILED}", str(compiled))
     out = subprocess.run(
         [sys.executable, "-c", code], env=env, check=True, capture_output=True, text=True
     )
@@ -55,15 +58,15 @@ def main() -> None:
             seconds, hit = first_decisions("{}", cache)
             warm.append(seconds)
             hits.append(hit)
-            objects.append(
+            objects.append(  # the field features by their numpy formulas there
                 first_decisions('{"traffic_core": "objects", "sensing": {"filter": "filterpy"}}',
-                                cache)[0]
+                                cache, compiled=False)[0]
             )  # fmt: skip
     lines = [
         "## First-call cost of the compiled kernels (`benchmarks/compile_time.py`)",
         "",
-        f"a fresh process: import, build cut-in, reset, 4 decisions; s, median (min-max) of"
-        f" {args.repeats}",
+        "a fresh process: import, build cut-in, reset, 4 decisions, PER-HRL's safety-field"
+        f" features of the last observation; s, median (min-max) of {args.repeats}",
         "",
         "| path | seconds | |",
         "|---|---|---|",
