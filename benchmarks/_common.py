@@ -7,6 +7,11 @@ import time
 from collections.abc import Callable
 
 
+def reference_method(methods: list[str]) -> str:
+    """The method the others' learning cost is set against: PER-HRL when measured."""
+    return "per-hrl" if "per-hrl" in methods else methods[0]
+
+
 def spread(values: list[float], digits: int = 1) -> str:
     """``median (min-max)`` of repeated measurements."""
     med, lo, hi = statistics.median(values), min(values), max(values)

@@ -22,7 +22,7 @@ import argparse
 import time
 
 import torch
-from _common import emit, spread  # benchmarks run as scripts: python benchmarks/NAME.py
+from _common import emit, reference_method, spread  # benchmarks run as scripts
 from torch.utils.flop_counter import FlopCounterMode
 from training_speed import bare, learning_agent
 
@@ -71,7 +71,7 @@ def main() -> None:
     parser.add_argument("--out", default=None)
     args = parser.parse_args()
     methods = args.methods.split(",")
-    reference = "per-hrl" if "per-hrl" in methods else methods[0]
+    reference = reference_method(methods)
     rates = product_rate()
     rate = sorted(rates)[len(rates) // 2]
     lines = [

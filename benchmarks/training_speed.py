@@ -18,7 +18,7 @@ import argparse
 import time
 
 import numpy as np
-from _common import emit, spread  # benchmarks run as scripts: python benchmarks/NAME.py
+from _common import emit, reference_method, spread  # benchmarks run as scripts
 
 from rampbench.config import EnvSettings
 from rampbench.evaluation import make_env, run_episode
@@ -77,7 +77,7 @@ def main() -> None:
     parser.add_argument("--out", default=None)
     args = parser.parse_args()
     methods = args.methods.split(",")
-    reference = "per-hrl" if "per-hrl" in methods else methods[0]
+    reference = reference_method(methods)
     lines = [
         "## Training loop vs bare stepping (`benchmarks/training_speed.py`)",
         "",
