@@ -24,7 +24,7 @@ PROBE = """
 import time
 t0 = time.perf_counter()
 from rampbench.scenarios import make
-from rampbench.scenarios import traffic_core
+from rampbench.traffic import kernels as traffic_core
 from rampbench.features import field_kernel, safety_field
 env = make("cut-in", {PATHS})
 env.reset(seed=0)

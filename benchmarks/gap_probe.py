@@ -1,5 +1,5 @@
 """Gap awareness of PER-HRL's state: a logistic probe on the encoder output for "a
-target-lane vehicle within 5 m" (rampbench.features.probe), held-out AUC.
+target-lane vehicle within 5 m" (rampbench.probe), held-out AUC.
 
     python benchmarks/gap_probe.py [--policy RUN/policy.pt] [--episodes 40] [--out FILE.md]
 
@@ -20,7 +20,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import emit  # noqa: E402
 
 from rampbench.features.observation import featurize  # noqa: E402
-from rampbench.features.probe import collect, per_hrl_encoder, probe_auc  # noqa: E402
+from rampbench.probe import collect, per_hrl_encoder, probe_auc  # noqa: E402
 
 
 def main() -> None:

@@ -9,7 +9,11 @@ scenario modules load on the first ``gym.make``)::
     env = gym.make("rampbench/CutIn-v0")
 """
 
-import gymnasium as _gym
+from rampbench.runtime import libm_transcendentals as _libm_transcendentals
+
+_libm_transcendentals()  # before numpy loads (gymnasium loads it): rampbench.runtime
+
+import gymnasium as _gym  # noqa: E402
 
 __version__ = "0.1.0"
 

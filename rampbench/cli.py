@@ -7,7 +7,6 @@ exit with code 2; nothing existing is overwritten.
 from __future__ import annotations
 
 import json
-import math
 import sys
 from pathlib import Path
 from typing import Annotated, Any, NoReturn
@@ -17,18 +16,45 @@ from pydantic import ValidationError
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 from rich.table import Table
+from typer.core import TyperGroup
 
-app = typer.Typer(
-    add_completion=False,
-    no_args_is_help=True,
-    help="Evaluation and ablation toolkit for RL lane-change policies at highway ramps.",
-)
+from rampbench.files import jsonable, write_json, write_text
+
+try:  # typer 0.2x carries its own click
+    from typer._click.exceptions import NoArgsIsHelpError, UsageError
+except ImportError:  # earlier typer runs on click
+    from click.exceptions import NoArgsIsHelpError, UsageError  # type: ignore[assignment]
+
 err = Console(stderr=True)
 out = Console()
 
 
-class UsageError(Exception):
-    """A user mistake: reported as one line, exit code 2."""
+class OneLineErrors(TyperGroup):
+    """Usage errors (a bad number, an unknown option, a missing one) as one line and
+    exit code 2, like every other error here — not typer's boxed usage text."""
+
+    def main(self, args=None, prog_name=None, complete_var=None, standalone_mode=True, **extra):
+        try:
+            code = super().main(args, prog_name, complete_var, standalone_mode=False, **extra)
+        except NoArgsIsHelpError as exc:
+            exc.show()  # no arguments: the help, as asked for by no_args_is_help
+            sys.exit(0)
+        except UsageError as exc:
+            err.print(f"[bold red]error:[/] {exc.format_message()}", highlight=False,
+                      soft_wrap=True, markup=True)  # fmt: skip
+            sys.exit(2)
+        except typer.Abort:
+            err.print("interrupted")
+            sys.exit(130)
+        sys.exit(code if isinstance(code, int) else 0)
+
+
+app = typer.Typer(
+    cls=OneLineErrors,
+    add_completion=False,
+    no_args_is_help=True,
+    help="Evaluation and ablation toolkit for RL lane-change policies at highway ramps.",
+)
 
 
 def fail(message: str) -> NoReturn:
@@ -209,14 +235,12 @@ def evaluate(
     except ValueError as exc:  # a variant of another method's switches
         fail(f"variant {variant!r} does not apply to {method}: {exc}")
     if out_dir is not None:
-        # a finished evaluation is never written over; rows without a summary are what a
-        # killed one left, and it starts again
-        if (out_dir / "eval_summary.json").exists():
-            fail(f"{out_dir / 'eval_summary.json'} exists; choose another --out")
+        from rampbench.evaluation import EvaluationExistsError, start_evaluation
+
         try:
-            out_dir.mkdir(parents=True, exist_ok=True)
-            for stale in out_dir.glob("*.tmp"):
-                stale.unlink()
+            start_evaluation(out_dir)
+        except EvaluationExistsError as exc:
+            fail(str(exc))
         except OSError as exc:
             fail(f"cannot create {out_dir}: {exc.strerror}")
     name = f"{method}+{variant}" if variant else method
@@ -227,9 +251,9 @@ def evaluate(
     except OSError as exc:
         fail(f"cannot write in {out_dir}: {exc.strerror or exc}")
     if out_dir is not None:
-        _write_json(out_dir / "eval_summary.json", result)
+        write_json(out_dir / "eval_summary.json", result)
     if as_json:
-        sys.stdout.write(json.dumps(_jsonable(result)) + "\n")
+        sys.stdout.write(json.dumps(jsonable(result)) + "\n")
     else:
         _print_summary(result)
 
@@ -333,9 +357,7 @@ def report(
             text = splice_headline(document, headline[0].read_text(encoding="utf-8"))
         except (OSError, ValueError) as exc:  # UnicodeDecodeError is a ValueError
             fail(f"{readme}: {exc}")
-        tmp = readme.with_name(readme.name + ".tmp")
-        tmp.write_text(text, encoding="utf-8")
-        tmp.replace(readme)
+        write_text(readme, text, event="report_file")
         err.print(f"wrote the headline into {readme}")
 
 
@@ -365,7 +387,7 @@ def diagnose(
     except (FileNotFoundError, KeyError, ValueError, json.JSONDecodeError) as exc:
         fail(f"cannot diagnose {run}: {exc}")
     if as_json:
-        sys.stdout.write(json.dumps(result) + "\n")
+        sys.stdout.write(json.dumps(jsonable(result)) + "\n")
         return
     name = result["method"] + (f"+{result['variant']}" if result["variant"] else "")
     name += "" if policy == "selected" else f" ({policy} policy)"
@@ -409,7 +431,8 @@ def _evaluate_run(
     run: Path, episodes: int, seed: int, as_json: bool, out_dir: Path | None = None,
     overrides: dict | None = None,
 ) -> None:  # fmt: skip
-    from rampbench.runs import EvaluationExistsError, evaluate_run
+    from rampbench.evaluation import EvaluationExistsError
+    from rampbench.runs import evaluate_run
 
     if not run.is_dir():
         fail(f"{run} is not a folder")
@@ -437,7 +460,7 @@ def _evaluate_run(
     except (OSError, KeyError, ValueError, TypeError, AttributeError) as exc:
         fail(f"cannot evaluate run {run}: {exc}")
     if as_json:
-        sys.stdout.write(json.dumps(_jsonable(result)) + "\n")
+        sys.stdout.write(json.dumps(jsonable(result)) + "\n")
     else:
         _print_summary(result)
 
@@ -508,10 +531,15 @@ def train(
         fail(f"method {method!r} does not learn; use rampbench evaluate")
     if workers > 1 or backend != "local":
         from rampbench.jobs import TrainJob
+        from rampbench.training import unfinished
 
-        if obstacle or density != "medium":
-            fail("the job grid trains at medium density without obstacle")
-        # --out is the root of the run folders here too, as for a single process
+        # --out is the root of the run folders here too, and every option of the
+        # single-process path means the same in a job
+        if not resume:
+            for seed in seed_list:
+                folder = run_dir(out_dir, scenario, method, variant or None, seed)
+                if unfinished(folder):
+                    fail(f"{folder} holds an unfinished run; pass --resume to continue it")
         jobs = [
             TrainJob(
                 scenario,
@@ -522,10 +550,19 @@ def train(
                 prof.eval_episodes,
                 profile,
                 runs=out_dir.name,
+                density=density,
+                obstacle=obstacle,
+                checkpoint_every=checkpoint_every,
+                validate_every=n_validate,
+                validate_episodes=n_validation_episodes,
+                evaluate=evaluate_after,
+                resume=resume,
             )  # fmt: skip
             for seed in seed_list
         ]
-        _run_grid(jobs, out_dir.parent, workers, backend, address)
+        results = _run_grid(jobs, out_dir.parent, workers, backend, address)
+        if any(not r.ok for r in results):
+            raise typer.Exit(code=1)
         return
     for seed in seed_list:
         folder = run_dir(out_dir, scenario, method, variant or None, seed)
@@ -733,18 +770,8 @@ def reproduce(
         "jobs": len(results), "ran": sum(r.ok and not r.skipped for r in results),
         "skipped": sum(r.skipped for r in results), "failed": sum(not r.ok for r in results),
     })  # fmt: skip
-    log.write_text(json.dumps(history, indent=2) + "\n", encoding="utf-8")
+    write_json(log, history)
     err.print(f"rampbench reproduce ({profile}): {wall:.0f} s wall time (logged in {log})")
-
-
-def _jsonable(d: dict) -> dict:
-    return {k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in d.items()}
-
-
-def _write_json(path: Path, data: dict) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(_jsonable(data), indent=2) + "\n", encoding="utf-8")
-    tmp.replace(path)
 
 
 def _print_summary(s: dict) -> None:

@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from rampbench.config import DIAGNOSTIC_SEED_START, EnvSettings
-from rampbench.evaluation import make_env
+from rampbench.evaluation import make_env, play_episode
 from rampbench.scenarios.reward import EpisodeReward
 
 
@@ -64,20 +64,20 @@ def value_calibration(
     phases: dict[str, int] = {}  # collisions by the lane-change phase they happened in
     decisions = 0
     for ep in range(episodes):
-        obs, _ = env.reset(seed=seed + ep)
-        agent.reset()
         rewards: list[float] = []
         estimates: list[dict[str, float] | None] = []
         episode_starts: list[dict] = []
-        done = False
-        while not done:
-            action = agent.act(obs, deterministic=True)
+
+        def before_step(obs, action, estimates=estimates) -> None:
             estimates.append(agent.value_estimates())
-            obs, reward, terminated, truncated, info = env.step(action)
-            rewards.append(float(reward))
+
+        def after_step(reward: float, info: dict, rewards=rewards, starts=episode_starts) -> None:
+            rewards.append(reward)
             if info.get("lane_change_start"):
-                episode_starts.append(dict(info["lane_change_start"]))
-            done = terminated or truncated
+                starts.append(dict(info["lane_change_start"]))
+
+        info = play_episode(env, agent, seed + ep, before_step=before_step,
+                            after_step=after_step).info  # fmt: skip
         for start in episode_starts:
             start["outcome"] = info["outcome"]
         starts += episode_starts

@@ -4,12 +4,16 @@ from __future__ import annotations
 
 import copy
 import csv
+import io
 import math
 import os
+import shutil
 import subprocess
 from collections.abc import Callable, Iterable
+from dataclasses import dataclass
 from importlib.metadata import version
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -17,11 +21,12 @@ from rampbench import metrics, trace_files
 from rampbench.agents.base import Method
 from rampbench.config import EvalSettings
 from rampbench.control.planner import PLANNER_VERSION
+from rampbench.files import kill_point
 from rampbench.runtime import keep_freed_memory
 from rampbench.scenarios import ENV_IDS, REWARD_COMPONENTS, RampEnv, make
 from rampbench.scenarios.ramp_env import deep_update
 from rampbench.scenarios.trace import Trace
-from rampbench.scenarios.traffic import TRAFFIC_VERSION
+from rampbench.traffic.flow import TRAFFIC_VERSION
 
 ProgressHook = Callable[[int, dict], None]
 
@@ -36,6 +41,58 @@ def make_env(settings_env, action_mode: str, extra: dict | None = None) -> RampE
     return make(settings_env.scenario, config)
 
 
+@dataclass
+class Played:
+    """What one episode left: the last step's ``info``, whether it ended (or was cut
+    short by ``max_decisions``), its decisions and its return, whole and by eq. 7's
+    terms."""
+
+    info: dict
+    done: bool
+    decisions: int
+    reward: float
+    reward_parts: dict[str, float]
+
+
+def play_episode(
+    env: RampEnv,
+    method: Method,
+    seed: int,
+    deterministic: bool = True,
+    learn: bool = False,
+    stats: list[dict] | None = None,
+    before_step: Callable[[dict, Any], None] | None = None,
+    after_step: Callable[[float, dict], None] | None = None,
+    max_decisions: int | None = None,
+) -> Played:
+    """The one episode loop (training, validation, evaluation, render, diagnose): reset
+    on ``seed``, act, step until the episode ends (or ``max_decisions``). With ``learn``
+    the method observes every transition and its training statistics go to ``stats``;
+    ``before_step(obs, action)`` and ``after_step(reward, info)`` let a caller watch."""
+    obs, info = env.reset(seed=seed)
+    method.reset()
+    parts = dict.fromkeys(REWARD_COMPONENTS, 0.0)
+    total, decisions, done = 0.0, 0, False
+    while not done and (max_decisions is None or decisions < max_decisions):
+        action = method.act(obs, deterministic=deterministic)
+        if before_step is not None:
+            before_step(obs, action)
+        next_obs, reward, terminated, truncated, info = env.step(action)
+        if learn:
+            result = method.observe(obs, action, reward, next_obs, terminated, truncated, info)
+            if result and stats is not None:
+                stats.append(result)
+        if after_step is not None:
+            after_step(float(reward), info)
+        obs = next_obs
+        total += reward
+        decisions += 1
+        for k, v in info["rewards"].items():
+            parts[k] += v
+        done = terminated or truncated
+    return Played(info, done, decisions, total, parts)
+
+
 def run_episode(
     env: RampEnv,
     method: Method,
@@ -44,25 +101,9 @@ def run_episode(
     learn: bool = False,
     stats: list[dict] | None = None,
 ) -> tuple[dict, Trace | None]:
-    """Play one episode; returns its metrics row and its trace. With ``learn`` the method
-    observes every transition; its training statistics are appended to ``stats``."""
-    obs, info = env.reset(seed=seed)
-    method.reset()
-    parts = dict.fromkeys(REWARD_COMPONENTS, 0.0)
-    total, decisions, done = 0.0, 0, False
-    while not done:
-        action = method.act(obs, deterministic=deterministic)
-        next_obs, reward, terminated, truncated, info = env.step(action)
-        if learn:
-            result = method.observe(obs, action, reward, next_obs, terminated, truncated, info)
-            if result and stats is not None:
-                stats.append(result)
-        obs = next_obs
-        total += reward
-        decisions += 1
-        for k, v in info["rewards"].items():
-            parts[k] += v
-        done = terminated or truncated
+    """Play one episode (:func:`play_episode`); returns its metrics row and its trace."""
+    played = play_episode(env, method, seed, deterministic, learn, stats)
+    info = played.info
     trace = env.trace
     row: dict = {"seed": seed, "outcome": info["outcome"], "reason": info["reason"]}
     if trace is not None:
@@ -71,9 +112,9 @@ def run_episode(
                 trace.ego(), trace.others(), info["outcome"], trace.counterfactual()
             )
         )
-    row["reward"] = total
-    row.update({f"reward_{k}": v for k, v in parts.items()})
-    row["decisions"] = decisions
+    row["reward"] = played.reward
+    row.update({f"reward_{k}": v for k, v in played.reward_parts.items()})
+    row["decisions"] = played.decisions
     return row, trace
 
 
@@ -86,6 +127,27 @@ def write_trace(trace: Trace, path: Path) -> None:
         tables.append(("counterfactual", counterfactual))
     for name, table in tables:
         trace_files.write_table(trace_files.table_path(path, name), table)
+
+
+class EvaluationExistsError(FileExistsError):
+    """The target folder holds a finished evaluation already."""
+
+
+# what an evaluation writes in its folder (a run folder's own, or a folder of its own)
+EVALUATION_FILES = ("eval_episodes.csv", "eval_episodes.csv.tmp", "eval_summary.json.tmp")
+
+
+def start_evaluation(target: Path) -> None:
+    """The one restart rule of an evaluation, whoever starts it: finished once its
+    ``eval_summary.json`` is written, and then never written over
+    (:class:`EvaluationExistsError`); rows, temporaries and traces without a summary are
+    what an interrupted one left, and they go, so that it starts again."""
+    if (target / "eval_summary.json").exists():
+        raise EvaluationExistsError(f"{target / 'eval_summary.json'} exists; choose another --out")
+    for stale in EVALUATION_FILES:
+        (target / stale).unlink(missing_ok=True)
+    shutil.rmtree(target / "traces", ignore_errors=True)
+    target.mkdir(parents=True, exist_ok=True)
 
 
 class CsvRows:
@@ -102,7 +164,14 @@ class CsvRows:
         if self._writer is None:
             self._writer = csv.DictWriter(self._fh, fieldnames=list(row))
             self._writer.writeheader()
-        self._writer.writerow({k: _fmt(v) for k, v in row.items()})
+        line = io.StringIO(newline="")
+        csv.DictWriter(line, fieldnames=self._writer.fieldnames).writerow(
+            {k: _fmt(v) for k, v in row.items()}
+        )
+        text = line.getvalue()
+        self._fh.write(text[: len(text) // 2])  # a kill here leaves a row cut short
+        kill_point("evaluation_row", self._fh)
+        self._fh.write(text[len(text) // 2 :])
         self._fh.flush()
 
     def close(self) -> None:
@@ -185,7 +254,8 @@ def git_commit() -> str:
 def summary(
     method_name: str, settings: EvalSettings, rows: Iterable[dict], variant: str = ""
 ) -> dict:
-    """The JSON summary of DESIGN.md (rates in %), with the settings that made it."""
+    """An evaluation's ``eval_summary.json`` (rates in %; ``docs/metrics.md``), with the
+    settings that made it."""
     rows = list(rows)
     agg = metrics.summarize(rows)
     n = len(rows)

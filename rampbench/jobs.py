@@ -43,6 +43,14 @@ class TrainJob:
     eval_episodes: int
     profile: str
     runs: str = "runs"  # the folder of run folders under the grid's root
+    # what `rampbench train` may set for a single run; the grid's defaults otherwise
+    density: str = "medium"
+    obstacle: bool = False
+    checkpoint_every: int = 50
+    validate_every: int | None = None  # None: the profile's
+    validate_episodes: int | None = None  # None: the profile's
+    evaluate: bool = True  # False: trained and selected is complete
+    resume: bool = True  # False: an unfinished run folder is an error, as in `train`
 
     def folder(self, root: Path) -> Path:
         from rampbench.training import run_dir
@@ -52,6 +60,8 @@ class TrainJob:
 
     def complete(self, root: Path) -> bool:
         f = self.folder(root)
+        if not self.evaluate:
+            return (f / "selection.json").exists()
         return (f / "DONE").exists() and (f / "eval_summary.json").exists()
 
     def label(self) -> str:
@@ -200,7 +210,6 @@ def expected_runs(profile: str) -> int:
 
 def run_job(job: Job, root: str) -> JobResult:
     """Run one job in this process (the pool's unit of work)."""
-    import shutil
 
     base = Path(root)
     t0 = time.perf_counter()
@@ -211,11 +220,18 @@ def run_job(job: Job, root: str) -> JobResult:
             from rampbench.runs import complete_run
 
             prof = PROFILES[job.profile]
-            complete_run(job.method, EnvSettings(scenario=job.scenario), job.folder(base),
-                         eval_episodes=job.eval_episodes, seed=job.seed, episodes=job.episodes,
-                         variant=job.variant or None, profile=job.profile, resume=True,
-                         validate_every=prof.validate_every,
-                         validate_episodes=prof.validate_episodes,
+            env_settings = EnvSettings(scenario=job.scenario, density=job.density,
+                                       obstacle=job.obstacle)  # fmt: skip
+            validate_every = prof.validate_every if job.validate_every is None else (
+                job.validate_every)  # fmt: skip
+            validate_episodes = prof.validate_episodes if job.validate_episodes is None else (
+                job.validate_episodes)  # fmt: skip
+            complete_run(job.method, env_settings, job.folder(base),
+                         eval_episodes=job.eval_episodes, evaluate_after=job.evaluate,
+                         seed=job.seed, episodes=job.episodes, variant=job.variant or None,
+                         profile=job.profile, resume=job.resume,
+                         checkpoint_every=job.checkpoint_every, validate_every=validate_every,
+                         validate_episodes=validate_episodes,
                          method_config=dict(prof.method_config) or None)  # fmt: skip
         elif isinstance(job, ConditionJob):
             from rampbench.runs import evaluate_run
@@ -231,10 +247,11 @@ def run_job(job: Job, root: str) -> JobResult:
                          env_overrides=env_settings.model_dump(), traces=0)  # fmt: skip
         else:
             from rampbench.agents import get_method
-            from rampbench.evaluation import evaluate, make_env
+            from rampbench.evaluation import evaluate, make_env, start_evaluation
+            from rampbench.files import write_json
 
             folder = job.folder(base)
-            shutil.rmtree(folder, ignore_errors=True)  # an unfinished evaluation restarts
+            start_evaluation(folder)  # an unfinished evaluation restarts
             env_settings = condition_settings(job.scenario, job.condition)
             from rampbench.runs import kept_traces
 
@@ -247,21 +264,11 @@ def run_job(job: Job, root: str) -> JobResult:
             t_eval = time.perf_counter()
             _, result = evaluate(agent, settings, out_dir=folder)
             result["wall_time_s"] = round(time.perf_counter() - t_eval, 1)
-            _write_json(folder / "eval_summary.json", result)
+            write_json(folder / "eval_summary.json", result)
         return JobResult(job, True, False, time.perf_counter() - t0)
     except Exception as exc:  # noqa: BLE001 - one failing job must not stop the grid
         detail = "".join(traceback.format_exception_only(type(exc), exc)).strip()
         return JobResult(job, False, False, time.perf_counter() - t0, detail)
-
-
-def _write_json(path: Path, data: dict) -> None:
-    import json
-    import math
-
-    clean = {k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in data.items()}
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(clean, indent=2) + "\n", encoding="utf-8")
-    tmp.replace(path)
 
 
 def run_local(

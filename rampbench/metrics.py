@@ -7,7 +7,7 @@ Definitions (DESIGN.md):
   change, the mean over the after-window samples — the moving vehicles of the target
   lane up to 100 m behind the ego, at each simulation step of the 5 s after the change
   completes — of their real speed minus their speed in the same traffic copied at the
-  change's start without the ego (:mod:`rampbench.scenarios.counterfactual`); a change
+  change's start without the ego (:mod:`rampbench.traffic.counterfactual`); a change
   with nobody behind scores 0 and is counted (``lane_changes_nobody_behind``); the
   episode's ΔV is the mean over its changes, NaN without one. Negative: the ego slowed
   the target lane;

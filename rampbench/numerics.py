@@ -1,6 +1,6 @@
 """highway-env's scalar helpers (``highway_env.utils``) as numba functions, for the
-kernels that port its code: the traffic core (``scenarios/traffic_core.py``) and the
-ego's controller (``control/vehicle.py``)."""
+kernels that port its code: the traffic core (``traffic/kernels.py``) and the
+ego's controller (``vehicle/ego.py``)."""
 
 from __future__ import annotations
 

@@ -21,6 +21,7 @@ from PIL import Image, ImageDraw
 
 from rampbench.agents.base import Method
 from rampbench.control.planner import LOWER_ACTIONS, UPPER_ACTIONS, decode
+from rampbench.evaluation import play_episode
 from rampbench.features.safety_field import field_grid
 from rampbench.scenarios import RampEnv, make
 
@@ -161,19 +162,20 @@ def render_episode(
             if frame is not None:
                 frames.append(annotate(frame, e, scene, None, scale))
 
-    obs, info = env.reset(seed=seed)
-    method.reset()
-    env.frame_sink = capture
-    decisions, done = 0, False
-    while not done and (max_decisions is None or decisions < max_decisions):
-        action = method.act(obs, deterministic=True)
+    decided = 0
+
+    def before_step(obs: dict, action) -> None:
+        nonlocal scene, scale, decided
         scene = sensed_scene(env, obs, method, decision_text(env, action))
-        if decisions == 0 and scene.safety_field is not None and (scene.safety_field > 0).any():
+        decided += 1
+        if decided == 1 and scene.safety_field is not None and (scene.safety_field > 0).any():
             scale = float(np.percentile(scene.safety_field[scene.safety_field > 0], 95))
-        obs, _, terminated, truncated, info = env.step(action)
-        decisions += 1
-        done = terminated or truncated
-    outcome = info["outcome"] if done else "cut short"
+
+    env.frame_sink = capture  # frames come from the steps, never from the reset
+    played = play_episode(env, method, seed, before_step=before_step,
+                          max_decisions=max_decisions)  # fmt: skip
+    decisions = played.decisions
+    outcome = played.info["outcome"] if played.done else "cut short"
     last = env.render()
     if last is not None:  # hold the end for a second, with the outcome
         frames += [annotate(last, env, scene, outcome, scale)] * 10

@@ -11,19 +11,17 @@ leave the run folder untouched.
 from __future__ import annotations
 
 import json
-import os
-import shutil
 import time
 from pathlib import Path
 
 from rampbench import shared_parts
 from rampbench.config import EVAL_SEED_START, EnvSettings, EvalSettings
-from rampbench.evaluation import ProgressHook, evaluate
+from rampbench.evaluation import ProgressHook, evaluate, start_evaluation
+from rampbench.files import write_json, write_text
 from rampbench.training import ProgressHook as TrainProgressHook
 from rampbench.training import TrainingError, load_run, train
 from rampbench.variants import resolve
 
-EVALUATION_FILES = ("eval_episodes.csv", "eval_episodes.csv.tmp", "eval_summary.json")
 FIGURE_TRACES = 3  # evaluation traces kept where the report draws from
 
 
@@ -38,16 +36,6 @@ def kept_traces(scenario: str, method: str, variant: str = "", condition: str = 
         and ((method == "per-hrl" and not variant) or method == "rule-based")
     )
     return FIGURE_TRACES if drawn else 0
-
-
-class EvaluationExistsError(FileExistsError):
-    """The target folder holds a finished evaluation already."""
-
-
-def _atomic_json(path: Path, data: dict) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(data, indent=2, default=str) + "\n", encoding="utf-8")
-    os.replace(tmp, path)
 
 
 def evaluate_run(
@@ -67,15 +55,7 @@ def evaluate_run(
     sensing) change the condition; the summary records it and the run it came from."""
     agent, config = load_run(folder)
     target = folder if out_dir is None else out_dir
-    # an evaluation is finished once its summary is written; rows without one are what
-    # an interrupted evaluation left, and it starts again
-    if (target / "eval_summary.json").exists():
-        raise EvaluationExistsError(f"{target / 'eval_summary.json'} exists; choose another --out")
-    for stale in EVALUATION_FILES:  # an interrupted evaluation restarts
-        (target / stale).unlink(missing_ok=True)
-    (target / "eval_summary.json.tmp").unlink(missing_ok=True)
-    shutil.rmtree(target / "traces", ignore_errors=True)
-    target.mkdir(parents=True, exist_ok=True)
+    start_evaluation(target)
     env = EnvSettings(**{**config["env_settings"], **(env_overrides or {})})
     settings = EvalSettings(
         method=config["method"], env=env, episodes=episodes, seed=seed, traces=traces
@@ -89,9 +69,9 @@ def evaluate_run(
         train_seed=config["seed"], profile=config["profile"], run="/".join(folder.parts[-3:]),
         wall_time_s=round(time.perf_counter() - t0, 1),
     )  # fmt: skip
-    _atomic_json(target / "eval_summary.json", result)
+    write_json(target / "eval_summary.json", result)
     if out_dir is None:
-        (folder / "DONE").write_text("done\n", encoding="utf-8")
+        write_text(folder / "DONE", "done\n")
     return result
 
 
@@ -111,7 +91,7 @@ def complete_run(
     requested = env_settings.model_copy(update=resolve(train_kwargs.get("variant"))["env"])
     _refuse_other_shared_parts(folder, requested.reward)
     if (folder / "eval_summary.json").exists():  # evaluated; DONE may be what a kill cut
-        (folder / "DONE").write_text("done\n", encoding="utf-8")
+        write_text(folder / "DONE", "done\n")
         return None
     train(method, env_settings, folder, progress=train_progress, **train_kwargs)
     if not evaluate_after:

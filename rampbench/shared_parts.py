@@ -5,7 +5,7 @@ versions it started with; the report lists the versions its tables rest on."""
 from __future__ import annotations
 
 from rampbench.control.planner import PLANNER_VERSION
-from rampbench.scenarios.traffic import TRAFFIC_VERSION
+from rampbench.traffic.flow import TRAFFIC_VERSION
 
 Parts = tuple[str, str, str]  # (traffic, planner, reward)
 

@@ -11,11 +11,12 @@ from __future__ import annotations
 import csv
 import gzip
 import io
-import os
 from collections.abc import Iterable, Mapping
 from pathlib import Path
 
 import numpy as np
+
+from rampbench.files import write_bytes
 
 EXT = ".csv.gz"
 
@@ -33,10 +34,10 @@ def write_table(path: Path, table: Mapping[str, Iterable]) -> None:
     w.writerow(keys)
     for r in zip(*(table[k] for k in keys), strict=True):
         w.writerow([f"{x:.4f}" if isinstance(x, float | np.floating) else x for x in r])
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "wb") as raw, gzip.GzipFile(filename="", mode="wb", fileobj=raw, mtime=0) as gz:
+    packed = io.BytesIO()
+    with gzip.GzipFile(filename="", mode="wb", fileobj=packed, mtime=0) as gz:
         gz.write(text.getvalue().encode("utf-8"))
-    os.replace(tmp, path)
+    write_bytes(path, packed.getbuffer())
 
 
 def read_table(path: Path) -> list[dict[str, float]]:

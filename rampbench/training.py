@@ -1,6 +1,6 @@
 """The shared training loop: run folder, per-episode rows, checkpoints, exact resume.
 
-Run folder (DESIGN.md): ``config.json`` (resolved config, versions, commit),
+Run folder (``docs/commands.md``): ``config.json`` (resolved config, versions, commit),
 ``train_episodes.csv`` (a row per finished episode, flushed at once),
 ``checkpoint.pt`` (everything to resume: method state with replay and random states,
 the episode count; written atomically every ``checkpoint_every`` episodes and at the
@@ -29,6 +29,7 @@ one (but for wall-time columns).
 from __future__ import annotations
 
 import csv
+import io
 import json
 import math
 import os
@@ -45,6 +46,7 @@ from rampbench.agents.base import Method, get_method
 from rampbench.agents.common import torch_save
 from rampbench.config import EVAL_SEED_START, VALIDATION_SEED_START, EnvSettings
 from rampbench.evaluation import git_commit, make_env, run_episode
+from rampbench.files import kill_point, write_json, write_text
 from rampbench.scenarios import ENV_IDS
 from rampbench.variants import method_overrides, resolve
 
@@ -70,13 +72,13 @@ def run_dir(root: Path, scenario: str, method: str, variant: str | None, seed: i
 
 
 def _atomic_json(path: Path, data: dict) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(data, indent=2, sort_keys=True) + "\n", encoding="utf-8")
-    os.replace(tmp, path)
+    write_json(path, data, sort_keys=True)
 
 
-def _atomic_torch(path: Path, data: dict) -> None:
-    torch_save(data, path)
+def unfinished(out: Path) -> bool:
+    """Whether ``out`` holds a run that started training and has not been selected."""
+    started = (out / "checkpoint.pt").exists() or (out / "train_episodes.csv").exists()
+    return started and not (out / "selection.json").exists()
 
 
 def build_method(
@@ -105,25 +107,29 @@ class _Rows:
                 # a row cut short (the disk filled, the process was killed) is dropped
                 rows = [r for r in csv.DictReader(fh) if None not in r.values() and keep(r)]
         self.fields = list(rows[0]) if rows else None
-        tmp = path.with_name(path.name + ".tmp")
-        with open(tmp, "w", newline="", encoding="utf-8") as fh:
-            if self.fields:
-                w = csv.DictWriter(fh, fieldnames=self.fields)
-                w.writeheader()
-                w.writerows(rows)
-        os.replace(tmp, path)
+        kept = io.StringIO(newline="")
+        if self.fields:
+            w = csv.DictWriter(kept, fieldnames=self.fields)
+            w.writeheader()
+            w.writerows(rows)
+        write_text(path, kept.getvalue())
         self.fh = open(path, "a", newline="", encoding="utf-8")  # noqa: SIM115
 
     def write(self, row: dict) -> None:
+        text = io.StringIO(newline="")
         if self.fields is None:
             self.fields = list(row)
-            csv.DictWriter(self.fh, fieldnames=self.fields).writeheader()
-        csv.DictWriter(self.fh, fieldnames=self.fields).writerow(
+            csv.DictWriter(text, fieldnames=self.fields).writeheader()
+        csv.DictWriter(text, fieldnames=self.fields).writerow(
             {
                 k: (repr(round(v, 6)) if isinstance(v, float) and not math.isnan(v) else v)
                 for k, v in row.items()
             }  # fmt: skip
         )
+        line = text.getvalue()
+        self.fh.write(line[: len(line) // 2])  # a kill here leaves a row cut short
+        kill_point("training_row", self.fh)
+        self.fh.write(line[len(line) // 2 :])
         self.fh.flush()
 
     def close(self) -> None:
@@ -153,8 +159,7 @@ def train(
     if (out / "selection.json").exists():
         return out  # trained
     checkpoint_path = out / "checkpoint.pt"
-    has_state = checkpoint_path.exists() or (out / "train_episodes.csv").exists()
-    if has_state and not resume:
+    if unfinished(out) and not resume:
         raise TrainingError(f"{out} holds an unfinished run; pass --resume to continue it")
     for stale in out.glob("*.tmp"):  # what a killed write left; it never took a real name
         stale.unlink()
@@ -242,10 +247,10 @@ def train(
                     agent.save(out / "best_policy.pt.tmp")
                     os.replace(out / "best_policy.pt.tmp", out / "best_policy.pt")
             if done % checkpoint_every == 0 or done == episodes:
-                _atomic_torch(
-                    checkpoint_path,
+                torch_save(
                     {"method": agent.checkpoint_state(), "episodes_done": done,
                      "best_validation": best},
+                    checkpoint_path, event="checkpoint",
                 )  # fmt: skip
             if progress is not None:
                 progress(done, episodes, row)
@@ -321,10 +326,13 @@ def load_run(path: Path, policy_name: str = "selected") -> tuple[Method, dict]:
         env_settings = EnvSettings(**config["env_settings"])
         method, method_config, seed = config["method"], config["method_config"], config["seed"]
         expected = {"method": (method, str), "method_config": (method_config, dict),
-                    "seed": (seed, int), "variant": (config.get("variant") or "", str)}  # fmt: skip
+                    "seed": (seed, int), "variant": (config.get("variant", ""), str)}  # fmt: skip
         for key, (value, kind) in expected.items():
             if not isinstance(value, kind) or isinstance(value, bool):
                 raise TypeError(f"{key} is {value!r}, not a {kind.__name__}")
+        if seed < 0:
+            raise ValueError(f"seed is {seed}, not a run seed (>= 0)")
+        resolve(config.get("variant") or None)  # an unknown variant: KeyError
     except (ValueError, KeyError, TypeError) as exc:  # JSON, UTF-8, settings, keys, types
         raise ValueError(f"{config_path}: not a run's config ({_reason(exc)})") from exc
     policy = path / POLICY_FILES[policy_name]

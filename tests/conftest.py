@@ -1,5 +1,10 @@
 import os
 
+from rampbench.runtime import libm_transcendentals
+
+# before any test module imports numpy: the same bits on every x86 machine
+assert libm_transcendentals(), "numpy was imported before the tests' conftest"
+
 # rgb_array rendering is offscreen already; SDL_VIDEODRIVER=dummy would make it black
 os.environ.setdefault("MPLBACKEND", "Agg")
 

@@ -4,6 +4,8 @@ and a finished run is never changed (checksums)."""
 
 import json
 import shutil
+import tempfile
+from pathlib import Path
 
 import pytest
 from conftest import checksums
@@ -24,7 +26,8 @@ def _one_clean_line(result) -> None:
     assert result.exit_code == 2, (result.exit_code, result.output)
     assert "Traceback" not in result.output
     text = result.output.strip()
-    assert text and "error" in text.lower(), text
+    assert len(text.splitlines()) == 1, text  # one line, never a usage box
+    assert text.lower().startswith("error:"), text
 
 
 def _invalid(valid: set[str]):
@@ -89,11 +92,8 @@ def test_numbers_out_of_range_or_not_numbers(command, option, value, tmp_path):
     if command == "render" and option == "--episodes":
         option = "--every"
     if option == "--seed" and isinstance(value, int) and value == 0:
-        value = -1  # seed 0 is a valid seed
-    result = runner.invoke(app, [command, *base, option, str(value)])
-    if option == "--seed" and isinstance(value, int) and value >= 0:
-        return
-    _one_clean_line(result)
+        value = -1  # seed 0 is a valid seed; every other generated value is not
+    _one_clean_line(runner.invoke(app, [command, *base, option, str(value)]))
 
 
 @pytest.fixture(scope="module")
@@ -136,16 +136,17 @@ def test_damaged_run_folders_fail_cleanly_and_change_nothing(runs, name, how, cu
     shutil.copytree(source, run)
     _damage(run / name, how, cut)
     before = checksums(run)
+    out = Path(tempfile.mkdtemp(dir=tmp_path)) / "out"  # examples share tmp_path
     result = runner.invoke(app, ["evaluate", "--run", str(run), "--episodes", "1",
-                                 "--out", str(tmp_path / f"out-{name}-{how}")])  # fmt: skip
+                                 "--out", str(out)])  # fmt: skip
     assert checksums(run) == before
     if name in ("eval_summary.json", "selection.json"):
-        # not read to re-evaluate elsewhere: a clean success, or a clean error
-        assert result.exit_code in (0, 2), result.output
-        assert "Traceback" not in result.output
+        # neither is read to re-evaluate a run elsewhere: the evaluation goes on
+        assert result.exit_code == 0, result.output
+        assert (out / "eval_summary.json").exists()
         return
     _one_clean_line(result)
-    assert name in result.output or "config.json" in result.output or "policy" in result.output
+    assert name in result.output, result.output  # the message names the damaged file
 
 
 @FUZZ
@@ -174,10 +175,11 @@ def test_config_values_of_the_wrong_type(runs, key, value, tmp_path):
     result = runner.invoke(app, ["evaluate", "--run", str(run), "--episodes", "1",
                                  "--out", str(tmp_path / "o")])  # fmt: skip
     assert checksums(run) == before
-    if result.exit_code == 0:  # a value the run tolerates (a variant label, say)
+    if key == "seed" and type(value) is int and value >= 0:  # another seed: a valid run
+        assert result.exit_code == 0, result.output
         shutil.rmtree(tmp_path / "o")
         return
-    _one_clean_line(result)
+    _one_clean_line(result)  # anything else is refused, never silently used
 
 
 def test_another_methods_policy_and_unknown_config_keys(runs, tmp_path):

@@ -118,9 +118,11 @@ def test_reproduce_runs_its_grid_reports_and_logs_each_invocation(tmp_path, monk
     first, second = json.loads((tmp_path / "reproduce.json").read_text())
     assert (first["jobs"], first["ran"], first["failed"]) == (2, 2, 0)
     assert (second["ran"], second["skipped"]) == (0, 2)
-    # (wall times are not compared: with the compiled core both invocations are mostly
-    # the report, and the second can take as long as the first)
-    assert first["profile"] == "smoke" and first["wall_time_s"] >= 0 <= second["wall_time_s"]
+    # (wall times are not compared with each other: with the compiled core both
+    # invocations are mostly the report, and the second can take as long as the first;
+    # each is measured, so each is above zero)
+    assert first["profile"] == second["profile"] == "smoke"
+    assert first["wall_time_s"] > 0 and second["wall_time_s"] > 0
 
 
 def test_evaluate_applies_a_variant_to_a_reference_method():

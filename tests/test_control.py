@@ -5,11 +5,12 @@ import pytest
 from highway_env.road.lane import StraightLane
 from highway_env.vehicle.kinematics import Vehicle
 
-from rampbench.control import PIDVehicle, WaypointPlanner, decode, encode
+from rampbench.control import WaypointPlanner, decode, encode
 from rampbench.control.following import acceleration_ceiling
 from rampbench.control.following import default_config as following_config
 from rampbench.control.planner import LANE_CHANGE, LANE_KEEP, SAFE
-from rampbench.scenarios.fast_road import FastRoad, FastRoadNetwork
+from rampbench.road.fast_road import FastRoad, FastRoadNetwork
+from rampbench.vehicle.ego import PIDVehicle
 
 
 def _two_lane_road():

@@ -1,4 +1,4 @@
-"""The counterfactual traffic (rampbench.scenarios.counterfactual): a copy without the
+"""The counterfactual traffic (rampbench.traffic.counterfactual): a copy without the
 ego that runs alongside the real simulation."""
 
 import numpy as np
@@ -6,7 +6,7 @@ import pytest
 
 from rampbench.control.planner import MODERATE, encode
 from rampbench.scenarios import make
-from rampbench.scenarios.counterfactual import Counterfactual
+from rampbench.traffic.counterfactual import Counterfactual
 
 
 def _states(road, skip=None) -> dict[int, tuple[float, float, float]]:

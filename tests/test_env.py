@@ -8,7 +8,7 @@ from gymnasium.utils.env_checker import check_env
 import rampbench.scenarios  # noqa: F401  (registers the ids)
 from rampbench.metrics import OUTCOMES
 from rampbench.scenarios import make
-from rampbench.scenarios.traffic import StationaryVehicle
+from rampbench.traffic.flow import StationaryVehicle
 
 
 @pytest.mark.parametrize("env_id", ["rampbench/CutIn-v0", "rampbench/CutOut-v0"])

@@ -59,7 +59,7 @@ def test_fast_idm_vehicles_drive_exactly_like_stock(scenario, monkeypatch):
     """FastIDMVehicle / FastMergingVehicle: bit-identical trajectories to highway-env's
     IDMVehicle (held at >= 0 m/s: ForwardIDMVehicle) and our MergingVehicle on it, same
     road, seeds and ego commands."""
-    from rampbench.scenarios import traffic
+    from rampbench.traffic import flow as traffic
 
     IDMVehicle = traffic.ForwardIDMVehicle
 

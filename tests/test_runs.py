@@ -16,7 +16,8 @@ from typer.testing import CliRunner
 
 from rampbench.cli import app
 from rampbench.config import EnvSettings
-from rampbench.runs import EvaluationExistsError, complete_run, evaluate_run
+from rampbench.evaluation import EvaluationExistsError
+from rampbench.runs import complete_run, evaluate_run
 
 
 def test_done_comes_after_the_evaluation(finished):

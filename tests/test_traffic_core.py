@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 
 from rampbench.scenarios import make
-from rampbench.scenarios.traffic import compiled_traffic
-from rampbench.scenarios.traffic_core import polygons_intersecting
+from rampbench.traffic.flow import compiled_traffic
+from rampbench.traffic.kernels import polygons_intersecting
 
 
 def _trajectory(scenario: str, seed: int, decisions: int, **config) -> list[dict]:
@@ -124,7 +124,7 @@ def test_forks_share_the_core_but_not_the_state():
 
 def _array_states(road) -> dict[int, tuple]:
     """Every vehicle's position, speed and lane as the kernels' arrays hold them."""
-    from rampbench.scenarios import traffic_core as k
+    from rampbench.traffic import kernels as k
 
     state, keys = road.core_state, road.core.table.keys
     return {
@@ -168,7 +168,7 @@ def test_kernels_compile_once_and_load_from_the_cache_in_a_new_process():
     kernels from numba's on-disk cache instead of compiling them again."""
     code = (
         "import numpy as np\n"
-        "from rampbench.scenarios import make, traffic_core as k\n"
+        "from rampbench.scenarios import make\nfrom rampbench.traffic import kernels as k\n"
         "env = make('cut-in'); env.reset(seed=0); env.step(0)\n"
         "print(len(k.act.stats.cache_hits), len(k.act.stats.cache_misses))\n"
     )

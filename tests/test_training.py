@@ -7,6 +7,7 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import pytest
 import torch
@@ -95,7 +96,19 @@ def test_sigkill_then_resume_equals_uninterrupted(tmp_path):
             torch.testing.assert_close(a["net"][key], b["net"][key])
 
 
-def test_policy_is_the_best_validated(tmp_path):
+def test_policy_is_the_best_validated(tmp_path, monkeypatch):
+    """policy.pt holds the weights of the best validation, whichever episode that is,
+    and the last weights when nothing validates."""
+    from rampbench.agents.per_hrl import PERHRL
+
+    saved: list[tuple[str, dict]] = []  # every save of the run, in order: (name, weights)
+    original = PERHRL.save
+
+    def spy(self, path):
+        original(self, path)
+        saved.append((Path(path).name, torch.load(path)))
+
+    monkeypatch.setattr(PERHRL, "save", spy)
     out = tmp_path / "run"
     train("per-hrl", EnvSettings(scenario="cut-in"), out, seed=2, episodes=4,
           checkpoint_every=2, method_config=TINY, validate_every=2,
@@ -107,9 +120,18 @@ def test_policy_is_the_best_validated(tmp_path):
     key = [(float(r["success_rate"]), float(r["mean_return"])) for r in rows]
     assert selection["episode"] == int(rows[key.index(max(key))]["episode"])
     assert not (out / "best_policy.pt").exists()  # folded into policy.pt
-    if selection["episode"] == 4:  # selected the last: policy.pt is the last weights
-        a, b = torch.load(out / "policy.pt"), torch.load(out / "last_policy.pt")
-        assert all(torch.equal(a["net"][k], b["net"][k]) for k in a["net"])
+    best = [w for name, w in saved if name == "best_policy.pt.tmp"][-1]  # the last improvement
+    policy, last = torch.load(out / "policy.pt"), torch.load(out / "last_policy.pt")
+    assert all(torch.equal(policy["net"][k], best["net"][k]) for k in policy["net"])
+    if selection["episode"] != 4:  # an earlier episode: not the last weights
+        assert any(not torch.equal(policy["net"][k], last["net"][k]) for k in policy["net"])
+
+    unvalidated = tmp_path / "unvalidated"
+    train("per-hrl", EnvSettings(scenario="cut-in"), unvalidated, seed=2, episodes=2,
+          checkpoint_every=2, method_config=TINY)  # fmt: skip
+    assert json.loads((unvalidated / "selection.json").read_text())["policy"] == "last"
+    policy, last = (torch.load(unvalidated / n) for n in ("policy.pt", "last_policy.pt"))
+    assert all(torch.equal(policy["net"][k], last["net"][k]) for k in policy["net"])
 
 
 @pytest.mark.parametrize(

@@ -13,17 +13,16 @@ import torch
 from rampbench.agents import available_methods
 from rampbench.config import EnvSettings
 from rampbench.report.folders import Run
-from rampbench.training import build_method
-from rampbench.tuning import (
-    LR_SCALES,
+from rampbench.report.tuning import (
     adopted_in_defaults,
     choose,
     criterion,
     criterion_episodes,
     current_learning_rates,
-    tuning_grid,
     tuning_markdown,
 )
+from rampbench.training import build_method
+from rampbench.tuning import LR_SCALES, tuning_grid
 from rampbench.variants import VARIANTS, learning_rate_keys, method_overrides
 
 LEARNERS = [m for m, cls in available_methods().items() if cls.trainable]

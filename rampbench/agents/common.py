@@ -5,7 +5,6 @@ exploration schedules."""
 from __future__ import annotations
 
 import io
-import os
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
@@ -15,6 +14,7 @@ import torch
 from torch import nn
 
 from rampbench.agents.base import EGO
+from rampbench.files import write_bytes
 
 VEHICLE_LENGTH = 5.0
 # The most a method's own reward shaping (terms it adds to eq. 7) may sum to over one
@@ -139,21 +139,13 @@ def seed_torch(seed: int, threads: int) -> None:
     torch.utils.deterministic.fill_uninitialized_memory = False  # type: ignore[attr-defined]
 
 
-def torch_save(obj, path) -> None:
+def torch_save(obj, path, event: str = "file") -> None:
     """``torch.save`` through Python's file I/O: a full disk raises ``OSError`` (torch's
     own writer raises an opaque ``RuntimeError``), and a failed write leaves nothing
-    under ``path``'s name (it goes to a temporary name first)."""
+    under ``path``'s name (:func:`rampbench.files.write_bytes`)."""
     buffer = io.BytesIO()
     torch.save(obj, buffer)
-    path = Path(path)
-    tmp = path.with_name(path.name + ".tmp")
-    try:
-        with open(tmp, "wb") as fh:
-            fh.write(buffer.getbuffer())
-        os.replace(tmp, path)
-    except OSError:
-        tmp.unlink(missing_ok=True)
-        raise
+    write_bytes(Path(path), buffer.getbuffer(), event)
 
 
 def adam(params, lr: float) -> torch.optim.Adam:

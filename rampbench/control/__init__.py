@@ -2,6 +2,5 @@
 
 from rampbench.control.pid import PID
 from rampbench.control.planner import Command, WaypointPlanner, decode, encode
-from rampbench.control.vehicle import PIDVehicle
 
-__all__ = ["PID", "Command", "PIDVehicle", "WaypointPlanner", "decode", "encode"]
+__all__ = ["PID", "Command", "WaypointPlanner", "decode", "encode"]

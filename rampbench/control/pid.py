@@ -1,7 +1,7 @@
 """A discrete PID loop, run at the simulation rate.
 
 A loop's gains, limits and state are one small array, so that the ego's compiled
-controller (:func:`rampbench.control.vehicle.ego_controls`) steps its two loops with the
+controller (:func:`rampbench.vehicle.ego.ego_controls`) steps its two loops with the
 same :func:`pid_step` that :class:`PID` calls.
 """
 

@@ -5,7 +5,7 @@ Upper level ``{lane keep, lane change}`` times lower level ``{danger, moderate, 
 A lane change always means one lane toward the goal (onto the main road in cut-in, one
 lane toward the exit in cut-out). The waypoint lies on the centre line of the current
 (keep) or target (change) lane, ``lookahead`` metres ahead; the PID loops of
-:class:`~rampbench.control.vehicle.PIDVehicle` track it, and at every simulation step
+:class:`~rampbench.vehicle.ego.PIDVehicle` track it, and at every simulation step
 :mod:`rampbench.control.following` caps the acceleration so the ego follows the sensed
 leader(s) and stops before a lane end.
 

@@ -15,7 +15,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from rampbench import tuning
+from rampbench.files import write_text
+from rampbench.report import tuning
 from rampbench.report.figures import (
     episode_gifs,
     fig2_safety_field,
@@ -56,9 +57,7 @@ def write_reference_report(root: Path, out_dir: Path, formats: set[str]) -> list
     ):
         if fmt in formats:
             target = out_dir / f"reference.{fmt}"
-            tmp = target.with_name(target.name + ".tmp")
-            tmp.write_text(text(), encoding="utf-8")
-            tmp.replace(target)
+            write_text(target, text(), event="report_file")
             written.append(target)
     return written
 
@@ -98,9 +97,7 @@ def write_report(root: Path, out_dir: Path, formats: set[str], videos: bool = Fa
     written = []
     for name, text in texts:
         target = out_dir / name
-        tmp = target.with_name(target.name + ".tmp")
-        tmp.write_text(text, encoding="utf-8")
-        tmp.replace(target)
+        write_text(target, text, event="report_file")
         written.append(target)
     figures = out_dir / "figures"
     if runs:

@@ -4,11 +4,13 @@ Fig. 5 (a cut-in's speed and lane).
 
 from __future__ import annotations
 
+import io
 from pathlib import Path
 
 import numpy as np
 
 from rampbench import metrics, trace_files
+from rampbench.files import write_bytes
 from rampbench.report.folders import Run
 from rampbench.report.statistics import FULL_METHOD, TABLES, label_order
 
@@ -80,12 +82,19 @@ def learning_curves_figure(runs: list[Run], path: Path) -> Path:
                           title_fontsize=7)  # fmt: skip
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110, metadata={"Software": None})
+    save_png(fig, path)
     plt.close(fig)
     return path
 
 
 # -- figures --------------------------------------------------------------------------
+def save_png(fig, path: Path) -> None:
+    """A figure as PNG, atomically (no software tag: the same figure, the same bytes)."""
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", dpi=110, metadata={"Software": None})
+    write_bytes(path, buffer.getbuffer(), event="report_file")
+
+
 def pyplot():
     import matplotlib
 
@@ -126,7 +135,7 @@ def fig2_safety_field(path: Path, seed: int = 10_000) -> Path:
     ax.legend(fontsize=7, loc="upper right")
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110, metadata={"Software": None})
+    save_png(fig, path)
     plt.close(fig)
     return path
 
@@ -176,7 +185,7 @@ def fig5_cut_in(trace_dirs: list[Path], path: Path) -> Path | None:
                      f"{trace_files.seed_of(ego_table)}")  # fmt: skip
         fig.tight_layout()
         path.parent.mkdir(parents=True, exist_ok=True)
-        fig.savefig(path, dpi=110, metadata={"Software": None})
+        save_png(fig, path)
         plt.close(fig)
         return path
     return None
@@ -204,7 +213,7 @@ def outcome_bars(rows: list[dict], path: Path) -> Path:
     axes[0][0].legend(fontsize=7)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110, metadata={"Software": None})
+    save_png(fig, path)
     plt.close(fig)
     return path
 

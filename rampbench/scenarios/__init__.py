@@ -9,7 +9,7 @@ from rampbench.scenarios.ramp_env import (
     CutOutEnv,
     RampEnv,
 )
-from rampbench.scenarios.traffic import DENSITIES
+from rampbench.traffic.flow import DENSITIES
 
 ENV_IDS = {"cut-in": "rampbench/CutIn-v0", "cut-out": "rampbench/CutOut-v0"}
 SCENARIOS = tuple(ENV_IDS)

@@ -4,7 +4,7 @@ feasible actions; and the spaces they live in."""
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from typing import Any, Protocol
 
 import gymnasium as gym
 import numpy as np
@@ -12,11 +12,25 @@ from highway_env.road.lane import LineType
 from highway_env.vehicle.objects import Obstacle
 
 from rampbench.control.planner import N_ACTIONS
-from rampbench.scenarios.traffic import StationaryVehicle
 from rampbench.sensing import N_STATE
+from rampbench.traffic.flow import StationaryVehicle
 
-if TYPE_CHECKING:
-    from rampbench.scenarios.ramp_env import RampEnv
+
+class Scene(Protocol):
+    """What :func:`observe` reads of an environment (a :class:`RampEnv`), named here so
+    that this module does not import the environment that imports it."""
+
+    vehicle: Any
+    road: Any
+    layout: Any
+    sensor: Any
+    time: float
+    config: dict
+
+    def speed_limit(self) -> float: ...
+    def lane_change_target(self) -> Any: ...
+    def action_mask(self) -> np.ndarray: ...
+
 
 EGO_FEATURES = (
     "x", "y", "vx", "vy", "ax", "ay", "lane_id", "speed", "heading", "lane_offset",
@@ -57,7 +71,7 @@ def action_space(action_mode: str, main_speed_limit: float) -> gym.spaces.Space:
     raise ValueError(f"unknown action_mode {action_mode!r}")
 
 
-def observe(env: RampEnv) -> dict[str, np.ndarray]:
+def observe(env: Scene) -> dict[str, np.ndarray]:
     """The observation now (the sensor's view of the traffic at ``env.time``)."""
     ego, lay = env.vehicle, env.layout
     lane_ids = lay.lane_ids
@@ -96,7 +110,7 @@ def observe(env: RampEnv) -> dict[str, np.ndarray]:
             lay.zone[1] - x,
             lanes_to_goal,
             env.config["duration"] - env.time,
-            env._speed_limit(),
+            env.speed_limit(),
             float(env.lane_change_target() is not None),
             float(lay.goal_direction),
             (dead_end - x) if dead_end is not None else FAR,

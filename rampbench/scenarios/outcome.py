@@ -3,7 +3,7 @@
 
 from __future__ import annotations
 
-from rampbench.scenarios.geometry import Layout
+from rampbench.road.geometry import Layout
 
 
 def check_outcome(

@@ -6,10 +6,10 @@ from __future__ import annotations
 from rampbench.control.following import default_config as following_config
 from rampbench.control.planner import PLANNER_VERSION
 from rampbench.control.planner import default_config as planner_config
-from rampbench.control.vehicle import default_config as pid_config
 from rampbench.scenarios.reward import default_config as reward_config
-from rampbench.scenarios.traffic import TRAFFIC_VERSION
 from rampbench.sensing import default_config as sensing_config
+from rampbench.traffic.flow import TRAFFIC_VERSION
+from rampbench.vehicle.ego import default_config as pid_config
 
 
 def scenario_defaults(scenario: str) -> dict:
@@ -28,7 +28,7 @@ def scenario_defaults(scenario: str) -> dict:
         "obstacle": False,  # a stationary vehicle in the target lane in the zone
         # False: stock highway-env objects throughout (the reference)
         "fast": True,
-        # with fast: "compiled" traffic (numba kernels, scenarios.traffic_core) or
+        # with fast: "compiled" traffic (numba kernels, traffic.kernels) or
         # "objects" (highway-env objects, cheaper lane lookup / neighbours / collisions)
         "traffic_core": "compiled",
         "action_mode": "hierarchical",  # Discrete(6), or "command": Box

@@ -31,18 +31,18 @@ from rampbench.control.planner import (
     action_mask,
     local_lane_speed,
 )
-from rampbench.control.vehicle import PIDVehicle
 from rampbench.metrics import OUTCOMES, SPEED_IMPACT_AFTER_S
-from rampbench.scenarios.counterfactual import Counterfactual
-from rampbench.scenarios.geometry import BUILDERS, Layout
+from rampbench.road.geometry import BUILDERS, Layout
 from rampbench.scenarios.observation import EGO_FEATURES, action_space, observation_space, observe
 from rampbench.scenarios.outcome import check_outcome
 from rampbench.scenarios.ramp_config import scenario_defaults
 from rampbench.scenarios.reward import REWARD_COMPONENTS, REWARD_EVENTS, EpisodeReward
 from rampbench.scenarios.trace import Trace
-from rampbench.scenarios.traffic import StationaryVehicle, Traffic
 from rampbench.scenarios.truth import lead_and_offset, others_rows, target_lane_gaps, truth_frame
 from rampbench.sensing import Sensor
+from rampbench.traffic.counterfactual import Counterfactual
+from rampbench.traffic.flow import StationaryVehicle, Traffic
+from rampbench.vehicle.ego import PIDVehicle
 
 
 def deep_update(base: dict, extra: dict) -> dict:
@@ -61,6 +61,7 @@ class RampEnv(AbstractEnv):
     SCENARIO = ""
     layout: Layout  # set by reset(), which AbstractEnv.__init__ calls
     trace: Trace | None
+    planner: WaypointPlanner
     observation_space: gym.spaces.Dict
     action_space: gym.spaces.Space
 
@@ -77,7 +78,6 @@ class RampEnv(AbstractEnv):
         self.trace = None
         # called with the env after every simulation step (rampbench.render's frames)
         self.frame_sink: Callable[[RampEnv], None] | None = None
-        self.planner = WaypointPlanner(merged["planner"])
         super().__init__(merged, render_mode)
 
     # -- gymnasium plumbing ---------------------------------------------------------
@@ -99,6 +99,9 @@ class RampEnv(AbstractEnv):
         gym.Env.reset(self, seed=seed)
         if options and "config" in options:
             self.configure(options["config"])
+        # every object made from the config is made here, so that a new config (above,
+        # or env.configure between episodes) takes effect at the next reset
+        self.planner = WaypointPlanner(self.config["planner"])
         self.update_metadata()
         self.define_spaces()
         self.time = 0.0
@@ -250,7 +253,7 @@ class RampEnv(AbstractEnv):
         return obs, reward, terminated, truncated, info
 
     def _command(self, action) -> Command:
-        speed_limit = self._speed_limit()
+        speed_limit = self.speed_limit()
         if self.config["action_mode"] == "hierarchical":
             return self.planner.command(
                 int(action), self.vehicle.speed, speed_limit, self._target_lane_speed()
@@ -297,7 +300,7 @@ class RampEnv(AbstractEnv):
         # IDM's free-road term at the lane's limit: the PID already tracks the command's
         # speed, car following only adds the leaders' and the lane end's constraints
         ego.acceleration_ceiling = acceleration_ceiling(
-            float(ego.speed), self._speed_limit(), ego.headway, self._sensed_view(),
+            float(ego.speed), self.speed_limit(), ego.headway, self._sensed_view(),
             lane, target,
             (dead_end - float(ego.position[0])) if dead_end is not None else None,
             self._following,
@@ -332,7 +335,7 @@ class RampEnv(AbstractEnv):
         target = (self.lane_change_target() if command.change_lane else None) or ego.lane_index
         ego.set_command(target, command.lookahead_m, command.target_speed, command.headway_s)
 
-    def _speed_limit(self) -> float:
+    def speed_limit(self) -> float:
         limit = self.vehicle.lane.speed_limit
         return float(limit if limit is not None else self.config["main_speed_limit"])
 

@@ -30,7 +30,7 @@ class Trace:
 
     def add_counterfactual(self, rows: np.ndarray) -> None:
         """One lane change's counterfactual traffic (CF_COLUMNS), from its start to 5 s
-        after it completed (rampbench.scenarios.counterfactual)."""
+        after it completed (rampbench.traffic.counterfactual)."""
         self._counterfactual.append(rows)
 
     def counterfactual(self) -> dict[str, np.ndarray] | None:

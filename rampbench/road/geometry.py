@@ -24,7 +24,7 @@ from highway_env.road.lane import AbstractLane, LineType, SineLane, StraightLane
 from highway_env.road.road import LaneIndex
 from highway_env.vehicle.objects import Obstacle
 
-from rampbench.scenarios.fast_road import FastRoad, FastRoadNetwork
+from rampbench.road.fast_road import FastRoad, FastRoadNetwork
 
 C, S, N = LineType.CONTINUOUS_LINE, LineType.STRIPED, LineType.NONE
 W = StraightLane.DEFAULT_WIDTH

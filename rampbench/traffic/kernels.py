@@ -4,7 +4,7 @@ neighbour search and collision test as numba kernels over arrays.
 Every function below is a line-for-line port of the highway-env 1.12.1 code it names,
 in the same order of operations, so the trajectories are those of the stock objects up
 to the last bits of the transcendental functions (numpy may use SIMD versions, numba
-calls libm). The Python side (:mod:`rampbench.scenarios.compiled_road`) gathers the
+calls libm). The Python side (:mod:`rampbench.traffic.compiled`) gathers the
 road's objects into these arrays, calls the kernels and writes the results back.
 
 Entities are the road's vehicles, then its objects (highway-env's ``vehicles +

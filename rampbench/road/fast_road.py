@@ -19,15 +19,12 @@ equivalence test and ``benchmarks/scenario_speed.py`` use.
 from __future__ import annotations
 
 from bisect import bisect_left
-from typing import TYPE_CHECKING
+from typing import Protocol
 
 import numpy as np
 from highway_env.road.lane import AbstractLane, SineLane, StraightLane
 from highway_env.road.road import LaneIndex, Road, RoadNetwork
 from highway_env.vehicle.objects import Landmark
-
-if TYPE_CHECKING:
-    from rampbench.scenarios.compiled_road import CompiledTraffic
 
 # Padding of a lane's bounding box for the lane lookup [m]. A position outside every
 # padded box falls back to the full scan, so this only affects speed, never results
@@ -91,6 +88,17 @@ def project(lane: AbstractLane, positions: np.ndarray) -> tuple[np.ndarray, np.n
     return coords[:, 0], coords[:, 1]
 
 
+class RoadCore(Protocol):
+    """What the road asks of a traffic core that drives its vehicles (the compiled one:
+    :class:`rampbench.traffic.compiled.CompiledTraffic`); the road room never imports
+    traffic, traffic plugs itself in."""
+
+    def write_back_driven(self, state) -> None: ...
+    def neighbour_vehicles(self, road, vehicle, lane_index): ...
+    def act(self, road) -> None: ...
+    def step(self, road, dt: float) -> None: ...
+
+
 class FastRoad(Road):
     """Road with a per-step neighbour cache and a vectorized collision pre-check."""
 
@@ -99,9 +107,9 @@ class FastRoad(Road):
     def __init__(self, *args, fast: bool = True, **kwargs) -> None:
         super().__init__(*args, **kwargs)
         self.fast = fast
-        # the compiled traffic core (scenarios.compiled_road), set by the scenario's
+        # the compiled traffic core (traffic.compiled), set by the scenario's
         # Traffic; None: highway-env's per-object act and step
-        self.core: CompiledTraffic | None = None
+        self.core: RoadCore | None = None
         self.steps = 0
         self._cache_key: tuple[int, int] | None = None
         self._objs: list = []
@@ -227,7 +235,7 @@ class FastRoad(Road):
         return v_front, v_rear
 
     # -- dynamics and collisions -----------------------------------------------------
-    def _compiled(self) -> CompiledTraffic | None:
+    def _compiled(self) -> RoadCore | None:
         # recorded trajectories (drawn when rendering) come from the objects' own step
         return None if self.record_history else self.core
 

@@ -13,9 +13,9 @@ from highway_env import utils
 from highway_env.vehicle.behavior import IDMVehicle
 from highway_env.vehicle.kinematics import Vehicle
 
-from rampbench.scenarios.compiled_road import CompiledTraffic
-from rampbench.scenarios.geometry import Layout
-from rampbench.scenarios.traffic_core import IDM, MERGING
+from rampbench.road.geometry import Layout
+from rampbench.traffic.compiled import CompiledTraffic
+from rampbench.traffic.kernels import IDM, MERGING
 
 DENSITIES = {"low": 10.0, "medium": 20.0, "high": 30.0}
 

@@ -15,7 +15,7 @@ import copy
 
 import numpy as np
 
-from rampbench.scenarios.traffic import StationaryVehicle, Traffic
+from rampbench.traffic.flow import StationaryVehicle, Traffic
 
 COLUMNS = ("t0", "t", "vid", "x", "lane_id", "speed")  # t0: the change's start time
 

@@ -1,4 +1,4 @@
-"""The Python side of the compiled traffic core (:mod:`rampbench.scenarios.traffic_core`).
+"""The Python side of the compiled traffic core (:mod:`rampbench.traffic.kernels`).
 
 Each simulation step the road's objects are gathered into arrays, the kernels run the
 IDM/MOBIL decisions, the kinematics, the lane lookup and the collision test for every
@@ -26,7 +26,7 @@ from highway_env.vehicle.controller import ControlledVehicle
 from highway_env.vehicle.kinematics import Vehicle
 from highway_env.vehicle.objects import Landmark, Obstacle
 
-from rampbench.scenarios import traffic_core as k
+from rampbench.traffic import kernels as k
 
 
 class LaneTable:

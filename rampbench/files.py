@@ -1,0 +1,113 @@
+"""Every file rampbench writes goes through here: whole files atomically (a temporary
+name, then ``os.replace``), JSON with NaN and infinities as ``null`` (bare ``NaN`` is not
+JSON), and the kill points the kill soak aims at.
+
+Kill points. A write can be interrupted anywhere; the soak (``benchmarks/kill_soak.py``)
+proves that a resumed run ends as an uninterrupted one would, and it must land its kills
+*inside* the writes, not during imports. ``RAMPBENCH_KILL_AT="event:n[,event:n...]"``
+makes the process SIGKILL itself in the middle of the n-th write of ``event`` (half the
+bytes on disk, under the temporary name), after appending ``event:n`` to the file named
+by ``RAMPBENCH_KILL_LOG``, so that the soak can count its hits. Unset (always, outside the
+soak), a kill point is one dictionary lookup.
+
+Events: ``checkpoint`` (a training checkpoint), ``training_row`` and ``evaluation_row`` (a
+row of ``episodes.csv`` / ``eval_episodes.csv``), ``json`` (config, selection, summaries),
+``report_file`` (a table or figure of the report), ``file`` (anything else).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+from pathlib import Path
+from typing import IO, Any
+
+import numpy as np
+
+KILL_AT_ENV, KILL_LOG_ENV = "RAMPBENCH_KILL_AT", "RAMPBENCH_KILL_LOG"
+
+
+def _kill_targets() -> dict[str, int]:
+    targets: dict[str, int] = {}
+    for item in filter(None, os.environ.get(KILL_AT_ENV, "").split(",")):
+        event, _, n = item.partition(":")
+        targets[event.strip()] = int(n or 1)
+    return targets
+
+
+_TARGETS = _kill_targets()
+_COUNTS: dict[str, int] = {}
+
+
+def kill_point(event: str, fh: IO | None = None) -> None:
+    """Die here (SIGKILL) if this is the write of ``event`` that ``RAMPBENCH_KILL_AT``
+    names; ``fh`` is flushed first, so that the partial write is really on disk."""
+    if event not in _TARGETS:
+        return
+    _COUNTS[event] = _COUNTS.get(event, 0) + 1
+    if _COUNTS[event] != _TARGETS[event]:
+        return
+    if fh is not None:
+        fh.flush()
+    log = os.environ.get(KILL_LOG_ENV)
+    if log:
+        with open(log, "a", encoding="utf-8") as out:
+            out.write(f"{event}:{_COUNTS[event]}\n")
+    os.kill(os.getpid(), signal.SIGKILL)
+
+
+def temporary(path: Path) -> Path:
+    """The name a file has while it is written (never a real name: resumes delete it)."""
+    return path.with_name(path.name + ".tmp")
+
+
+def write_bytes(path: Path, data: bytes | memoryview, event: str = "file") -> None:
+    """Write ``data`` to ``path`` atomically; a failed or killed write leaves ``path`` as
+    it was (and a ``.tmp`` that the next start of the same job removes)."""
+    path = Path(path)
+    tmp = temporary(path)
+    view = memoryview(data)
+    half = len(view) // 2
+    try:
+        with open(tmp, "wb") as fh:
+            fh.write(view[:half])
+            kill_point(event, fh)
+            fh.write(view[half:])
+        os.replace(tmp, path)
+    except OSError:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+def write_text(path: Path, text: str, event: str = "file") -> None:
+    """``write_bytes`` of UTF-8 text."""
+    write_bytes(path, text.encode("utf-8"), event)
+
+
+def jsonable(value: Any) -> Any:
+    """``value`` with every float that JSON cannot hold (NaN, ±inf) as None, tuples as
+    lists and paths as strings, recursively."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: jsonable(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [jsonable(v) for v in value]
+    if isinstance(value, Path):
+        return str(value)
+    if isinstance(value, np.generic):
+        return jsonable(value.item())
+    return value
+
+
+def json_text(data: Any, sort_keys: bool = False) -> str:
+    """The text rampbench writes for ``data``: indented, NaN as null, a final newline."""
+    text = json.dumps(jsonable(data), indent=2, sort_keys=sort_keys, allow_nan=False, default=str)
+    return text + "\n"
+
+
+def write_json(path: Path, data: Any, sort_keys: bool = False, event: str = "json") -> None:
+    """Write ``data`` as JSON, atomically (:func:`json_text`)."""
+    write_text(path, json_text(data, sort_keys), event)
