@@ -6,22 +6,36 @@ lower DDPG producing continuous car-following speed.
 
 Our reading (marked in :meth:`D3QNDDPG.default_config`): both levels see the 3 relevant
 vehicles' relations and the ego features (time left included) of
-``rampbench.agents.common``; the upper level chooses {lane keep, lane change} every
-``upper_every`` decisions with Q = V + A - mean(A) and double targets over
-``upper_every``-step transitions; the shield masks "change" when a lane change is
-impossible here or a target-lane gap is under 5 m or closing with TTC under 3 s (in
-acting and in the target's argmax); the upper reward adds a benefit term — the
-normalized speed gain of the target lane over the ego lane plus a bonus while the goal
-lane is still ahead — to the scenario's eq.-7 reward. The lower DDPG actor outputs the
-target acceleration in [-5, 5] m/s² from the state and the upper decision; its reward is
-eq. 7 plus speed tracking, jerk and short-headway terms, each in [0, 1] and weighted so
-that a whole episode of them stays under ``SHAPING_PER_EPISODE`` (a third of the
-collision penalty; with larger weights, first used here, chasing the speed limit paid
-more than a collision cost, and the policy learned to crash). The shared planner
-(moderate lookahead) and PID execute both. Exploration follows the shared schedule of
-``rampbench.agents.common.EXPLORATION``: ε-greedy upper; below, a share ε of the
-accelerations is uniform, each held for up to 4 s (``ContinuousExploration``), the rest
-the actor's plus Gaussian noise.
+``rampbench.agents.common``; the upper level chooses {lane keep, lane change} at every
+decision (the common 2 Hz; ``upper_every`` > 1 holds its choice that many decisions)
+with Q = V + A - mean(A) and double targets; the shield is consulted at every decision
+and masks "change" when a lane change is impossible here or is unsafe by eq. 7's own
+definition (a sensed target-lane gap under ``lc_safe_gap_m`` = 5 m, or closing with a
+TTC under ``lc_safe_ttc_s`` = 2 s: the thresholds of ``rampbench.scenarios.reward``, the
+one definition of "unsafe" here), in acting and in the target's argmax. The upper
+reward adds a benefit term to the scenario's eq.-7 reward when a change is started: in
+[0, 1], the target lane's speed gain over the ego lane (normalized by the limit,
+clipped at 0) plus a bonus while the goal lane is still ahead, clipped at 1 — paid once
+per started change, so an episode's benefit stays within ``SHAPING_PER_EPISODE``. (A
+first version decided every 5 decisions and held a KEEP chosen while the shield was
+closed for the whole segment: stopped at the lane end its 3 s TTC never opened, and
+37.5 % of its cut-in episodes timed out with "change" preferred by its own Q
+values.)
+
+The lower DDPG actor outputs the target acceleration in [-5, 5] m/s² from the state and
+the upper decision; its reward is eq. 7 plus speed tracking, jerk and short-headway
+terms, each in [0, 1] and weighted so that a whole episode of them stays under
+``SHAPING_PER_EPISODE`` (a third of the collision penalty; with larger weights, first
+used here, chasing the speed limit paid more than a collision cost, and the policy
+learned to crash). The shared planner (moderate lookahead) and PID execute both. The
+actor's loss carries a small penalty on its pre-tanh output (``preact_penalty``, as
+HER's ``action_l2``), so that it cannot drift deep into tanh's flat tails, where its
+gradient vanishes and the output stays pinned at a bound whatever the critic says.
+Exploration follows the shared schedule of ``rampbench.agents.common.EXPLORATION``:
+ε-greedy upper; below, a share ε of the accelerations is uniform, each held for up to
+4 s (``ContinuousExploration``), the rest the actor's plus Gaussian noise. The lower
+level's next state carries the upper choice the greedy policy makes there (the one its
+next action would be conditioned on), not the choice of the decision just taken.
 """
 
 from __future__ import annotations
@@ -34,8 +48,10 @@ from torch.nn import functional as F
 from rampbench.agents.base import EGO, Method
 from rampbench.agents.common import (
     EXPLORATION,
+    PREACT_PENALTY,
     ContinuousExploration,
     TorchStateMixin,
+    actor_objective,
     adam,
     critic_value,
     ego_features,
@@ -53,6 +69,7 @@ from rampbench.agents.common import (
     speed_of,
 )
 from rampbench.agents.replay import ReplayBuffer
+from rampbench.scenarios.reward import default_config as reward_defaults
 
 STATE_DIM = 19  # relation_features (12) + ego_features (7)
 KEEP, CHANGE = 0, 1
@@ -92,7 +109,7 @@ class D3QNDDPG(TorchStateMixin, Method):
     @classmethod
     def default_config(cls) -> dict:
         return {
-            "upper_every": 5,  # decisions per upper decision
+            "upper_every": 1,  # decisions per upper decision: 1, the common 2 Hz (ours)
             "gamma": 0.99,  # ours: the same discount as every method here
             "upper_lr": 5e-4,
             "actor_lr": 1e-4,
@@ -105,11 +122,14 @@ class D3QNDDPG(TorchStateMixin, Method):
             **EXPLORATION,  # upper ε-greedy; lower a held uniform action for a share ε
             "explore_hold": hold_choices(1),  # lower: up to 8 decisions (4 s)
             "action_noise": 0.1,  # Gaussian, in the [-1, 1] actor scale, otherwise
+            "preact_penalty": PREACT_PENALTY,  # ours: against a saturated actor
             "max_accel": 5.0,
             "hidden": 256,
-            "benefit_weight": 0.05,  # ours
-            "goal_bonus": 0.05,  # ours: benefit of a change while the goal lane is ahead
-            "shield_ttc_s": 3.0,
+            "benefit_weight": 0.05,  # ours: per started change, the benefit in [0, 1]
+            "goal_bonus": 0.5,  # ours: the benefit's share for a change toward the goal
+            # the shield: eq. 7's unsafe-start thresholds, the one definition of "unsafe"
+            "shield_gap_m": reward_defaults()["lc_safe_gap_m"],
+            "shield_ttc_s": reward_defaults()["lc_safe_ttc_s"],
             # ours: lower-level shaping per decision, each term in [0, 1] times its weight;
             # the weights sum to at most SHAPING_PER_EPISODE / decisions per episode, so a
             # whole episode of shaping never outweighs eq. 7's outcome terms
@@ -162,6 +182,7 @@ class D3QNDDPG(TorchStateMixin, Method):
         self._last_accel = 0.0
         self._values: dict[str, float] = {}  # the upper Q of this decision, if it chose
         self._greedy_lower: tuple[np.ndarray, float] | None = None  # valued on request
+        self._actor_output: float | None = None
 
     # -- acting ---------------------------------------------------------------------
     def schedule(self, episode: int, total: int) -> None:
@@ -176,17 +197,20 @@ class D3QNDDPG(TorchStateMixin, Method):
 
     def shield(self, obs: dict) -> np.ndarray:
         """1 for allowed upper actions: "change" is masked when dangerous."""
-        danger = gap_is_dangerous(obs, self.config["shield_ttc_s"])
+        c = self.config
+        danger = gap_is_dangerous(obs, c["shield_ttc_s"], c["shield_gap_m"])
         return np.array([1.0, 0.0 if danger else 1.0], dtype=np.float32)
 
     def benefit(self, obs: dict) -> float:
-        """Speed gain of the target lane over the ego's (normalized) + goal-lane bonus."""
+        """The lane-change benefit, in [0, 1]: the target lane's speed gain over the
+        ego's (normalized by the limit, clipped at 0) plus ``goal_bonus`` while the goal
+        lane is still ahead, clipped at 1."""
         _, lane, target = ego_lanes(obs)
         limit = max(float(obs["ego"][EGO["speed_limit"]]), 1.0)
         own = speed_of(lane_neighbours(obs, lane)[0]) or limit
         other = speed_of(lane_neighbours(obs, target)[0]) or limit
         bonus = self.config["goal_bonus"] if obs["ego"][EGO["lanes_to_goal"]] > 0 else 0.0
-        return (other - own) / limit + bonus
+        return float(min(1.0, max(0.0, (other - own) / limit) + bonus))
 
     def _upper_choice(self, s: np.ndarray, mask: np.ndarray, deterministic: bool) -> int:
         if not deterministic and self.rng.random() < self.epsilon:
@@ -203,17 +227,21 @@ class D3QNDDPG(TorchStateMixin, Method):
         self._greedy_lower = None
         s = d3qn_state(obs)
         mask = self.shield(obs)
-        if self._segment is None or self._steps % c["upper_every"] == 0:
+        # a segment ends after `upper_every` decisions, or at once when the shield's verdict
+        # changed: the upper level is free to re-decide the moment a gap opens or closes
+        if (self._segment is None or self._steps % c["upper_every"] == 0
+                or self._segment["mask"][CHANGE] != mask[CHANGE]):  # fmt: skip
+            if self._segment is not None:
+                self._close_segment(s, mask, terminated=False)
             u = self._upper_choice(s, mask, deterministic)
-            self._segment = {"s": s, "u": u, "r": 0.0, "k": 0}
-            if u == CHANGE:
-                self._segment["r"] += c["benefit_weight"] * self.benefit(obs)
+            self._segment = {"s": s, "u": u, "r": 0.0, "k": 0, "mask": mask}
         self._steps += 1
         u = self._segment["u"]
-        if mask[CHANGE] == 0 and obs["ego"][EGO["target_lane_id"]] == obs["ego"][EGO["lane_id"]]:
-            u_exec = KEEP  # the shield also holds back a not-yet-started change
-        else:
-            u_exec = u
+        changing = obs["ego"][EGO["target_lane_id"]] != obs["ego"][EGO["lane_id"]]
+        # the shield also holds back a not-yet-started change
+        u_exec = KEEP if mask[CHANGE] == 0 and not changing else u
+        if u_exec == CHANGE and not changing:  # a change starts: its benefit, once
+            self._segment["r"] += c["benefit_weight"] * self.benefit(obs)
         s_low = np.concatenate([s, np.eye(2, dtype=np.float32)[u]])
         with torch.no_grad():
             a = float(self.actor(torch.from_numpy(s_low)[None])[0, 0])
@@ -222,12 +250,17 @@ class D3QNDDPG(TorchStateMixin, Method):
         else:
             self._greedy_lower = (s_low, a)
         self._lower = {"s": s_low, "a": a}
+        self._actor_output = a if deterministic else None
         v = float(obs["ego"][EGO["speed"]])
         limit = float(obs["ego"][EGO["speed_limit"]])
         accel = a * c["max_accel"]
         target_speed = float(np.clip(v + accel * c["command_horizon_s"], 0.0, limit))
         lookahead = max(10.0, c["lookahead_s"] * v)
         return np.array([float(u_exec == CHANGE), lookahead, target_speed], dtype=np.float32)
+
+    def actor_output(self) -> float | None:
+        """The actor's acceleration of the last greedy act, in [-1, 1]."""
+        return self._actor_output
 
     def value_estimates(self) -> dict[str, float] | None:
         """Upper Q at the decisions that choose a lane action, lower critic Q at every
@@ -262,8 +295,10 @@ class D3QNDDPG(TorchStateMixin, Method):
         assert seg is not None and low is not None, "act() before observe()"
         done = terminated or truncated
         s2 = d3qn_state(next_obs)
-        # lower level: every decision
-        s2_low = np.concatenate([s2, np.eye(2, dtype=np.float32)[seg["u"]]])
+        mask2 = self.shield(next_obs)
+        # lower level: every decision; its next state carries the upper choice made there
+        u2 = seg["u"] if terminated else self._greedy_upper(s2, mask2)
+        s2_low = np.concatenate([s2, np.eye(2, dtype=np.float32)[u2]])
         self.lower_replay.add(
             s=low["s"], a=[low["a"]],
             r=self.lower_reward(next_obs, reward, low["a"] * c["max_accel"]),
@@ -273,17 +308,31 @@ class D3QNDDPG(TorchStateMixin, Method):
         seg["r"] += (c["gamma"] ** seg["k"]) * float(reward)
         seg["k"] += 1
         if seg["k"] >= c["upper_every"] or done:
-            self.upper_replay.add(
-                s=seg["s"], u=seg["u"], r=seg["r"], s2=s2, mask2=self.shield(next_obs),
-                discount=0.0 if terminated else c["gamma"] ** seg["k"],
-            )  # fmt: skip
-            self._segment = None
+            self._close_segment(s2, mask2, terminated)
         # learning starts after the same number of decisions as the other methods (the
         # upper buffer holds one segment per `upper_every` decisions: one batch suffices)
         if (len(self.lower_replay) >= c["learning_starts"]
                 and len(self.upper_replay) >= c["batch_size"]):  # fmt: skip
             return self.learn()
         return {}
+
+    def _greedy_upper(self, s: np.ndarray, mask: np.ndarray) -> int:
+        with torch.no_grad():
+            q = self.upper(torch.from_numpy(s)[None])[0].numpy()
+        return int(np.argmax(np.where(mask > 0, q, -np.inf)))
+
+    def _close_segment(self, s2: np.ndarray, mask2: np.ndarray, terminated: bool) -> None:
+        """Store the upper transition of the segment so far (its ``k`` decisions) and
+        end it; a segment cut short by the shield is stored as far as it went."""
+        seg = self._segment
+        if seg is None or seg["k"] == 0:  # nothing observed (greedy play): nothing to store
+            self._segment = None
+            return
+        self.upper_replay.add(
+            s=seg["s"], u=seg["u"], r=seg["r"], s2=s2, mask2=mask2,
+            discount=0.0 if terminated else self.config["gamma"] ** seg["k"],
+        )  # fmt: skip
+        self._segment = None
 
     def learn(self) -> dict:
         """One step of both levels: shielded dueling DDQN, then DDPG."""
@@ -323,7 +372,7 @@ class D3QNDDPG(TorchStateMixin, Method):
         critic_loss.backward()
         self.critic_opt.step()
         with frozen(self.critic):
-            actor_loss = -self.critic(torch.cat([ls, self.actor(ls)], 1)).mean()
+            actor_loss = actor_objective(self.actor, self.critic, ls, c["preact_penalty"])
         self.actor_opt.zero_grad()
         actor_loss.backward()
         self.actor_opt.step()

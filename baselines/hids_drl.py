@@ -19,6 +19,17 @@ warm-up, annealed). Held, because an IDS re-drawn every second averages out: wit
 per-second draws the cut-in actor settled on the slowest IDS, where the learned critic
 was flat in the action (a faster second changes nothing when every later second is
 slow).
+
+Against a saturated actor (ours): the actor's loss carries the small penalty on its
+pre-tanh output that every actor-critic level here carries
+(``rampbench.agents.common.actor_objective``, ``PREACT_PENALTY``). Without it the first
+paper runs' actors drifted deep into tanh's tails (a pre-tanh median of −94 on one
+seed, 7 to 22 on the others), where the gradient is exactly zero in float32: the IDS sat
+at a bound for the whole evaluation — the slowest on one seed (0 % success), the speed
+limit on the others (the rule-based driver at full speed) — whichever bound luck chose.
+The IDS level's reward is eq. 7 plus the speed-tracking term of D3QN-DDPG's lower level
+(``speed_weight`` × |v − limit| / limit per decision, bounded the same way), so both
+continuous levels are shaped alike.
 """
 
 from __future__ import annotations
@@ -32,8 +43,10 @@ from baselines.rule_based import RuleBasedMethod
 from rampbench.agents.base import EGO, Method
 from rampbench.agents.common import (
     EXPLORATION,
+    PREACT_PENALTY,
     ContinuousExploration,
     TorchStateMixin,
+    actor_objective,
     adam,
     critic_value,
     ego_features,
@@ -85,6 +98,8 @@ class HIDSDRL(TorchStateMixin, Method):
             "policy_noise": 0.2,
             "noise_clip": 0.5,
             "policy_delay": 2,
+            "preact_penalty": PREACT_PENALTY,  # ours: against a saturated actor
+            "speed_weight": 0.004,  # ours: D3QN-DDPG's lower-level speed term, per decision
             "hidden": 256,
             "threads": 1,
         }
@@ -117,6 +132,7 @@ class HIDSDRL(TorchStateMixin, Method):
         self.exploration = ContinuousExploration(c["explore_hold"], c["exploration_noise"])
         self._segment: dict | None = None  # the IDS decision being carried out
         self._greedy_ids: tuple[np.ndarray, float] | None = None  # valued on request
+        self._actor_output: float | None = None
         self._steps = 0
 
     # -- acting ---------------------------------------------------------------------
@@ -146,11 +162,22 @@ class HIDSDRL(TorchStateMixin, Method):
             self._segment = {"s": s, "a": self._choose(s, deterministic), "r": 0.0, "k": 0}
             if deterministic:
                 self._greedy_ids = (s, self._segment["a"])
+        self._actor_output = self._segment["a"] if deterministic else None
         self._steps += 1
         limit = float(obs["ego"][EGO["speed_limit"]])
         view = dict(obs, ego=obs["ego"].copy())
         view["ego"][EGO["speed_limit"]] = min(self.ids_of(self._segment["a"], limit), limit)
         return self.driver.act(view, deterministic=True)
+
+    def actor_output(self) -> float | None:
+        """The IDS in force after the last greedy act, in the actor's [-1, 1] scale."""
+        return self._actor_output
+
+    def speed_shaping(self, next_obs: dict) -> float:
+        """−``speed_weight`` × |v − limit| / limit (at most 1): D3QN-DDPG's speed term."""
+        ego = next_obs["ego"]
+        v, limit = float(ego[EGO["speed"]]), max(float(ego[EGO["speed_limit"]]), 1.0)
+        return -self.config["speed_weight"] * min(1.0, abs(v - limit) / limit)
 
     def value_estimates(self) -> dict[str, float] | None:
         """Q of the IDS chosen at this decision (None between IDS choices)."""
@@ -162,7 +189,8 @@ class HIDSDRL(TorchStateMixin, Method):
     def observe(self, obs, action, reward, next_obs, terminated, truncated, info) -> dict:
         seg = self._segment
         assert seg is not None, "act() before observe()"
-        seg["r"] += (self.config["gamma"] ** seg["k"]) * float(reward)
+        shaped = float(reward) + self.speed_shaping(next_obs)
+        seg["r"] += (self.config["gamma"] ** seg["k"]) * shaped
         seg["k"] += 1
         done = terminated or truncated
         if seg["k"] < self.config["ids_every"] and not done:
@@ -200,7 +228,7 @@ class HIDSDRL(TorchStateMixin, Method):
         stats = {"loss": float(critic_loss.item())}
         if self.updates % c["policy_delay"] == 0:
             with frozen(self.critics[0]):
-                actor_loss = -self.critics[0](torch.cat([s, self.actor(s)], 1)).mean()
+                actor_loss = actor_objective(self.actor, self.critics[0], s, c["preact_penalty"])
             self.actor_opt.zero_grad()
             actor_loss.backward()
             self.actor_opt.step()

@@ -14,7 +14,8 @@ planner level from the hybrid reward = eq.-7 reward + time penalty + progress re
 that a whole episode of them stays under ``SHAPING_PER_EPISODE`` (with the first
 weights, 0.01 per metre of progress alone paid about +4 an episode, more than any
 outcome of eq. 7); γ = 0.99 as for every method here
-(baselines.md suggests 0.9, which at 2 Hz decisions discounts the goal away); the
+(our first reading of the paper took 0.9, which at 2 Hz decisions discounts the goal
+away); the
 ε adaptation compares the mean return of the last ``eps_window`` episodes with the
 window before it. Reads top to bottom: networks, acting, learning, state.
 """

@@ -1,14 +1,17 @@
-"""Kill anywhere: SIGKILL a small grid at seeded random moments, resume each time, and
-compare the result with an uninterrupted grid's.
+"""Kill in the writes: SIGKILL a small grid in the middle of the writes that matter,
+resume each time, and compare the result with an uninterrupted grid's.
 
-The grid: ``rampbench train`` of PER-HRL (two seeds, smoke budget with validation) and
-its evaluation, an evaluation of one run under another condition (low density), then
-``rampbench report`` — the kills are shared out over the three (``KILL_SHARES``), each
-at 1-10 s into a launch, so training, validation, checkpoint writing, evaluation and
-report writing all get killed somewhere. Compared at the end: every
-episode and evaluation CSV (but wall-time columns), ``selection.json``, the evaluation
-summaries (but wall time), the report's tables (byte for byte), and that no temporary
-file is left.
+The grid: ``rampbench train`` of PER-HRL (smoke budget with validation and a checkpoint
+every episode) and its evaluation, an evaluation of one run under another condition
+(low density), then ``rampbench report``. A kill is not a timer (most of a launch is
+imports): each launch carries ``RAMPBENCH_KILL_AT=event:n`` and the process kills
+itself half-way through its n-th write of that event (:mod:`rampbench.files`) — a
+checkpoint, a training row, a validation's or selection's JSON, an evaluation row, a
+report file. Each kill is logged by the dying process, so the soak counts its hits per
+target and a target that was never reached is a failure, not a silent pass. Compared at
+the end: every episode and evaluation CSV (but wall-time columns), ``selection.json``,
+the evaluation summaries (but wall time), the report's tables (byte for byte), and that
+no temporary file is left.
 
     python benchmarks/kill_soak.py [--kills 20] [--seed 0] [--episodes 16] [--out FILE]
 """
@@ -20,7 +23,6 @@ import csv
 import json
 import os
 import random
-import signal
 import subprocess
 import sys
 import tempfile
@@ -53,50 +55,63 @@ def _steps(episodes: int, seeds: str = "0,1") -> list[list[str]]:
     return [train, condition, ["report", "--root", "grid", "--format", "md,csv"]]
 
 
-# how a soak's kills are shared out: most where most of the work is
+# the writes each step can be killed in, and how far into a launch the n-th one may be
+# (n drawn from 1..limit): every target is reached by an uninterrupted launch of its step
+TARGETS = {
+    "train": {"checkpoint": 2, "training_row": 2, "json": 1, "evaluation_row": 2},
+    "evaluate": {"evaluation_row": 3, "json": 1},
+    "report": {"report_file": 3},
+}
+# how a soak's kills are shared out: most where most of the writes are
 KILL_SHARES = {"train": 0.6, "evaluate": 0.2, "report": 0.2}
 
 
+def plan(kills: int, rng: random.Random) -> dict[str, list[tuple[str, int]]]:
+    """Each step's kills as (event, n): the events in turn, so that a soak of a few
+    kills still hits every kind of write, and n drawn at random."""
+    quota = {step: round(kills * share) for step, share in KILL_SHARES.items()}
+    quota["train"] += kills - sum(quota.values())
+    out: dict[str, list[tuple[str, int]]] = {}
+    for step, targets in TARGETS.items():
+        events = list(targets)
+        out[step] = [(events[k % len(events)], rng.randint(1, targets[events[k % len(events)]]))
+                     for k in range(quota[step])]  # fmt: skip
+    return out
+
+
 def run_grid(
-    root: Path,
-    episodes: int,
-    kills: int,
-    rng: random.Random,
-    durations: dict | None = None,
-    seeds: str = "0,1",
-) -> tuple[list[str], dict[str, float]]:
-    """Run the grid's steps, each until it exits 0, killing launches at random moments
-    (from 1 s to 80 % of the step's uninterrupted duration, ``durations``, at most 10 s)
-    until each step's share of ``kills`` is done. Returns the step of each kill and how
-    long each step's last launch took."""
-    done: list[str] = []
-    took: dict[str, float] = {}
-    env = {**os.environ, "MPLBACKEND": "Agg"}
+    root: Path, episodes: int, kills: dict[str, list[tuple[str, int]]], seeds: str = "0,1"
+) -> tuple[list[str], dict[str, int]]:
+    """Run the grid's steps, each until it exits 0; before that, one launch per planned
+    kill of the step, which must die in its target write. Returns every kill target
+    (``step event:n``, in order) and the hits the dying processes logged, per target."""
+    log = root.parent / "kills.log"
+    env = {**os.environ, "MPLBACKEND": "Agg", "RAMPBENCH_KILL_LOG": str(log)}
+    env.pop("RAMPBENCH_KILL_AT", None)
     root.mkdir(parents=True, exist_ok=True)
-    steps = _steps(episodes, seeds)
-    quota = {s[0]: round(kills * KILL_SHARES[s[0]]) for s in steps}
-    quota[steps[0][0]] += kills - sum(quota.values())
-    for step in steps:
-        while True:
-            proc = subprocess.Popen([sys.executable, "-c", GRID, *step], env=env,
-                                    cwd=root.parent, stdout=subprocess.DEVNULL,
-                                    stderr=subprocess.PIPE, start_new_session=True)  # fmt: skip
-            left = quota[step[0]] - done.count(step[0])
-            latest = min(10.0, 0.8 * (durations or {}).get(step[0], 10.0))
-            t_launch = time.perf_counter()
-            try:
-                proc.wait(timeout=rng.uniform(1.0, max(1.5, latest)) if left > 0 else None)
-            except subprocess.TimeoutExpired:
-                os.killpg(proc.pid, signal.SIGKILL)
-                proc.wait()
-                done.append(step[0])
+    planned: list[str] = []
+    hits: dict[str, int] = {}
+    for step in _steps(episodes, seeds):
+        for target in [*kills.get(step[0], []), None]:
+            launch_env = dict(env)
+            if target is not None:
+                launch_env["RAMPBENCH_KILL_AT"] = f"{target[0]}:{target[1]}"
+            before = log.read_text().split() if log.exists() else []
+            proc = subprocess.run([sys.executable, "-c", GRID, *step], env=launch_env,
+                                  cwd=root.parent, stdout=subprocess.DEVNULL,
+                                  stderr=subprocess.PIPE, text=True)  # fmt: skip
+            if target is None:  # the step's last launch: it must finish
+                if proc.returncode != 0:
+                    raise RuntimeError(f"{step[0]} exited {proc.returncode}: {proc.stderr[-400:]}")
                 continue
-            err = proc.stderr.read().decode() if proc.stderr else ""
-            if proc.returncode != 0:
-                raise RuntimeError(f"{step[0]} exited {proc.returncode}: {err[-400:]}")
-            took[step[0]] = time.perf_counter() - t_launch
-            break
-    return done, took
+            name = f"{step[0]} {target[0]}:{target[1]}"
+            planned.append(name)
+            logged = (log.read_text().split() if log.exists() else [])[len(before) :]
+            hit = proc.returncode == -9 and logged == [f"{target[0]}:{target[1]}"]
+            if not hit and proc.returncode != 0:
+                raise RuntimeError(f"{step[0]} exited {proc.returncode}: {proc.stderr[-400:]}")
+            hits[name] = hits.get(name, 0) + hit
+    return planned, hits
 
 
 def _rows(path: Path) -> list[dict]:
@@ -123,13 +138,14 @@ def snapshot(root: Path) -> dict:
 
 
 def soak(kills: int, seed: int, episodes: int = 4, seeds: str = "0,1") -> dict:
-    """Returns {kills (the step of each), identical, differing, temporaries, seconds}."""
+    """Returns {kills (each ``step event:n``), hits (per kill), identical, differing,
+    temporaries, seconds}."""
     rng = random.Random(seed)
     with tempfile.TemporaryDirectory() as tmp:
         ref, killed = Path(tmp) / "reference" / "grid", Path(tmp) / "killed" / "grid"
         t0 = time.perf_counter()
-        _, durations = run_grid(ref, episodes, 0, rng, seeds=seeds)
-        done, _ = run_grid(killed, episodes, kills, rng, durations, seeds=seeds)
+        run_grid(ref, episodes, {}, seeds=seeds)
+        planned, hits = run_grid(killed, episodes, plan(kills, rng), seeds=seeds)
         a, b = snapshot(ref), snapshot(killed)
         differing = sorted(k for k in a.keys() | b.keys() if a.get(k) != b.get(k))
         for name in differing:  # show what differs, line by line
@@ -138,8 +154,9 @@ def soak(kills: int, seed: int, episodes: int = 4, seeds: str = "0,1") -> dict:
                 if la != lb:
                     print(f"{name}:\n  uninterrupted: {la[:300]}\n  killed:        {lb[:300]}")
         temporaries = sorted(p.name for p in killed.rglob("*.tmp"))
-        return {"kills": done, "identical": not differing, "differing": differing,
-                "temporaries": temporaries, "seconds": round(time.perf_counter() - t0)}  # fmt: skip
+        return {"kills": planned, "hits": hits, "identical": not differing,
+                "differing": differing, "temporaries": temporaries,
+                "seconds": round(time.perf_counter() - t0)}  # fmt: skip
 
 
 def main() -> None:
@@ -150,14 +167,21 @@ def main() -> None:
     parser.add_argument("--out", default=None)
     args = parser.parse_args()
     result = soak(args.kills, args.seed, args.episodes)
-    where = {step: result["kills"].count(step) for step in dict.fromkeys(result["kills"])}
+    missed = [k for k, n in result["hits"].items() if n != 1]
     lines = [
-        "## Kill anywhere (`benchmarks/kill_soak.py`)",
+        "## Kill in the writes (`benchmarks/kill_soak.py`)",
         "",
-        f"{len(result['kills'])} SIGKILLs at seeded random moments (seed {args.seed}) across"
-        f" PER-HRL training ({args.episodes} episodes x 2 seeds, validation, checkpoints),"
-        f" evaluation and the report ({where}); resumed each time; {result['seconds']} s",
+        f"{len(result['kills'])} SIGKILLs (seed {args.seed}), each in the middle of its"
+        f" target write, across PER-HRL training ({args.episodes} episodes x 2 seeds,"
+        " validation, checkpoints), evaluation and the report; resumed each time;"
+        f" {result['seconds']} s",
         "",
+        "| step | write (event:n) | hits |",
+        "|---|---|---|",
+        *(f"| {k.split()[0]} | {k.split()[1]} | {n} |" for k, n in result["hits"].items()),
+        "",
+        f"- every kill landed in its write: **{not missed}**"
+        + (f" (missed: {', '.join(missed)})" if missed else ""),
         f"- folders identical to an uninterrupted grid's: **{result['identical']}**"
         + (f" (differing: {', '.join(result['differing'])})" if result["differing"] else ""),
         f"- temporary files left: {len(result['temporaries'])}",
@@ -168,7 +192,7 @@ def main() -> None:
     if args.out:
         with open(args.out, "a", encoding="utf-8") as fh:
             fh.write(text + "\n")
-    sys.exit(0 if result["identical"] and not result["temporaries"] else 1)
+    sys.exit(0 if result["identical"] and not result["temporaries"] and not missed else 1)
 
 
 if __name__ == "__main__":

@@ -493,6 +493,10 @@ def train(
     evaluate_after: Annotated[
         bool, typer.Option("--evaluate/--no-evaluate", help="greedy evaluation when done")
     ] = True,
+    tensorboard: Annotated[
+        Path | None,
+        typer.Option(help="also write the training curves as TensorBoard event files here"),
+    ] = None,
     workers: Annotated[int, typer.Option(help=">1: seeds in parallel on the job grid")] = 1,
     backend: Annotated[str, typer.Option(help="local or ray (job grid)")] = "local",
     address: Annotated[str | None, typer.Option(help="Ray cluster address")] = None,
@@ -557,7 +561,8 @@ def train(
                 validate_episodes=n_validation_episodes,
                 evaluate=evaluate_after,
                 resume=resume,
-            )  # fmt: skip
+                tensorboard=None if tensorboard is None else str(tensorboard),
+            )
             for seed in seed_list
         ]
         results = _run_grid(jobs, out_dir.parent, workers, backend, address)
@@ -588,7 +593,7 @@ def train(
                     episodes=n_episodes, variant=variant or None, profile=profile,
                     resume=resume, checkpoint_every=checkpoint_every,
                     validate_every=n_validate, validate_episodes=n_validation_episodes,
-                    method_config=dict(prof.method_config) or None,
+                    method_config=dict(prof.method_config) or None, tensorboard=tensorboard,
                 )  # fmt: skip
             except TrainingError as exc:
                 fail(str(exc))

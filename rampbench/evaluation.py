@@ -102,7 +102,20 @@ def run_episode(
     stats: list[dict] | None = None,
 ) -> tuple[dict, Trace | None]:
     """Play one episode (:func:`play_episode`); returns its metrics row and its trace."""
-    played = play_episode(env, method, seed, deterministic, learn, stats)
+    starts: list[dict] = []  # every lane-change start: its true gaps, and eq. 7's verdict
+    actor: list[float] = []  # the continuous level's outputs, if the method has one
+
+    def before_step(obs, action) -> None:
+        output = method.actor_output()
+        if output is not None:
+            actor.append(float(output))
+
+    def after_step(reward: float, info: dict) -> None:
+        if info.get("lane_change_start"):
+            starts.append(info["lane_change_start"])
+
+    played = play_episode(env, method, seed, deterministic, learn, stats,
+                          before_step=before_step, after_step=after_step)  # fmt: skip
     info = played.info
     trace = env.trace
     row: dict = {"seed": seed, "outcome": info["outcome"], "reason": info["reason"]}
@@ -115,7 +128,24 @@ def run_episode(
     row["reward"] = played.reward
     row.update({f"reward_{k}": v for k, v in played.reward_parts.items()})
     row["decisions"] = played.decisions
+    row.update(safety_columns(starts, actor))
     return row, trace
+
+
+def safety_columns(starts: list[dict], actor: list[float]) -> dict:
+    """What an episode's lane changes cost in safety, and where its actor sat: the
+    starts, those unsafe by eq. 7's rule (a true target-lane gap under 5 m or a closing
+    TTC under 2 s; ``EpisodeReward.is_unsafe_start``), the shortest true gap any start
+    went into (NaN: no start, or nobody in the target lane), and the range of the
+    continuous level's output in [-1, 1] (NaN: no such level, or exploring)."""
+    gaps = [g for s in starts for g in (s["lead_gap"], s["lag_gap"]) if not math.isnan(g)]
+    return {
+        "lane_change_starts": len(starts),
+        "unsafe_starts": sum(bool(s.get("unsafe")) for s in starts),
+        "min_start_gap_m": min(gaps) if gaps else math.nan,
+        "actor_min": min(actor) if actor else math.nan,
+        "actor_max": max(actor) if actor else math.nan,
+    }
 
 
 def write_trace(trace: Trace, path: Path) -> None:

@@ -51,6 +51,7 @@ class TrainJob:
     validate_episodes: int | None = None  # None: the profile's
     evaluate: bool = True  # False: trained and selected is complete
     resume: bool = True  # False: an unfinished run folder is an error, as in `train`
+    tensorboard: str | None = None  # also write the curves as TensorBoard events here
 
     def folder(self, root: Path) -> Path:
         from rampbench.training import run_dir
@@ -232,7 +233,9 @@ def run_job(job: Job, root: str) -> JobResult:
                          profile=job.profile, resume=job.resume,
                          checkpoint_every=job.checkpoint_every, validate_every=validate_every,
                          validate_episodes=validate_episodes,
-                         method_config=dict(prof.method_config) or None)  # fmt: skip
+                         method_config=dict(prof.method_config) or None,
+                         tensorboard=Path(job.tensorboard) if job.tensorboard else None,
+                         )  # fmt: skip
         elif isinstance(job, ConditionJob):
             from rampbench.runs import evaluate_run
 

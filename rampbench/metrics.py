@@ -1,6 +1,6 @@
 """Episode metrics from traces, and their aggregation across episodes and seeds.
 
-Definitions (DESIGN.md):
+Definitions (``docs/metrics.md``):
 
 * outcome: exactly one of ``success``, ``collision``, ``timeout``, ``off_road``;
 * ``speed_impact_kmh`` (ΔV, counterfactual, the headline): for each completed lane

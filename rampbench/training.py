@@ -75,6 +75,40 @@ def _atomic_json(path: Path, data: dict) -> None:
     write_json(path, data, sort_keys=True)
 
 
+class Curves:
+    """Training curves as TensorBoard event files (the optional extra ``tensorboard``),
+    one scalar per episode as Stable-Baselines3 and CleanRL write them: ``train/...``
+    per training episode, ``validation/...`` per validation, x = episodes done."""
+
+    SCALARS = ("reward", "decisions", "epsilon", "loss", "updates")
+
+    def __init__(self, log_dir: Path, start: int) -> None:
+        try:
+            from torch.utils.tensorboard import SummaryWriter
+        except ImportError as exc:
+            raise TrainingError(
+                "--tensorboard needs TensorBoard: pip install 'rampbench[tensorboard]'"
+            ) from exc
+        # purge_step: a resumed run drops the events past its checkpoint, as its rows
+        self.writer = SummaryWriter(log_dir=str(log_dir), purge_step=start or None)
+
+    def episode(self, done: int, row: dict) -> None:
+        self.writer.add_scalar("train/success", float(row["outcome"] == "success"), done)
+        self.writer.add_scalar("train/collision", float(row["outcome"] == "collision"), done)
+        for key in self.SCALARS:
+            value = row.get(key)
+            if isinstance(value, int | float) and math.isfinite(value):
+                self.writer.add_scalar(f"train/{key}", float(value), done)
+
+    def validation(self, done: int, result: dict) -> None:
+        for key in ("success_rate", "mean_return"):
+            if key in result:
+                self.writer.add_scalar(f"validation/{key}", float(result[key]), done)
+
+    def close(self) -> None:
+        self.writer.close()
+
+
 def unfinished(out: Path) -> bool:
     """Whether ``out`` holds a run that started training and has not been selected."""
     started = (out / "checkpoint.pt").exists() or (out / "train_episodes.csv").exists()
@@ -150,11 +184,15 @@ def train(
     progress: ProgressHook | None = None,
     validate_every: int = 0,
     validate_episodes: int = 20,
+    tensorboard: Path | None = None,
 ) -> Path:
     """Train one (scenario, method, variant, seed) run into ``out``; returns the folder.
 
     With ``validate_every`` > 0 the greedy policy is validated every that many episodes
-    (and at the end) and the best validated weights become ``policy.pt``."""
+    (and at the end) and the best validated weights become ``policy.pt``. With
+    ``tensorboard`` the training and validation curves also go to TensorBoard event
+    files under ``tensorboard/<scenario>/<method>[+<variant>]/seed<k>`` (the rows stay
+    the record; a resumed run continues its curves from the checkpoint)."""
     out.mkdir(parents=True, exist_ok=True)
     if (out / "selection.json").exists():
         return out  # trained
@@ -212,6 +250,8 @@ def train(
         _atomic_json(out / "config.json", recorded)
     rows = _Rows(out / "train_episodes.csv", keep=lambda r: int(r["episode"]) < start)
     validation = _Rows(out / "validation.csv", keep=lambda r: int(r["episode"]) <= start)
+    curves = None if tensorboard is None else Curves(
+        tensorboard / "/".join(out.parts[-3:]), start)  # fmt: skip
     t0 = time.perf_counter()
     try:
         for episode in range(start, episodes):
@@ -238,10 +278,14 @@ def train(
             }
             rows.write(row)
             done = episode + 1
+            if curves is not None:
+                curves.episode(done, row)
             if validate_every and (done % validate_every == 0 or done == episodes):
                 result = validate(agent, env, validate_episodes)
                 result = {"episode": done, **result}
                 validation.write(result)
+                if curves is not None:
+                    curves.validation(done, result)
                 if best is None or _better(result, best):
                     best = result
                     agent.save(out / "best_policy.pt.tmp")
@@ -262,6 +306,8 @@ def train(
     finally:
         rows.close()
         validation.close()
+        if curves is not None:
+            curves.close()
     agent.save(out / "last_policy.pt.tmp")
     os.replace(out / "last_policy.pt.tmp", out / "last_policy.pt")
     selected = out / ("best_policy.pt" if best is not None else "last_policy.pt")

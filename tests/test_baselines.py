@@ -330,3 +330,142 @@ def test_a_stored_next_history_is_the_one_the_agent_then_acts_on(method, padding
         stored = agent.replay.data["next_seq"][len(agent.replay) - 1].copy()
         obs = nxt
     assert stored is not None
+
+
+def _gap_scene(agent, env, behind: float) -> dict:
+    """An observation in the change zone with one target-lane vehicle ``behind`` m back."""
+    obs, _ = env.reset(seed=0)
+    obs["ego"][EGO["can_change"]] = 1.0
+    lane = obs["ego"][EGO["lane_id"]]
+    target = lane + obs["ego"][EGO["goal_direction"]]
+    obs["vehicles"][:] = 0.0
+    obs["mask"][:] = 0.0
+    obs["vehicles"][0] = [behind, 4.0, obs["ego"][EGO["speed"]] + 5, 0, 0, 0, target]
+    obs["mask"][0] = 1.0
+    return obs
+
+
+def test_the_shield_is_consulted_at_every_decision_and_a_gap_that_opens_is_taken(monkeypatch):
+    """The shield runs at every decision, and the upper level may change the decision
+    after the shield opens (the defect: a KEEP chosen while it was closed was held for
+    5 decisions, so a gap that opened in between was never taken)."""
+    env, agent = _make(D3QNDDPG, upper_every=5)  # even with segments, the shield cuts them
+    calls = []
+    shield = agent.shield
+    monkeypatch.setattr(agent, "shield", lambda obs: calls.append(1) or shield(obs))
+    closed, opened = _gap_scene(agent, env, -3.0), _gap_scene(agent, env, -80.0)
+    with torch.no_grad():  # an upper level that prefers changing wherever it may
+        agent.upper.advantage.bias[:] = torch.tensor([0.0, 10.0])
+    agent.reset()
+    kinds = [agent.act(closed)[0] for _ in range(2)] + [agent.act(opened)[0]]
+    assert len(calls) == 3  # consulted at every decision
+    assert kinds == [0.0, 0.0, 1.0]  # held back while closed, changes once it opens
+
+
+def test_the_shield_uses_eq_7s_unsafe_thresholds():
+    from rampbench.scenarios.reward import default_config
+
+    _, agent = _make(D3QNDDPG)
+    reward = default_config()
+    assert agent.config["shield_gap_m"] == reward["lc_safe_gap_m"]
+    assert agent.config["shield_ttc_s"] == reward["lc_safe_ttc_s"]
+
+
+def test_the_benefit_stays_in_its_bounds():
+    env, agent = _make(D3QNDDPG)
+    for behind in (-80.0, -3.0):
+        obs = _gap_scene(agent, env, behind)
+        for speed in (0.0, 15.0, 40.0):
+            obs["vehicles"][0, 2] = speed
+            assert 0.0 <= agent.benefit(obs) <= 1.0
+
+
+def test_lower_next_state_carries_the_next_upper_choice():
+    """The lower level's stored next state is conditioned on the upper choice the greedy
+    policy makes there, not on the choice of the decision just taken."""
+    env, agent = _make(D3QNDDPG)
+    agent.config["learning_starts"] = 10**9
+    with torch.no_grad():
+        agent.upper.advantage.bias[:] = torch.tensor([0.0, 10.0])  # changes where allowed
+    obs = _gap_scene(agent, env, -3.0)  # closed: keep
+    agent.reset()
+    action = agent.act(obs, deterministic=True)
+    nxt = _gap_scene(agent, env, -80.0)  # open at the next state: change
+    agent.observe(obs, action, 0.0, nxt, False, False, {})
+    s2 = agent.lower_replay.data["s2"][0]
+    assert list(s2[-2:]) == [0.0, 1.0]  # the next state's choice: change
+    assert list(agent.lower_replay.data["s"][0][-2:]) == [1.0, 0.0]  # this one's: keep
+
+
+@pytest.mark.parametrize("cls", [D3QNDDPG, HIDSDRL])
+def test_the_actor_loss_pulls_a_saturated_actor_back(cls):
+    """With the pre-tanh penalty, an actor pinned deep in tanh's tail (where −Q's
+    gradient is zero in float32) gets a gradient that moves it back toward the range."""
+    env, agent = _make(cls)
+    with torch.no_grad():
+        agent.actor[-2].bias.fill_(-94.0)  # the pre-tanh output of the saturated seed
+    from rampbench.agents.common import actor_objective
+
+    critic = agent.critic if cls is D3QNDDPG else agent.critics[0]
+    width = agent.actor[0].in_features
+    s = torch.zeros(8, width)
+    agent.actor.zero_grad()
+    actor_objective(agent.actor, critic, s, 0.0).backward()
+    assert float(agent.actor[-2].bias.grad.abs().max()) == 0.0  # the defect: no gradient
+    agent.actor.zero_grad()
+    actor_objective(agent.actor, critic, s, agent.config["preact_penalty"]).backward()
+    assert float(agent.actor[-2].bias.grad.max()) < 0.0  # descending raises the bias
+
+
+def test_a_pinned_actor_is_seen_in_its_evaluation_rows():
+    """An actor at a bound for a whole episode: actor_min = actor_max = the bound."""
+    from rampbench.evaluation import run_episode
+
+    env, agent = _make(HIDSDRL)
+    with torch.no_grad():
+        agent.actor[-2].bias.fill_(-94.0)
+    row, _ = run_episode(env, agent, seed=10_000)
+    assert row["actor_min"] == row["actor_max"] == -1.0
+
+
+def test_unsafe_starts_in_the_rows_equal_a_hand_count():
+    """The rows' lane-change columns equal a count made step by step from the
+    environment's own reports, with eq. 7's rule applied by hand to the true gaps."""
+    import math
+
+    from rampbench.agents.reference import RandomMethod
+    from rampbench.evaluation import run_episode
+
+    env = make_env(EnvSettings(scenario="cut-out", density="high"), "hierarchical")
+    reward = env.unwrapped.config["reward"]
+    starts = unsafe = 0
+    shortest = math.inf
+    for seed in range(10_000, 10_012):
+        agent = RandomMethod(env.observation_space, env.action_space, seed=seed)
+        row, _ = run_episode(env, agent, seed)
+        agent = RandomMethod(env.observation_space, env.action_space, seed=seed)
+        obs, _ = env.reset(seed=seed)
+        agent.reset()
+        done, hand = False, []
+        while not done:
+            obs, _, terminated, truncated, info = env.step(agent.act(obs))
+            done = terminated or truncated
+            if info["lane_change_start"]:
+                hand.append(info["lane_change_start"])
+        by_hand = 0
+        for start in hand:
+            for side in ("lead", "lag"):
+                gap, closing = start[f"{side}_gap"], start[f"{side}_closing"]
+                if not math.isnan(gap) and (gap < reward["lc_safe_gap_m"] or (
+                        closing > 0 and gap / closing < reward["lc_safe_ttc_s"])):  # fmt: skip
+                    by_hand += 1
+                    break
+        gaps = [g for s in hand for g in (s["lead_gap"], s["lag_gap"]) if not math.isnan(g)]
+        assert row["lane_change_starts"] == len(hand)
+        assert row["unsafe_starts"] == by_hand
+        assert (math.isnan(row["min_start_gap_m"]) and not gaps) or row["min_start_gap_m"] == min(
+            gaps
+        )
+        starts, unsafe = starts + len(hand), unsafe + by_hand
+        shortest = min([shortest, *gaps])
+    assert starts > 10 and 0 < unsafe < starts  # the episodes hold both kinds

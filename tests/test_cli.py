@@ -156,3 +156,52 @@ def test_evaluate_out_restarts_what_an_interrupted_evaluation_left(tmp_path):
     again = runner.invoke(app, args)
     assert again.exit_code == 2 and "eval_summary.json exists" in again.output
     assert (out / "eval_summary.json").read_bytes() == summary
+
+
+def test_train_on_the_job_grid_honours_every_option_of_a_single_run(tmp_path):
+    """`train --workers 2` (the job grid) takes the single-run options: density, obstacle,
+    checkpoint interval, validation, --no-evaluate, and --resume's absence (an unfinished
+    folder is refused with one line, exit 2, as without --workers). The defect: they were
+    ignored, and density / obstacle refused."""
+    args = ["train", "--method", "per-hrl", "--scenario", "cut-in", "--profile", "smoke",
+            "--episodes", "2", "--seeds", "0", "--density", "low", "--obstacle",
+            "--checkpoint-every", "1", "--validate-every", "1", "--validate-episodes", "1",
+            "--no-evaluate", "--out", str(tmp_path / "runs")]  # fmt: skip
+    first = run(*args, "--workers", "2")
+    assert first.returncode == 0, first.stderr
+    folder = tmp_path / "runs" / "cut-in" / "per-hrl" / "seed0"
+    config = json.loads((folder / "config.json").read_text())
+    assert config["env_settings"]["density"] == "low" and config["env_settings"]["obstacle"]
+    assert config["checkpoint_every"] == 1
+    assert config["validation"]["every"] == 1 and config["validation"]["episodes"] == 1
+    assert len((folder / "validation.csv").read_text().splitlines()) == 3  # header + 2
+    assert (folder / "selection.json").exists() and not (folder / "eval_summary.json").exists()
+    # an unfinished run without --resume: refused before any job starts, as a single run
+    (folder / "selection.json").unlink()
+    refused = run(*args, "--workers", "2")
+    assert refused.returncode == 2 and len(refused.stderr.strip().splitlines()) == 1
+    assert "--resume" in refused.stderr
+
+
+def test_train_writes_tensorboard_curves(tmp_path):
+    """--tensorboard DIR: one scalar per training episode and per validation, under the
+    run's scenario/method/seed, readable by TensorBoard's own reader."""
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    r = run("train", "--method", "per-hrl", "--scenario", "cut-in", "--profile", "smoke",
+            "--episodes", "3", "--validate-every", "1", "--validate-episodes", "1",
+            "--no-evaluate", "--out", str(tmp_path / "runs"),
+            "--tensorboard", str(tmp_path / "tb"))  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    logs = tmp_path / "tb" / "cut-in" / "per-hrl" / "seed0"
+    events = EventAccumulator(str(logs))
+    events.Reload()
+    tags = set(events.Tags()["scalars"])
+    assert {"train/success", "train/reward", "train/epsilon", "validation/success_rate"} <= tags
+    assert [e.step for e in events.Scalars("train/reward")] == [1, 2, 3]
+    import csv
+
+    with open(tmp_path / "runs" / "cut-in" / "per-hrl" / "seed0" / "train_episodes.csv") as fh:
+        rows = [float(r["reward"]) for r in csv.DictReader(fh)]  # the rows stay the record
+    assert [e.value for e in events.Scalars("train/reward")] == pytest.approx(rows, abs=1e-5)
+    assert [e.step for e in events.Scalars("validation/success_rate")] == [1, 2, 3]

@@ -35,3 +35,26 @@ def test_the_readme_stays_a_tour():
     text = (ROOT / "README.md").read_text(encoding="utf-8")
     assert len(text.splitlines()) <= 160
     assert text.index("make reproduce") < text.index("## Headline") < text.index("## First steps")
+
+
+def test_the_repository_cites_no_file_outside_it():
+    """Design notes outside the repository are not cited: what the code needs of them is
+    in docs/ (docs/design.md, docs/methods.md)."""
+    outside = re.compile(r"DESIGN\.md|\bbaselines\.md|\.\./shared/")
+    pages = [ROOT / "README.md", *(ROOT / "docs").glob("*.md"), *(ROOT / "results").glob("*.md")]
+    sources = [*ROOT.glob("rampbench/**/*.py"), *ROOT.glob("baselines/*.py"),
+               *ROOT.glob("benchmarks/*.py"), ROOT / "Makefile"]  # fmt: skip
+    cited = [str(p.relative_to(ROOT)) for p in pages + sources
+             if outside.search(p.read_text(encoding="utf-8"))]  # fmt: skip
+    assert not cited, cited
+
+
+def test_the_docs_state_what_the_code_has():
+    from rampbench.scenarios import EGO_FEATURES
+    from rampbench.variants import VARIANTS
+
+    scenarios = (ROOT / "docs" / "scenarios.md").read_text(encoding="utf-8")
+    assert f"`ego` ({len(EGO_FEATURES)} features" in scenarios
+    commands = (ROOT / "docs" / "commands.md").read_text(encoding="utf-8")
+    listed = re.findall(r"^\| `([a-z0-9.+-]+)` \|", commands, flags=re.M)
+    assert set(VARIANTS) <= set(listed), sorted(set(VARIANTS) - set(listed))

@@ -176,3 +176,25 @@ def test_info_marks_lane_change_starts_and_changes_under_way():
                                   "lag_closing"}  # fmt: skip
     assert changing[first] and not any(changing[:first])
     assert all(s is None for s in starts[first + 1 : first + 3])  # reported once per start
+
+
+def test_a_config_given_at_reset_rebuilds_the_planner():
+    """reset(options={"config": ...}) changes the planner as a new environment with that
+    config would have it: the same commands and trajectory, not the old planner's."""
+    far = {"planner": {"min_lookahead_m": 80.0, "local_range_m": 20.0}}
+
+    def trajectory(env, **reset):
+        env.reset(seed=3, **reset)
+        rows, done = [], False
+        while not done:  # change, moderate: the lane speed's range decides the speed
+            obs, _, terminated, truncated, _ = env.step(4)
+            rows.append(tuple(obs["ego"][:3]))
+            done = terminated or truncated
+        return rows
+
+    reconfigured = make("cut-in")
+    before = trajectory(reconfigured)
+    after = trajectory(reconfigured, options={"config": far})
+    assert reconfigured.planner.config["min_lookahead_m"] == 80.0
+    assert after == trajectory(make("cut-in", far))
+    assert after != before

@@ -78,6 +78,13 @@ class Method(ABC):
         or None when it has none; read by ``rampbench diagnose``."""
         return None
 
+    def actor_output(self) -> float | None:
+        """The continuous level's output of the last greedy :meth:`act`, in its actor's
+        [-1, 1] scale (None for a method without one); evaluation records its range per
+        episode, so that an actor pinned at a bound is seen (``rampbench diagnose``, the
+        tables)."""
+        return None
+
     def attention(self) -> np.ndarray | None:
         """How much the last greedy :meth:`act` attended to each row of
         ``obs["vehicles"]`` (weights summing to at most 1, mean over heads), or None

@@ -261,6 +261,23 @@ def ego_features(obs: dict) -> np.ndarray:
     )
 
 
+# the weight of the penalty on an actor's pre-tanh output (mean square), in the actor's
+# loss: Q is of order 1 here, so at a pre-tanh output of 3 (tanh 0.995) the penalty's pull
+# is 0.006, small beside a critic with a slope, and at 30 it is 0.06 — enough to bring an
+# output deep in tanh's flat tail, where the critic's gradient is zero, back to where
+# the critic can move it (HER's ``action_l2`` is the same idea on the squashed action)
+PREACT_PENALTY = 1e-3
+
+
+def actor_objective(actor: nn.Sequential, critic: nn.Module, s: torch.Tensor,
+                    penalty: float) -> torch.Tensor:  # fmt: skip
+    """DDPG / TD3's actor loss, −Q(s, π(s)), plus ``penalty`` times the mean square of
+    the actor's pre-tanh output (``actor`` ends in ``nn.Tanh``)."""
+    pre = actor[:-1](s)
+    q = critic(torch.cat([s, torch.tanh(pre)], 1))
+    return -q.mean() + penalty * pre.pow(2).mean()
+
+
 def gap_is_dangerous(obs: dict, min_ttc_s: float = 3.0, min_gap_m: float = 5.0) -> bool:
     """A lane change toward the goal would be unsafe now: not possible here, or a lead or
     lag gap in the target lane under ``min_gap_m`` or closing with TTC under ``min_ttc_s``."""

@@ -30,7 +30,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from rampbench.control.planner import default_config as planner_defaults
 from rampbench.features import field_kernel
 from rampbench.scenarios.observation import EGO_FEATURES
 
@@ -161,18 +160,6 @@ def candidate_points(obs: dict, horizon: float) -> np.ndarray:
         for level in CLASSES:
             travelled = max(0.0, v + 0.5 * CLASS_SPEED_DELTA[level]) * horizon
             points.append((travelled, y))
-    return np.array(points, dtype=float)
-
-
-def candidate_targets(obs: dict, planner: dict | None = None) -> np.ndarray:
-    """Ego-relative points of the 3 lane-keep and the 3 lane-change waypoints (6, 2)."""
-    p = planner or planner_defaults()
-    v = max(float(obs["ego"][EGO["speed"]]), 0.0)
-    points = []
-    for kind, y in zip(("keep", "change"), lane_offsets(obs), strict=True):
-        for level in CLASSES:
-            ahead = max(p["min_lookahead_m"], p[kind][level]["lookahead_s"] * v)
-            points.append((ahead, y))
     return np.array(points, dtype=float)
 
 

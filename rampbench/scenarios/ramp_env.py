@@ -401,7 +401,9 @@ class RampEnv(AbstractEnv):
             self._lc_from = lane_id
             self._lc_to = target_id
             self._lc_started = target_lane_gaps(self.road, ego, self.time)
-            if self._episode_reward.is_unsafe_start(self._lc_started):
+            unsafe = self._episode_reward.is_unsafe_start(self._lc_started)
+            self._lc_started["unsafe"] = unsafe  # eq. 7's definition, for every method
+            if unsafe:
                 self._events["lc_unsafe"] += 1.0
             if self.config["counterfactual_dv"] and self.trace is not None:
                 self._forks.append(
