@@ -410,6 +410,10 @@ def diagnose(
     wide.print("Q: the method's value for its greedy action; G: the discounted return that"
               " followed. outcomes: "
               + ", ".join(f"{k} {v}" for k, v in sorted(result["outcomes"].items())))  # fmt: skip
+    if result["actor"] is not None:
+        a = result["actor"]
+        pinned = " — PINNED at a bound (a saturated actor)" if a["pinned"] else ""
+        wide.print(f"actor output, greedy: {a['min']:+.3f} … {a['max']:+.3f}{pinned}")
     lc = result["lane_changes"]
 
     def metres(v: float | None) -> str:

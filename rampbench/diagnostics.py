@@ -24,6 +24,7 @@ import numpy as np
 
 from rampbench.config import DIAGNOSTIC_SEED_START, EnvSettings
 from rampbench.evaluation import make_env, play_episode
+from rampbench.metrics import actor_pinned
 from rampbench.scenarios.reward import EpisodeReward
 
 
@@ -63,6 +64,7 @@ def value_calibration(
     starts: list[dict] = []  # every lane-change start, with its episode's outcome
     phases: dict[str, int] = {}  # collisions by the lane-change phase they happened in
     decisions = 0
+    actor: list[float] = []  # the continuous level's outputs, if any
     for ep in range(episodes):
         rewards: list[float] = []
         estimates: list[dict[str, float] | None] = []
@@ -70,6 +72,9 @@ def value_calibration(
 
         def before_step(obs, action, estimates=estimates) -> None:
             estimates.append(agent.value_estimates())
+            output = agent.actor_output()
+            if output is not None:
+                actor.append(float(output))
 
         def after_step(reward: float, info: dict, rewards=rewards, starts=episode_starts) -> None:
             rewards.append(reward)
@@ -125,6 +130,7 @@ def value_calibration(
         "decisions": decisions,
         "outcomes": outcomes,
         "levels": levels,
+        "actor": actor_summary(actor),
         "lane_changes": lane_change_summary(
             starts,
             phases,
@@ -132,6 +138,15 @@ def value_calibration(
             is_unsafe=EpisodeReward(env.unwrapped.config["reward"]).is_unsafe_start,
         ),
     }
+
+
+def actor_summary(outputs: list[float]) -> dict | None:
+    """The range of a continuous level's outputs over the greedy episodes, and whether
+    it sat at one bound throughout (pinned: a saturated actor); None without one."""
+    if not outputs:
+        return None
+    low, high = min(outputs), max(outputs)
+    return {"min": low, "max": high, "pinned": actor_pinned(low, high)}
 
 
 def _median(values: list[float]) -> float | None:

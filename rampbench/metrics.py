@@ -274,7 +274,39 @@ def summarize(rows: list[dict[str, float]]) -> dict[str, float]:
     out["episodes_without_lane_change"] = float(sum(r["lane_changes"] == 0 for r in rows))
     for key in ("lane_changes_with_dv", "lane_changes_nobody_behind"):
         out[key] = float(sum(r.get(key, 0.0) for r in rows))
+    out.update(safety_summary(rows))
     return out
+
+
+def safety_summary(rows: list[dict[str, float]]) -> dict[str, float]:
+    """What the lane changes cost in safety (eq. 7's unsafe starts: % of the changes
+    started and % of the episodes with one; the mean over episodes of the shortest true
+    gap a change started into) and the range of a continuous level's output; NaN for
+    evaluations made before the rows recorded them."""
+    out = dict.fromkeys(("unsafe_start_pct", "unsafe_episode_pct", "min_start_gap_m",
+                         "actor_min", "actor_max"), math.nan)  # fmt: skip
+    recorded = [r for r in rows if "lane_change_starts" in r]
+    if recorded:
+        starts = sum(float(r["lane_change_starts"]) for r in recorded)
+        unsafe = sum(float(r["unsafe_starts"]) for r in recorded)
+        out["unsafe_start_pct"] = 100.0 * unsafe / starts if starts else math.nan
+        out["unsafe_episode_pct"] = (
+            100.0 * sum(float(r["unsafe_starts"]) > 0 for r in recorded) / len(recorded)
+        )
+        out["min_start_gap_m"] = nanmean(r["min_start_gap_m"] for r in recorded)
+        lows = [float(r["actor_min"]) for r in recorded if not math.isnan(float(r["actor_min"]))]
+        highs = [float(r["actor_max"]) for r in recorded if not math.isnan(float(r["actor_max"]))]
+        if lows:
+            out["actor_min"], out["actor_max"] = min(lows), max(highs)
+    return out
+
+
+PINNED = 0.99  # an actor output beyond this (in [-1, 1]) is at its bound
+
+
+def actor_pinned(low: float, high: float) -> bool:
+    """Whether a continuous level sat at one bound for a whole evaluation."""
+    return not math.isnan(low) and (high <= -PINNED or low >= PINNED)
 
 
 def bootstrap_ci(

@@ -76,7 +76,7 @@ def test_every_learner_exposes_its_values(method, levels, tmp_path):
           method_config={"learning_starts": 16, "batch_size": 8}, profile="smoke")  # fmt: skip
     result = value_calibration(folder, episodes=1, seed=70_000)
     assert set(result["levels"]) == levels
-    every = {"option", "planner", "lower"}  # levels that decide at every decision
+    every = {"option", "planner", "upper", "lower"}  # levels that decide at every decision
     for name, level in result["levels"].items():
         if name in every:
             assert level["decisions"] == result["decisions"]
@@ -140,3 +140,21 @@ def test_diagnose_reads_the_last_policy_when_asked(run, tmp_path):
         value_calibration(copy, episodes=1, policy="last")
     with pytest.raises(ValueError, match="unknown policy"):
         value_calibration(copy, episodes=1, policy="best")
+
+
+def test_diagnose_flags_an_actor_pinned_at_a_bound(tmp_path):
+    """A HIDS-DRL run whose actor sits deep in tanh's tail: its desired speed never leaves
+    the bound, and diagnose says so; a fresh actor is not flagged."""
+    import torch
+
+    folder = tmp_path / "hids-drl"
+    train("hids-drl", EnvSettings(scenario="cut-in"), folder, seed=0, episodes=1,
+          method_config={"learning_starts": 10**6}, profile="smoke")  # fmt: skip
+    fresh = value_calibration(folder, episodes=1, seed=70_000)["actor"]
+    assert fresh is not None and not fresh["pinned"]
+    policy = torch.load(folder / "policy.pt")
+    bias = [k for k in policy["actor"] if k.endswith("bias")][-1]  # the output layer's
+    policy["actor"][bias].fill_(-94.0)
+    torch.save(policy, folder / "policy.pt")
+    pinned = value_calibration(folder, episodes=1, seed=70_000)["actor"]
+    assert pinned == {"min": -1.0, "max": -1.0, "pinned": True}

@@ -45,7 +45,18 @@ STATS = {
     "min_ttc": "min_ttc_s", "max_jerk": "max_abs_jerk",
     "dv_observed": "speed_impact_observed_kmh", "merge_deficit": "merge_speed_deficit_kmh",
     "dv_episodes": "episodes_with_dv",
+    "unsafe_changes": "unsafe_start_pct", "unsafe_episodes": "unsafe_episode_pct",
+    "start_gap": "min_start_gap_m", "actor_low": "actor_min", "actor_high": "actor_max",
 }  # fmt: skip
+
+
+def pinned_seeds(row: dict) -> list[int]:
+    """The seeds of a trained row whose actor sat at one bound for their whole
+    evaluation (:func:`rampbench.metrics.actor_pinned`)."""
+    if row["kind"] != "trained":
+        return []
+    ranges = zip(row["seeds"], row["actor_low"], row["actor_high"], strict=True)
+    return [seed for seed, low, high in ranges if metrics.actor_pinned(low, high)]
 
 
 def label_order(label: str) -> tuple:

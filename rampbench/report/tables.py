@@ -20,6 +20,7 @@ from rampbench.report.statistics import (
     extended_rows,
     interval,
     label_order,
+    pinned_seeds,
     reference_rows,
     tables_rows,
 )
@@ -153,6 +154,24 @@ def dv_n(row: dict) -> str:
     return f" (n = {int(sum(counts))})" if counts else ""
 
 
+def method_cell(row: dict) -> str:
+    """The row's label, marked where an actor sat at one bound for a whole evaluation."""
+    pinned = pinned_seeds(row)
+    if not pinned:
+        return row["method"]
+    return f"{row['method']} (actor pinned: seed {', '.join(map(str, pinned))})"
+
+
+SAFETY_NOTE = (
+    "Unsafe starts: lane changes started into a true target-lane gap under 5 m or closing "
+    "with a TTC under 2 s (eq. 7's rule, the same for every method), as % of the changes "
+    "started and % of the episodes with one; start gap: the mean over episodes of the "
+    "shortest true gap a change started into (m). A dash: an evaluation made before the "
+    'rows recorded them. "actor pinned": a seed whose continuous level sat at one bound '
+    "(|a| > 0.99) for its whole evaluation."
+)
+
+
 def n_cell(row: dict) -> str:
     if row["kind"] == "reference":
         return "ref"
@@ -182,6 +201,8 @@ def tables_markdown(runs: list[Run], references: list[Evaluation], root: Path) -
         *provenance(runs, references, root),
         "",
         TABLE_NOTE,
+        "",
+        SAFETY_NOTE,
     ]
     for table, (scenario, kind, _labels) in TABLES.items():
         lines += [
@@ -189,14 +210,17 @@ def tables_markdown(runs: list[Run], references: list[Evaluation], root: Path) -
             f"## Table {table}: {scenario} {kind}",
             "",
             "| method | n | success % (ours) | success % (paper) | ΔV km/h (ours) |"
-            " ΔV km/h (paper) | collision % | timeout % |",
-            "|---|---|---|---|---|---|---|---|",
+            " ΔV km/h (paper) | collision % | timeout % | unsafe starts % of changes |"
+            " episodes with an unsafe start % | start gap m |",
+            "|---|---|---|---|---|---|---|---|---|---|---|",
         ]
         for r in [r for r in rows if r["table"] == table]:
             lines.append(
-                f"| {r['method']} | {n_cell(r)} | {cell(r, 'success')} |"
+                f"| {method_cell(r)} | {n_cell(r)} | {cell(r, 'success')} |"
                 f" {fmt(r['paper_success'])} | {cell(r, 'dv')}{dv_n(r)} |"
                 f" {fmt(r['paper_dv'])} | {cell(r, 'collision')} | {cell(r, 'timeout')} |"
+                f" {cell(r, 'unsafe_changes')} | {cell(r, 'unsafe_episodes')} |"
+                f" {cell(r, 'start_gap')} |"
             )
     ext = extended_rows(runs, references)
     for scenario in sorted({r["scenario"] for r in ext}):
@@ -213,19 +237,22 @@ def tables_markdown(runs: list[Run], references: list[Evaluation], root: Path) -
             "| method | n | episodes | success % | IQM success % | collision % | timeout % |"
             " off-road % | ΔV km/h (n) | ΔV observed km/h | merge deficit km/h |"
             " mean speed km/h | lane changes | time to goal s | min TTC s | max jerk m/s³ |"
+            " unsafe starts % of changes | episodes with an unsafe start % | start gap m |"
             " P(PER-HRL better) |",
-            "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+            "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
         ]
         for r in [r for r in ext if r["scenario"] == scenario]:
             lines.append(
-                f"| {r['method']} | {n_cell(r)} | {r['episodes']} | {cell(r, 'success')} |"
+                f"| {method_cell(r)} | {n_cell(r)} | {r['episodes']} | {cell(r, 'success')} |"
                 f" {fmt(r['iqm_success'])} | {cell(r, 'collision')} |"
                 f" {cell(r, 'timeout')} | {cell(r, 'off_road')} |"
                 f" {cell(r, 'dv')}{dv_n(r)} | {cell(r, 'dv_observed')} |"
                 f" {cell(r, 'merge_deficit')} |"
                 f" {cell(r, 'mean_speed')} | {cell(r, 'lane_changes', 2)} |"
                 f" {cell(r, 'time_to_goal')} | {cell(r, 'min_ttc', 2)} |"
-                f" {cell(r, 'max_jerk')} | {fmt(r['p_full_better'], 2)} |"
+                f" {cell(r, 'max_jerk')} | {cell(r, 'unsafe_changes')} |"
+                f" {cell(r, 'unsafe_episodes')} | {cell(r, 'start_gap')} |"
+                f" {fmt(r['p_full_better'], 2)} |"
             )
     lines += ["", *conditions_markdown(runs, references)]
     return "\n".join(lines) + "\n"
