@@ -113,14 +113,7 @@ def test_target_networks_update_as_configured():
 
 def test_shield_masks_an_unsafe_lane_change():
     env, agent = _make(D3QNDDPG)
-    obs, _ = env.reset(seed=0)
-    obs["ego"][EGO["can_change"]] = 1.0
-    lane = obs["ego"][EGO["lane_id"]]
-    target = lane + obs["ego"][EGO["goal_direction"]]
-    obs["vehicles"][:] = 0.0
-    obs["mask"][:] = 0.0
-    obs["vehicles"][0] = [-3.0, 4.0, obs["ego"][EGO["speed"]] + 5, 0, 0, 0, target]  # alongside
-    obs["mask"][0] = 1.0
+    obs = _gap_scene(env, -3.0)  # alongside
     assert agent.shield(obs)[CHANGE] == 0.0
     obs["vehicles"][0, 0] = -80.0  # far behind: safe
     assert agent.shield(obs)[CHANGE] == 1.0
@@ -332,7 +325,7 @@ def test_a_stored_next_history_is_the_one_the_agent_then_acts_on(method, padding
     assert stored is not None
 
 
-def _gap_scene(agent, env, behind: float) -> dict:
+def _gap_scene(env, behind: float) -> dict:
     """An observation in the change zone with one target-lane vehicle ``behind`` m back."""
     obs, _ = env.reset(seed=0)
     obs["ego"][EGO["can_change"]] = 1.0
@@ -353,7 +346,7 @@ def test_the_shield_is_consulted_at_every_decision_and_a_gap_that_opens_is_taken
     calls = []
     shield = agent.shield
     monkeypatch.setattr(agent, "shield", lambda obs: calls.append(1) or shield(obs))
-    closed, opened = _gap_scene(agent, env, -3.0), _gap_scene(agent, env, -80.0)
+    closed, opened = _gap_scene(env, -3.0), _gap_scene(env, -80.0)
     with torch.no_grad():  # an upper level that prefers changing wherever it may
         agent.upper.advantage.bias[:] = torch.tensor([0.0, 10.0])
     agent.reset()
@@ -374,7 +367,7 @@ def test_the_shield_uses_eq_7s_unsafe_thresholds():
 def test_the_benefit_stays_in_its_bounds():
     env, agent = _make(D3QNDDPG)
     for behind in (-80.0, -3.0):
-        obs = _gap_scene(agent, env, behind)
+        obs = _gap_scene(env, behind)
         for speed in (0.0, 15.0, 40.0):
             obs["vehicles"][0, 2] = speed
             assert 0.0 <= agent.benefit(obs) <= 1.0
@@ -387,10 +380,10 @@ def test_lower_next_state_carries_the_next_upper_choice():
     agent.config["learning_starts"] = 10**9
     with torch.no_grad():
         agent.upper.advantage.bias[:] = torch.tensor([0.0, 10.0])  # changes where allowed
-    obs = _gap_scene(agent, env, -3.0)  # closed: keep
+    obs = _gap_scene(env, -3.0)  # closed: keep
     agent.reset()
     action = agent.act(obs, deterministic=True)
-    nxt = _gap_scene(agent, env, -80.0)  # open at the next state: change
+    nxt = _gap_scene(env, -80.0)  # open at the next state: change
     agent.observe(obs, action, 0.0, nxt, False, False, {})
     s2 = agent.lower_replay.data["s2"][0]
     assert list(s2[-2:]) == [0.0, 1.0]  # the next state's choice: change

@@ -173,7 +173,7 @@ def test_info_marks_lane_change_starts_and_changes_under_way():
             break
     first = next(i for i, s in enumerate(starts) if s is not None)
     assert set(starts[first]) == {"time", "speed", "lead_gap", "lead_closing", "lag_gap",
-                                  "lag_closing"}  # fmt: skip
+                                  "lag_closing", "unsafe"}  # fmt: skip
     assert changing[first] and not any(changing[:first])
     assert all(s is None for s in starts[first + 1 : first + 3])  # reported once per start
 

@@ -1,0 +1,5 @@
+"""``python -m rampbench.cli``."""
+
+from rampbench.cli import main
+
+main()

@@ -1,0 +1,124 @@
+"""Commands that read: ``list`` and ``report``."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.table import Table
+
+from rampbench.cli.app import (
+    app,
+    err,
+    fail,
+    out,
+)
+from rampbench.files import write_text
+
+
+@app.command("list")
+def list_cmd(
+    what: Annotated[
+        str, typer.Argument(help="methods, scenarios, variants, profiles, or all")
+    ] = "all",
+) -> None:
+    """List methods, scenarios, sensing modes and densities, and profiles."""
+    from rampbench.agents import available_methods
+    from rampbench.config import PROFILES
+    from rampbench.scenarios import DENSITIES, ENV_IDS
+    from rampbench.sensing import MODES
+
+    sections = ("methods", "scenarios", "variants", "profiles")
+    if what != "all" and what not in sections:
+        fail(f"unknown list {what!r}; choose from {', '.join(sections)}, all")
+    if what in ("all", "methods"):
+        t = Table(title="methods", title_justify="left")
+        t.add_column("name")
+        t.add_column("action mode")
+        t.add_column("description")
+        for name, cls in available_methods().items():
+            t.add_row(name, cls.action_mode, cls.description)
+        out.print(t)
+    if what in ("all", "scenarios"):
+        t = Table(title="scenarios", title_justify="left")
+        t.add_column("name")
+        t.add_column("gymnasium id")
+        for name, env_id in ENV_IDS.items():
+            t.add_row(name, env_id)
+        out.print(t)
+    if what in ("all", "variants"):
+        t = Table(title="scenario variants", title_justify="left")
+        t.add_column("option")
+        t.add_column("values")
+        t.add_row("--density", ", ".join(f"{k} ({v:g} veh/km/lane)" for k, v in DENSITIES.items()))
+        t.add_row("--sensing", ", ".join(MODES))
+        t.add_row("--obstacle", "a stationary vehicle in the target lane in the merge zone")
+        out.print(t)
+        from rampbench.variants import PAPER_ABLATIONS, VARIANTS
+
+        t = Table(title="method variants (--variant, ablate)", title_justify="left")
+        t.add_column("name")
+        t.add_column("description")
+        for name, spec in VARIANTS.items():
+            paper = " [paper ablation]" if name in PAPER_ABLATIONS else ""
+            t.add_row(name, spec["description"] + paper)
+        out.print(t)
+    if what in ("all", "profiles"):
+        t = Table(title="profiles", title_justify="left")
+        for col in ("name", "train episodes", "eval episodes", "seeds", "description"):
+            t.add_column(col)
+        for p in PROFILES.values():
+            seeds = ",".join(map(str, p.seeds))
+            t.add_row(p.name, str(p.train_episodes), str(p.eval_episodes), seeds, p.description)
+        out.print(t)
+
+
+@app.command()
+def report(
+    root: Annotated[
+        Path, typer.Option("--root", "--runs", help="results root holding reference/ and runs/")
+    ] = Path("results/paper"),
+    out_dir: Annotated[
+        Path | None, typer.Option("--out", help="where the tables go (default: the root)")
+    ] = None,
+    formats: Annotated[
+        str, typer.Option("--format", help="comma-separated: md,csv,tex")
+    ] = "md,csv,tex",
+    readme: Annotated[
+        Path | None,
+        typer.Option(help="a Markdown file whose headline block gets headline.md (README.md)"),
+    ] = None,
+    videos: Annotated[
+        bool, typer.Option(help="also render an evaluation episode of each seed-0 PER-HRL run")
+    ] = False,
+) -> None:
+    """Tables and figures recomputed from the episode rows of the evaluation and run
+    folders under the root (nothing else is read)."""
+    from rampbench.report import write_report
+    from rampbench.report.tables import splice_headline
+
+    wanted = {f.strip() for f in formats.split(",") if f.strip()}
+    unknown = wanted - {"md", "csv", "tex"}
+    if unknown or not wanted:
+        fail(f"unknown format {', '.join(sorted(unknown)) or '(none)'}; choose from md, csv, tex")
+    if not root.is_dir():
+        fail(f"{root} is not a folder")
+    try:
+        written = write_report(root, root if out_dir is None else out_dir, wanted, videos)
+    except (FileNotFoundError, ValueError, KeyError, json.JSONDecodeError) as exc:
+        fail(str(exc))
+    for path in written:
+        err.print(f"wrote {path}")
+    if readme is not None:
+        headline = [p for p in written if p.name == "headline.md"]
+        if not headline:
+            fail("--readme needs the md format (headline.md)")
+        try:
+            document = readme.read_text(encoding="utf-8")
+            text = splice_headline(document, headline[0].read_text(encoding="utf-8"))
+        except (OSError, ValueError) as exc:  # UnicodeDecodeError is a ValueError
+            fail(f"{readme}: {exc}")
+        write_text(readme, text, event="report_file")
+        err.print(f"wrote the headline into {readme}")

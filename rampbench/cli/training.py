@@ -1,0 +1,278 @@
+"""Commands that train: ``train``, ``ablate``, ``tune``, ``reproduce``."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from pydantic import ValidationError
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+from rampbench.cli.app import (
+    app,
+    err,
+    fail,
+    parse_scenarios,
+    parse_seeds,
+    print_summary,
+    run_grid,
+    validation_message,
+)
+from rampbench.cli.reporting import report
+from rampbench.files import write_json
+
+
+@app.command()
+def train(
+    method: Annotated[str, typer.Option(help="a learning method (rampbench list methods)")],
+    scenario: Annotated[str, typer.Option(help="cut-in or cut-out")],
+    variant: Annotated[str, typer.Option(help="ablation variant (rampbench list)")] = "",
+    seeds: Annotated[str, typer.Option(help="comma-separated run seeds")] = "0",
+    episodes: Annotated[
+        int | None, typer.Option(help="training episodes (default: the profile's)")
+    ] = None,
+    profile: Annotated[str, typer.Option(help="smoke, quick, tune or paper")] = "paper",
+    density: Annotated[str, typer.Option(help="low, medium or high")] = "medium",
+    obstacle: Annotated[bool, typer.Option("--obstacle")] = False,
+    out_dir: Annotated[
+        Path | None,
+        typer.Option("--out", help="root of the run folders (default: results/<profile>/runs)"),
+    ] = None,
+    resume: Annotated[bool, typer.Option("--resume", help="continue unfinished runs")] = False,
+    checkpoint_every: Annotated[int, typer.Option(help="episodes between checkpoints")] = 50,
+    validate_every: Annotated[
+        int | None,
+        typer.Option(help="episodes between greedy validations, 0: none (default: profile's)"),
+    ] = None,
+    validate_episodes: Annotated[
+        int | None, typer.Option(help="episodes per validation (default: the profile's)")
+    ] = None,
+    evaluate_after: Annotated[
+        bool, typer.Option("--evaluate/--no-evaluate", help="greedy evaluation when done")
+    ] = True,
+    tensorboard: Annotated[
+        Path | None,
+        typer.Option(help="also write the training curves as TensorBoard event files here"),
+    ] = None,
+    workers: Annotated[int, typer.Option(help=">1: seeds in parallel on the job grid")] = 1,
+    backend: Annotated[str, typer.Option(help="local or ray (job grid)")] = "local",
+    address: Annotated[str | None, typer.Option(help="Ray cluster address")] = None,
+) -> None:
+    """Train and evaluate a method; one run folder per seed under --out, resumable. With
+    --workers > 1 or --backend ray the seeds run as jobs of the grid."""
+    from rampbench.agents import get_method
+    from rampbench.config import PROFILES, EnvSettings
+    from rampbench.runs import complete_run
+    from rampbench.training import TrainingError, run_dir
+    from rampbench.variants import resolve
+
+    if profile not in PROFILES:
+        fail(f"unknown profile {profile!r}; choose from {', '.join(PROFILES)}")
+    prof = PROFILES[profile]
+    out_dir = Path("results") / profile / "runs" if out_dir is None else out_dir
+    seed_list = parse_seeds(seeds)
+    n_episodes = prof.train_episodes if episodes is None else episodes
+    if n_episodes < 1 or checkpoint_every < 1:
+        fail("--episodes and --checkpoint-every must be at least 1")
+    n_validate = prof.validate_every if validate_every is None else validate_every
+    n_validation_episodes = (
+        prof.validate_episodes if validate_episodes is None else validate_episodes
+    )
+    if n_validate < 0 or (n_validate and n_validation_episodes < 1):
+        fail("--validate-every must be >= 0, and --validate-episodes >= 1 when validating")
+    try:
+        cls = get_method(method)
+        resolve(variant)
+        env_settings = EnvSettings(scenario=scenario, density=density, obstacle=obstacle)
+    except KeyError as exc:
+        fail(str(exc.args[0]))
+    except ValidationError as exc:
+        fail(validation_message(exc))
+    if not cls.trainable:
+        fail(f"method {method!r} does not learn; use rampbench evaluate")
+    if workers > 1 or backend != "local":
+        from rampbench.jobs import TrainJob
+        from rampbench.training import unfinished
+
+        # --out is the root of the run folders here too, and every option of the
+        # single-process path means the same in a job
+        if not resume:
+            for seed in seed_list:
+                folder = run_dir(out_dir, scenario, method, variant or None, seed)
+                if unfinished(folder):
+                    fail(f"{folder} holds an unfinished run; pass --resume to continue it")
+        jobs = [
+            TrainJob(
+                scenario,
+                method,
+                variant,
+                seed,
+                n_episodes,
+                prof.eval_episodes,
+                profile,
+                runs=out_dir.name,
+                density=density,
+                obstacle=obstacle,
+                checkpoint_every=checkpoint_every,
+                validate_every=n_validate,
+                validate_episodes=n_validation_episodes,
+                evaluate=evaluate_after,
+                resume=resume,
+                tensorboard=None if tensorboard is None else str(tensorboard),
+            )
+            for seed in seed_list
+        ]
+        results = run_grid(jobs, out_dir.parent, workers, backend, address)
+        if any(not r.ok for r in results):
+            raise typer.Exit(code=1)
+        return
+    for seed in seed_list:
+        folder = run_dir(out_dir, scenario, method, variant or None, seed)
+        label = f"{folder.parent.name} seed {seed} on {scenario}"
+        recent: list[float] = []
+        with Progress(
+            TextColumn(f"[bold]{label}[/]"), BarColumn(), MofNCompleteColumn(),
+            TextColumn("success(100) {task.fields[success]:5.1f} %  ε {task.fields[eps]:.2f}"),
+            TimeRemainingColumn(), console=err, disable=not err.is_terminal,
+        ) as bar:  # fmt: skip
+            task = bar.add_task("train", total=n_episodes, success=0.0, eps=1.0)
+
+            def hook(done: int, total: int, row: dict, recent=recent, task=task, bar=bar) -> None:
+                recent.append(float(row["outcome"] == "success"))
+                del recent[:-100]
+                bar.update(task, completed=done, success=100 * sum(recent) / len(recent),
+                           eps=float(row.get("epsilon", 0.0)))  # fmt: skip
+
+            try:
+                result = complete_run(
+                    method, env_settings, folder, eval_episodes=prof.eval_episodes,
+                    evaluate_after=evaluate_after, train_progress=hook, seed=seed,
+                    episodes=n_episodes, variant=variant or None, profile=profile,
+                    resume=resume, checkpoint_every=checkpoint_every,
+                    validate_every=n_validate, validate_episodes=n_validation_episodes,
+                    method_config=dict(prof.method_config) or None, tensorboard=tensorboard,
+                )  # fmt: skip
+            except TrainingError as exc:
+                fail(str(exc))
+            except OSError as exc:  # the disk filled up, or the folder is not writable
+                fail(f"cannot write in {folder}: {exc.strerror or exc}; the last checkpoint"
+                     " stays, --resume continues the run")  # fmt: skip
+        err.print(f"{'evaluated' if result else 'trained'} {folder}")
+        if result:
+            print_summary(result)
+
+
+@app.command()
+def ablate(
+    scenario: Annotated[str, typer.Option(help="cut-in, cut-out or all")] = "all",
+    variants: Annotated[str, typer.Option(help="comma-separated, or 'paper' / 'all'")] = "paper",
+    method: Annotated[str, typer.Option(help="the method to ablate")] = "per-hrl",
+    seeds: Annotated[str, typer.Option(help="comma-separated run seeds (default: profile's)")] = "",
+    profile: Annotated[str, typer.Option(help="smoke, quick, tune or paper")] = "paper",
+    workers: Annotated[int, typer.Option(help="local worker processes")] = 2,
+    backend: Annotated[str, typer.Option(help="local or ray")] = "local",
+    address: Annotated[str | None, typer.Option(help="Ray cluster address")] = None,
+    out_dir: Annotated[
+        Path | None, typer.Option("--out", help="results root (default: results/<profile>)")
+    ] = None,
+) -> None:
+    """Train and evaluate the full method and its ablation variants."""
+    from rampbench.config import PROFILES
+    from rampbench.jobs import training_grid
+    from rampbench.variants import PAPER_ABLATIONS, VARIANTS
+
+    if profile not in PROFILES:
+        fail(f"unknown profile {profile!r}; choose from {', '.join(PROFILES)}")
+    names = {"paper": list(PAPER_ABLATIONS), "all": list(VARIANTS)}.get(
+        variants, [v.strip() for v in variants.split(",") if v.strip()]
+    )
+    unknown = [v for v in names if v not in VARIANTS]
+    if unknown:
+        fail(f"unknown variant {unknown[0]!r}; choose from {', '.join(VARIANTS)}")
+    scenarios = parse_scenarios(scenario)
+    seed_list = parse_seeds(seeds) if seeds else list(PROFILES[profile].seeds)
+    jobs = training_grid(scenarios, [method], ["", *names], seed_list, profile)
+    run_grid(jobs, Path("results") / profile if out_dir is None else out_dir, workers,
+              backend, address)  # fmt: skip
+
+
+@app.command()
+def tune(
+    methods: Annotated[str, typer.Option(help="comma-separated learning methods or all")] = "all",
+    scenario: Annotated[str, typer.Option(help="cut-in, cut-out or all")] = "all",
+    profile: Annotated[str, typer.Option(help="the sweep's budget")] = "tune",
+    workers: Annotated[int, typer.Option(help="local worker processes")] = 2,
+    backend: Annotated[str, typer.Option(help="local or ray")] = "local",
+    address: Annotated[str | None, typer.Option(help="Ray cluster address")] = None,
+    out_dir: Annotated[
+        Path | None, typer.Option("--out", help="results root (default: results/<profile>)")
+    ] = None,
+) -> None:
+    """The same-budget learning-rate sweep: every method's learning rates x0.5, x1, x2 on
+    each scenario, then the report with tuning.md (criterion: late validation success)."""
+    from rampbench.agents import available_methods
+    from rampbench.config import PROFILES
+    from rampbench.tuning import tuning_grid
+
+    if profile not in PROFILES:
+        fail(f"unknown profile {profile!r}; choose from {', '.join(PROFILES)}")
+    learners = [m for m, cls in available_methods().items() if cls.trainable]
+    names = learners if methods == "all" else [m.strip() for m in methods.split(",") if m.strip()]
+    unknown = [m for m in names if m not in learners]
+    if unknown or not names:
+        fail(f"unknown learning method {unknown[0] if unknown else methods!r}; "
+             f"choose from {', '.join(learners)}, all")  # fmt: skip
+    scenarios = parse_scenarios(scenario)
+    root = Path("results") / profile if out_dir is None else out_dir
+    results = run_grid(tuning_grid(names, scenarios, profile), root, workers, backend, address)
+    if any(r.ok for r in results):
+        report(root=root, out_dir=root, formats="md,csv,tex")
+        err.print(f"sweep table: {root / 'tuning.md'}")
+
+
+@app.command()
+def reproduce(
+    profile: Annotated[str, typer.Option(help="smoke, quick, tune or paper")] = "paper",
+    workers: Annotated[int, typer.Option(help="local worker processes")] = 2,
+    backend: Annotated[str, typer.Option(help="local or ray")] = "local",
+    address: Annotated[str | None, typer.Option(help="Ray cluster address")] = None,
+    out_dir: Annotated[
+        Path | None, typer.Option("--out", help="results root (default: results/<profile>)")
+    ] = None,
+    reference_episodes: Annotated[
+        int | None, typer.Option(help="episodes per reference run (default: the profile's)")
+    ] = None,
+) -> None:
+    """Everything: reference evaluations, every learning method and the paper's
+    ablations on both scenarios over the profile's seeds, then the report."""
+    import time as _time
+
+    from rampbench.config import PROFILES
+    from rampbench.jobs import phases, reproduce_grid
+
+    if profile not in PROFILES:
+        fail(f"unknown profile {profile!r}; choose from {', '.join(PROFILES)}")
+    from rampbench.evaluation import git_commit
+
+    start = _time.perf_counter()
+    started = _time.strftime("%Y-%m-%dT%H:%M:%SZ", _time.gmtime())
+    out_dir = Path("results") / profile if out_dir is None else out_dir  # profiles never mix
+    results = []
+    for part in phases(reproduce_grid(profile, reference_episodes)):
+        results += run_grid(part, out_dir, workers, backend, address)
+    report(root=out_dir, out_dir=out_dir, formats="md,csv,tex")
+    wall = _time.perf_counter() - start
+    # every invocation on this root, so that a grid resumed over several sessions still
+    # adds up to its measured wall time
+    log = out_dir / "reproduce.json"
+    history = json.loads(log.read_text(encoding="utf-8")) if log.exists() else []
+    history.append({
+        "profile": profile, "started": started, "wall_time_s": round(wall, 1),
+        "workers": workers, "backend": backend, "git_commit": git_commit(),
+        "jobs": len(results), "ran": sum(r.ok and not r.skipped for r in results),
+        "skipped": sum(r.skipped for r in results), "failed": sum(not r.ok for r in results),
+    })  # fmt: skip
+    write_json(log, history)
+    err.print(f"rampbench reproduce ({profile}): {wall:.0f} s wall time (logged in {log})")
