@@ -154,6 +154,11 @@ class _Rows:
         if self.fields is None:
             self.fields = list(row)
             csv.DictWriter(text, fieldnames=self.fields).writeheader()
+        elif list(row) != self.fields:  # a run begun by code that wrote other columns
+            raise TrainingError(
+                f"{self.path} has the columns of other code ({len(self.fields)} against "
+                f"{len(row)}); move the run folder away to train it again"
+            )
         csv.DictWriter(text, fieldnames=self.fields).writerow(
             {
                 k: (repr(round(v, 6)) if isinstance(v, float) and not math.isnan(v) else v)

@@ -173,3 +173,20 @@ def test_a_non_finite_loss_stops_the_run_and_the_checkpoint_resumes(
           method_config=config, resume=True)  # fmt: skip
     assert (out / "selection.json").exists()
     assert [r["episode"] for r in _rows(out / "train_episodes.csv")] == ["0", "1", "2", "3"]
+
+
+def test_resuming_rows_of_other_columns_is_refused_with_a_reason(tmp_path):
+    """An unfinished run begun by code that wrote other row columns is not continued
+    into a CSV of mixed rows: one clear error (the run folder is left as it was)."""
+    out = tmp_path / "run"
+    train("per-hrl", EnvSettings(scenario="cut-in"), out, seed=0, episodes=1,
+          checkpoint_every=1, method_config=TINY)  # fmt: skip
+    (out / "selection.json").unlink()  # unfinished again: a resume would go on
+    rows = (out / "train_episodes.csv").read_text().splitlines()
+    header, first = rows[0].split(","), rows[1].split(",")
+    keep = [i for i, name in enumerate(header) if name != "unsafe_starts"]  # older code
+    older = [",".join(header[i] for i in keep), ",".join(first[i] for i in keep)]
+    (out / "train_episodes.csv").write_text("\r\n".join(older) + "\r\n")
+    with pytest.raises(TrainingError, match="columns of other code"):
+        train("per-hrl", EnvSettings(scenario="cut-in"), out, seed=0, episodes=2,
+              checkpoint_every=1, method_config=TINY, resume=True)  # fmt: skip
