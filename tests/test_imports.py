@@ -103,7 +103,7 @@ def test_the_data_flows_one_way_between_the_simulation_rooms():
 
 @pytest.mark.parametrize("chunk", range(4))
 def test_every_module_imports_in_a_fresh_interpreter(chunk):
-    names = sorted(MODULES)[chunk::4]
+    names = sorted(n for n in MODULES if not n.endswith(".__main__"))[chunk::4]  # not scripts
     code = "import importlib, sys\nfor n in sys.argv[1:]:\n    importlib.import_module(n)\n"
     for name in names:  # one interpreter each: a module must not lean on another's imports
         done = subprocess.run([sys.executable, "-c", code, name], capture_output=True,
