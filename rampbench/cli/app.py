@@ -94,6 +94,14 @@ def evaluate_with_progress(agent, settings, label: str, out_dir: Path | None, va
         return run_evaluation(agent, settings, out_dir=out_dir, progress=hook, variant=variant)
 
 
+# The job grid's options (ablate, tune, reproduce)
+WorkersOption = Annotated[int, typer.Option(help="local worker processes")]
+BackendOption = Annotated[str, typer.Option(help="local or ray")]
+AddressOption = Annotated[str | None, typer.Option(help="Ray cluster address")]
+RootOption = Annotated[
+    Path | None, typer.Option("--out", help="results root (default: results/<profile>)")
+]
+
 # The condition of an evaluation or a rendering; None: the run's own (or the default)
 DensityOption = Annotated[
     str | None, typer.Option(help="low, medium or high [default: medium, or the run's]")

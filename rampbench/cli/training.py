@@ -11,6 +11,10 @@ from pydantic import ValidationError
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
 from rampbench.cli.app import (
+    AddressOption,
+    BackendOption,
+    RootOption,
+    WorkersOption,
     app,
     err,
     fail,
@@ -58,7 +62,7 @@ def train(
     ] = None,
     workers: Annotated[int, typer.Option(help=">1: seeds in parallel on the job grid")] = 1,
     backend: Annotated[str, typer.Option(help="local or ray (job grid)")] = "local",
-    address: Annotated[str | None, typer.Option(help="Ray cluster address")] = None,
+    address: AddressOption = None,
 ) -> None:
     """Train and evaluate a method; one run folder per seed under --out, resumable. With
     --workers > 1 or --backend ray the seeds run as jobs of the grid."""
@@ -171,12 +175,10 @@ def ablate(
     method: Annotated[str, typer.Option(help="the method to ablate")] = "per-hrl",
     seeds: Annotated[str, typer.Option(help="comma-separated run seeds (default: profile's)")] = "",
     profile: Annotated[str, typer.Option(help="smoke, quick, tune or paper")] = "paper",
-    workers: Annotated[int, typer.Option(help="local worker processes")] = 2,
-    backend: Annotated[str, typer.Option(help="local or ray")] = "local",
-    address: Annotated[str | None, typer.Option(help="Ray cluster address")] = None,
-    out_dir: Annotated[
-        Path | None, typer.Option("--out", help="results root (default: results/<profile>)")
-    ] = None,
+    workers: WorkersOption = 2,
+    backend: BackendOption = "local",
+    address: AddressOption = None,
+    out_dir: RootOption = None,
 ) -> None:
     """Train and evaluate the full method and its ablation variants."""
     from rampbench.config import PROFILES
@@ -203,12 +205,10 @@ def tune(
     methods: Annotated[str, typer.Option(help="comma-separated learning methods or all")] = "all",
     scenario: Annotated[str, typer.Option(help="cut-in, cut-out or all")] = "all",
     profile: Annotated[str, typer.Option(help="the sweep's budget")] = "tune",
-    workers: Annotated[int, typer.Option(help="local worker processes")] = 2,
-    backend: Annotated[str, typer.Option(help="local or ray")] = "local",
-    address: Annotated[str | None, typer.Option(help="Ray cluster address")] = None,
-    out_dir: Annotated[
-        Path | None, typer.Option("--out", help="results root (default: results/<profile>)")
-    ] = None,
+    workers: WorkersOption = 2,
+    backend: BackendOption = "local",
+    address: AddressOption = None,
+    out_dir: RootOption = None,
 ) -> None:
     """The same-budget learning-rate sweep: every method's learning rates x0.5, x1, x2 on
     each scenario, then the report with tuning.md (criterion: late validation success)."""
@@ -235,12 +235,10 @@ def tune(
 @app.command()
 def reproduce(
     profile: Annotated[str, typer.Option(help="smoke, quick, tune or paper")] = "paper",
-    workers: Annotated[int, typer.Option(help="local worker processes")] = 2,
-    backend: Annotated[str, typer.Option(help="local or ray")] = "local",
-    address: Annotated[str | None, typer.Option(help="Ray cluster address")] = None,
-    out_dir: Annotated[
-        Path | None, typer.Option("--out", help="results root (default: results/<profile>)")
-    ] = None,
+    workers: WorkersOption = 2,
+    backend: BackendOption = "local",
+    address: AddressOption = None,
+    out_dir: RootOption = None,
     reference_episodes: Annotated[
         int | None, typer.Option(help="episodes per reference run (default: the profile's)")
     ] = None,
