@@ -27,6 +27,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections import Counter
 from pathlib import Path
 
 WALL = {"wall_time_s", "episode_time_s"}
@@ -68,14 +69,18 @@ KILL_SHARES = {"train": 0.6, "evaluate": 0.2, "report": 0.2}
 
 def plan(kills: int, rng: random.Random) -> dict[str, list[tuple[str, int]]]:
     """Each step's kills as (event, n): the events in turn, so that a soak of a few
-    kills still hits every kind of write, and n drawn at random."""
+    kills still hits every kind of write, n drawn at random, in the order the step
+    makes those writes."""
     quota = {step: round(kills * share) for step, share in KILL_SHARES.items()}
     quota["train"] += kills - sum(quota.values())
     out: dict[str, list[tuple[str, int]]] = {}
     for step, targets in TARGETS.items():
         events = list(targets)
-        out[step] = [(events[k % len(events)], rng.randint(1, targets[events[k % len(events)]]))
-                     for k in range(quota[step])]  # fmt: skip
+        kills = [(events[k % len(events)], rng.randint(1, targets[events[k % len(events)]]))
+                 for k in range(quota[step])]  # fmt: skip
+        # in the order the writes come (training's before its evaluation's): a kill in
+        # the run's evaluation leaves no training write for a later kill to land in
+        out[step] = sorted(kills, key=lambda kill: events.index(kill[0]))
     return out
 
 
@@ -167,7 +172,8 @@ def main() -> None:
     parser.add_argument("--out", default=None)
     args = parser.parse_args()
     result = soak(args.kills, args.seed, args.episodes)
-    missed = [k for k, n in result["hits"].items() if n != 1]
+    planned = Counter(result["kills"])
+    missed = [k for k, n in planned.items() if result["hits"].get(k, 0) < n]
     lines = [
         "## Kill in the writes (`benchmarks/kill_soak.py`)",
         "",
@@ -176,9 +182,12 @@ def main() -> None:
         " validation, checkpoints), evaluation and the report; resumed each time;"
         f" {result['seconds']} s",
         "",
-        "| step | write (event:n) | hits |",
-        "|---|---|---|",
-        *(f"| {k.split()[0]} | {k.split()[1]} | {n} |" for k, n in result["hits"].items()),
+        "| step | write (event:n) | kills planned | hits |",
+        "|---|---|---|---|",
+        *(
+            f"| {k.split()[0]} | {k.split()[1]} | {n} | {result['hits'].get(k, 0)} |"
+            for k, n in planned.items()
+        ),
         "",
         f"- every kill landed in its write: **{not missed}**"
         + (f" (missed: {', '.join(missed)})" if missed else ""),

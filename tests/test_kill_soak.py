@@ -4,6 +4,7 @@ evaluation row, a report file); resumed each time, the folders equal an uninterr
 grid's and no temporary file is left."""
 
 import sys
+from collections import Counter
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "benchmarks"))
@@ -23,6 +24,6 @@ def test_the_plan_covers_every_kind_of_write_in_turn():
 def test_five_kills_in_the_writes_leave_the_grid_as_if_uninterrupted():
     result = soak(kills=5, seed=1, episodes=3, seeds="0")  # one seed keeps it short
     assert len(result["kills"]) == 5
-    assert result["hits"] == dict.fromkeys(result["kills"], 1), result["hits"]  # all landed
+    assert result["hits"] == Counter(result["kills"]), result["hits"]  # every kill landed
     assert result["identical"], result["differing"]
     assert result["temporaries"] == []
