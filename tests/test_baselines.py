@@ -209,6 +209,11 @@ def test_reward_shaping_never_outweighs_an_outcome():
     near["mask"][0] = 1.0
     assert n * robust.hybrid_reward(obs, near, 0.0) >= -SHAPING_PER_EPISODE
 
+    env, hids = _make(HIDSDRL)
+    obs, _ = env.reset(seed=0)
+    obs["ego"][EGO["speed"]] = 0.0  # standing still: the speed term at its worst
+    assert -SHAPING_PER_EPISODE <= n * hids.speed_shaping(obs) < 0.0
+
 
 def test_learners_share_one_exploration_schedule():
     per_hrl = _make(available_methods()["per-hrl"])[1]
