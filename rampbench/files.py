@@ -11,7 +11,8 @@ by ``RAMPBENCH_KILL_LOG``, so that the soak can count its hits. Unset (always, o
 soak), a kill point is one dictionary lookup.
 
 Events: ``checkpoint`` (a training checkpoint), ``training_row`` and ``evaluation_row`` (a
-row of ``episodes.csv`` / ``eval_episodes.csv``), ``json`` (config, selection, summaries),
+row of ``train_episodes.csv`` or ``validation.csv`` / ``eval_episodes.csv``), ``json``
+(config, selection, summaries),
 ``report_file`` (a table or figure of the report), ``file`` (anything else).
 """
 
