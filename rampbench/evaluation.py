@@ -21,7 +21,7 @@ from rampbench import metrics, trace_files
 from rampbench.agents.base import Method
 from rampbench.config import EvalSettings
 from rampbench.control.planner import PLANNER_VERSION
-from rampbench.files import kill_point
+from rampbench.files import append_row
 from rampbench.runtime import keep_freed_memory
 from rampbench.scenarios import ENV_IDS, REWARD_COMPONENTS, RampEnv, make
 from rampbench.scenarios.ramp_env import deep_update
@@ -198,11 +198,7 @@ class CsvRows:
         csv.DictWriter(line, fieldnames=self._writer.fieldnames).writerow(
             {k: _fmt(v) for k, v in row.items()}
         )
-        text = line.getvalue()
-        self._fh.write(text[: len(text) // 2])  # a kill here leaves a row cut short
-        kill_point("evaluation_row", self._fh)
-        self._fh.write(text[len(text) // 2 :])
-        self._fh.flush()
+        append_row(self._fh, line.getvalue(), "evaluation_row")
 
     def close(self) -> None:
         self._fh.close()

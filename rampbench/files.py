@@ -59,6 +59,15 @@ def kill_point(event: str, fh: IO | None = None) -> None:
     os.kill(os.getpid(), signal.SIGKILL)
 
 
+def append_row(fh: IO[str], line: str, event: str) -> None:
+    """Append one CSV row (its whole text) to an open file and flush it; a kill point of
+    ``event`` sits half-way, so a kill there leaves a row cut short, as a real one can."""
+    fh.write(line[: len(line) // 2])
+    kill_point(event, fh)
+    fh.write(line[len(line) // 2 :])
+    fh.flush()
+
+
 def temporary(path: Path) -> Path:
     """The name a file has while it is written (never a real name: resumes delete it)."""
     return path.with_name(path.name + ".tmp")

@@ -211,7 +211,6 @@ def expected_runs(profile: str) -> int:
 
 def run_job(job: Job, root: str) -> JobResult:
     """Run one job in this process (the pool's unit of work)."""
-
     base = Path(root)
     t0 = time.perf_counter()
     if job.complete(base):
@@ -223,10 +222,10 @@ def run_job(job: Job, root: str) -> JobResult:
             prof = PROFILES[job.profile]
             env_settings = EnvSettings(scenario=job.scenario, density=job.density,
                                        obstacle=job.obstacle)  # fmt: skip
-            validate_every = prof.validate_every if job.validate_every is None else (
-                job.validate_every)  # fmt: skip
-            validate_episodes = prof.validate_episodes if job.validate_episodes is None else (
-                job.validate_episodes)  # fmt: skip
+            # None: the profile's
+            every, episodes = job.validate_every, job.validate_episodes
+            validate_every = prof.validate_every if every is None else every
+            validate_episodes = prof.validate_episodes if episodes is None else episodes
             complete_run(job.method, env_settings, job.folder(base),
                          eval_episodes=job.eval_episodes, evaluate_after=job.evaluate,
                          seed=job.seed, episodes=job.episodes, variant=job.variant or None,

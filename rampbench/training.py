@@ -34,7 +34,6 @@ import json
 import math
 import os
 import platform
-import shutil
 import time
 from collections.abc import Callable
 from importlib.metadata import version
@@ -46,7 +45,7 @@ from rampbench.agents.base import Method, get_method
 from rampbench.agents.common import torch_save
 from rampbench.config import EVAL_SEED_START, VALIDATION_SEED_START, EnvSettings
 from rampbench.evaluation import git_commit, make_env, run_episode
-from rampbench.files import kill_point, write_json, write_text
+from rampbench.files import append_row, write_bytes, write_json, write_text
 from rampbench.scenarios import ENV_IDS
 from rampbench.variants import method_overrides, resolve
 
@@ -69,10 +68,6 @@ def run_name(method: str, variant: str | None) -> str:
 
 def run_dir(root: Path, scenario: str, method: str, variant: str | None, seed: int) -> Path:
     return root / scenario / run_name(method, variant) / f"seed{seed}"
-
-
-def _atomic_json(path: Path, data: dict) -> None:
-    write_json(path, data, sort_keys=True)
 
 
 class Curves:
@@ -165,11 +160,7 @@ class _Rows:
                 for k, v in row.items()
             }  # fmt: skip
         )
-        line = text.getvalue()
-        self.fh.write(line[: len(line) // 2])  # a kill here leaves a row cut short
-        kill_point("training_row", self.fh)
-        self.fh.write(line[len(line) // 2 :])
-        self.fh.flush()
+        append_row(self.fh, text.getvalue(), "training_row")
 
     def close(self) -> None:
         self.fh.close()
@@ -244,7 +235,7 @@ def train(
         start = int(state["episodes_done"])
         best = state.get("best_validation")
     if not (out / "config.json").exists():
-        _atomic_json(out / "config.json", json.loads(json.dumps(config, default=str)))
+        write_json(out / "config.json", json.loads(json.dumps(config, default=str)), sort_keys=True)
     elif start > 0:
         # a run continued by other code says so: config.json keeps the commit that
         # started it and lists every resume with the commit that carried it on
@@ -252,7 +243,7 @@ def train(
         recorded.setdefault("resumes", []).append(
             {"episode": start, "git_commit": config["git_commit"]}
         )
-        _atomic_json(out / "config.json", recorded)
+        write_json(out / "config.json", recorded, sort_keys=True)
     rows = _Rows(out / "train_episodes.csv", keep=lambda r: int(r["episode"]) < start)
     validation = _Rows(out / "validation.csv", keep=lambda r: int(r["episode"]) <= start)
     curves = None if tensorboard is None else Curves(
@@ -316,13 +307,13 @@ def train(
     agent.save(out / "last_policy.pt.tmp")
     os.replace(out / "last_policy.pt.tmp", out / "last_policy.pt")
     selected = out / ("best_policy.pt" if best is not None else "last_policy.pt")
-    shutil.copyfile(selected, out / "policy.pt.tmp")
-    os.replace(out / "policy.pt.tmp", out / "policy.pt")
-    _atomic_json(
+    write_bytes(out / "policy.pt", selected.read_bytes())
+    write_json(
         out / "selection.json",
         {"policy": "best validation" if best is not None else "last",
          "episode": best["episode"] if best is not None else episodes,
          "validation": best},
+        sort_keys=True,
     )  # fmt: skip
     # after selection.json: until then a resume may still need it
     (out / "best_policy.pt").unlink(missing_ok=True)
