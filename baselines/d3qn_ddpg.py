@@ -215,10 +215,8 @@ class D3QNDDPG(TorchStateMixin, Method):
     def _upper_choice(self, s: np.ndarray, mask: np.ndarray, deterministic: bool) -> int:
         if not deterministic and self.rng.random() < self.epsilon:
             return int(self.rng.choice(np.flatnonzero(mask)))
-        with torch.no_grad():
-            q = self.upper(torch.from_numpy(s)[None])[0].numpy()
-        u = int(np.argmax(np.where(mask > 0, q, -np.inf)))
-        self._values["upper"] = float(q[u])
+        u, q = self._greedy_upper(s, mask)
+        self._values["upper"] = q
         return u
 
     def act(self, obs, deterministic: bool = True) -> np.ndarray:
@@ -297,7 +295,7 @@ class D3QNDDPG(TorchStateMixin, Method):
         s2 = d3qn_state(next_obs)
         mask2 = self.shield(next_obs)
         # lower level: every decision; its next state carries the upper choice made there
-        u2 = seg["u"] if terminated else self._greedy_upper(s2, mask2)
+        u2 = seg["u"] if terminated else self._greedy_upper(s2, mask2)[0]
         s2_low = np.concatenate([s2, np.eye(2, dtype=np.float32)[u2]])
         self.lower_replay.add(
             s=low["s"], a=[low["a"]],
@@ -316,10 +314,12 @@ class D3QNDDPG(TorchStateMixin, Method):
             return self.learn()
         return {}
 
-    def _greedy_upper(self, s: np.ndarray, mask: np.ndarray) -> int:
+    def _greedy_upper(self, s: np.ndarray, mask: np.ndarray) -> tuple[int, float]:
+        """The upper level's best allowed action at ``s`` and its Q."""
         with torch.no_grad():
             q = self.upper(torch.from_numpy(s)[None])[0].numpy()
-        return int(np.argmax(np.where(mask > 0, q, -np.inf)))
+        u = int(np.argmax(np.where(mask > 0, q, -np.inf)))
+        return u, float(q[u])
 
     def _close_segment(self, s2: np.ndarray, mask2: np.ndarray, terminated: bool) -> None:
         """Store the upper transition of the segment so far (its ``k`` decisions) and
