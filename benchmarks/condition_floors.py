@@ -1,7 +1,8 @@
 """Reference policies on every traffic condition: success %, collision %, timeout %,
 per scenario, on the same held-out episode seeds: the nine constant policies, random,
-rule-based and the privileged driver by default (where decisions matter, and how much;
-the tables' reference rows come from ``make reproduce``).
+rule-based and the privileged driver with and without the hidden channel by default
+(where decisions matter, and how much; the tables' reference rows come from ``make
+reproduce``).
 
     python benchmarks/condition_floors.py --episodes 40 [--scenario cut-in]
         [--condition NAME ...] [--json FILE]
@@ -22,6 +23,7 @@ from rampbench.variants import CONSTANT_VARIANTS, method_overrides
 REFERENCES = (
     *(("constant", variant) for variant in CONSTANT_VARIANTS),
     ("rule-based", ""), ("random", ""), ("privileged", ""),
+    ("privileged", "no-hidden-channel"),
 )  # fmt: skip
 
 

@@ -5,6 +5,7 @@ no method sees."""
 import numpy as np
 import pytest
 
+from rampbench.control.planner import LANE_KEEP, encode
 from rampbench.scenarios import make
 from rampbench.traffic import drivers
 from rampbench.traffic import kernels as k
@@ -168,3 +169,31 @@ def test_traffic_given_alone_means_itself_not_the_mixture():
     env = make("cut-in", {"density": "high", "condition": "platoon"})
     env.reset(seed=1)
     assert env.episode_condition == "platoon"
+
+
+@pytest.mark.parametrize("scenario", ["cut-in", "cut-out"])
+def test_the_non_yielding_stream_mixes_drivers_who_never_yield_and_who_yield_at_once(scenario):
+    """non-yielding-heavy: once its scene is set, the target lane beside the ego holds a
+    dense stream (no gap wider than 0.6 s at its speed) of drivers with c = 0 or c = 1."""
+    env = make(scenario, {"condition": "non-yielding-heavy"})
+    kinds: list[float] = []
+    for seed in range(4):
+        env.reset(seed=seed)
+        while env._situation_at is not None:
+            env.step(encode(LANE_KEEP, 0))
+        lay, ego = env.layout, env.vehicle
+        lane = lay.lane_ids[ego.lane_index] + lay.goal_direction
+        hidden = env.hidden_drivers()
+        x0 = float(ego.position[0])
+        stream = sorted(
+            (float(v.position[0]), float(v.speed), hidden[v.vid]["cooperation"])
+            for v in env.road.vehicles
+            if v is not ego
+            and lay.lane_ids.get(v.lane_index) == lane
+            and x0 - 300.0 < v.position[0] < x0
+        )
+        assert len(stream) >= 10
+        for (x_back, speed, _), (x_front, _, _) in zip(stream, stream[1:], strict=False):
+            assert x_front - x_back <= 5.0 + speed * 0.6 + 1.0
+        kinds += [c for *_, c in stream]
+    assert set(kinds) == {0.0, 1.0}

@@ -186,11 +186,22 @@ def ablate(
     backend: BackendOption = "local",
     address: AddressOption = None,
     out_dir: RootOption = None,
+    reference_episodes: Annotated[
+        int,
+        typer.Option(
+            help="also evaluate the references on both scenarios, under the mixture "
+            "and each condition, this many episodes each (0: none)",
+            min=0,
+        ),
+    ] = 0,
 ) -> None:
     """Train and evaluate the full method and its ablation variants (on the training
-    mixture, then under each named condition)."""
+    mixture, then under each named condition); with --reference-episodes, first the
+    references the tables compare them with."""
+    from rampbench.agents import available_methods
     from rampbench.config import PROFILES
-    from rampbench.jobs import condition_grid, phases, training_grid
+    from rampbench.jobs import condition_grid, phases, reference_grid, training_grid
+    from rampbench.scenarios import SCENARIOS
     from rampbench.variants import PAPER_ABLATIONS, VARIANTS
 
     if profile not in PROFILES:
@@ -205,8 +216,10 @@ def ablate(
     seed_list = parse_seeds(seeds) if seeds else list(PROFILES[profile].seeds)
     trained = training_grid(scenarios, [method], ["", *names], seed_list, profile)
     root = Path("results") / profile if out_dir is None else out_dir
-    # the runs, then each finished run under every named condition (the profile's)
-    for part in phases([*trained, *condition_grid(trained, profile)]):
+    references = [m for m, cls in available_methods().items() if not cls.trainable]
+    checks = reference_grid(SCENARIOS, references, reference_episodes) if reference_episodes else []
+    # the references, the runs, then each finished run under every named condition
+    for part in phases([*checks, *trained, *condition_grid(trained, profile)]):
         run_grid(part, root, workers, backend, address)
 
 

@@ -63,9 +63,10 @@ CONDITIONS: dict[str, Condition] = {
         ),
         Condition(
             "non-yielding-heavy",
-            "30 veh/km/lane, 70 % of drivers never yield",
+            "20 veh/km/lane; a dense stream passes in the target lane, 60 % of its drivers "
+            "never yield, the rest yield at once: a gap holds only in front of one who yields",
             True,
-            _with({"density": "high", "traffic": {"drivers": {"preset": "non-yielding-heavy"}}}),
+            _with({"density": "medium", "situation": "non-yielding-stream", **_TWO_LANES_OUT}),
             0.1,
         ),
         Condition(

@@ -2,7 +2,8 @@
 as it comes to the change zone (:data:`TRIGGER_BEFORE_ZONE_M`): seeded families
 (positions, speeds and the other drivers' parameters drawn per episode), not replays.
 Each places drivers who never yield (c = 0) in the lane the ego must enter, so that a
-change at the first feasible moment meets them; ``docs/traffic.md`` says what each
+change at the first feasible moment meets them (the stream mixes in drivers who yield at
+once, so that which driver yields decides the gap); ``docs/traffic.md`` says what each
 tests."""
 
 from __future__ import annotations
@@ -32,7 +33,8 @@ def _clear(env, lane_id: int, x_lo: float, x_hi: float) -> None:
 
 
 def _spawn(env, lane_id: int, x: float, speed: float, **driver) -> None:
-    """A driver who never yields (``driver``: other parameters of it to set)."""
+    """A driver who never yields, unless ``driver`` (other parameters of it to set) says
+    otherwise."""
     if lane_id >= env.layout.n_main:
         raise ValueError("situation: the ego's first change must enter a main lane")
     where = env.layout.main_lane_at(lane_id, x)
@@ -73,7 +75,7 @@ def platoon(env, rng: np.random.Generator) -> None:
     lane = _target_lane(env)
     speed = float(ego.speed)
     size = int(rng.integers(5, 8))
-    headway = rng.uniform(0.5, 0.7)
+    headway = rng.uniform(0.4, 0.6)
     spacing = 5.0 + speed * headway
     tail = float(ego.position[0]) - rng.uniform(0.0, 15.0)
     head = tail + (size - 1) * spacing
@@ -82,7 +84,32 @@ def platoon(env, rng: np.random.Generator) -> None:
         _spawn(env, lane, tail + k * spacing, speed, time_headway_s=headway)
 
 
+def non_yielding_stream(env, rng: np.random.Generator) -> None:
+    """A dense stream in the target lane from 350 m behind the ego to 0-40 m ahead of it,
+    3-6 m/s faster than the ego, 0.4-0.6 s apart (and keeping it); each of its drivers
+    never yields (60 %) or yields at once (c = 1): the gap beside the ego holds only if
+    its follower yields, and there is no end of the stream to wait for within the zone.
+    Which drivers yield shows only in how they move once the ego starts its change."""
+    ego = env.vehicle
+    lane = _target_lane(env)
+    limit = float(env.episode_config["main_speed_limit"])
+    speed = min(limit, float(ego.speed) + rng.uniform(3.0, 6.0))
+    x0 = float(ego.position[0])
+    head = x0 + rng.uniform(0.0, 40.0)
+    _clear(env, lane, x0 - 400.0, head + 80.0)
+    x = head
+    while x > x0 - 350.0:
+        headway = rng.uniform(0.4, 0.6)
+        cooperation = 1.0 if rng.random() < STREAM_YIELDING else 0.0
+        _spawn(env, lane, x, speed, cooperation=cooperation, time_headway_s=headway)
+        x -= 5.0 + speed * headway
+
+
+STREAM_YIELDING = 0.4  # the share of the stream's drivers who yield
+
+
 SITUATIONS: dict[str, Callable] = {
+    "non-yielding-stream": non_yielding_stream,
     "closing-non-yielder": closing_non_yielder,
     "platoon": platoon,
 }

@@ -40,11 +40,12 @@ def _clip(x, lo, hi):
     return lo if x < lo else hi if x > hi else x
 
 
-# 3: heterogeneous drivers who may not yield (traffic.drivers); 2: traffic never
-# reverses; 1: highway-env's kinematics let IDM's braking drive a stopped car below 0
-# m/s (MIN_SPEED is -40), so a ramp merger stalled at the lane end backed into whoever
-# waited behind it
-TRAFFIC_VERSION = 3
+# 4: the non-yielding-heavy condition is a scene (a dense stream of drivers who never
+# yield or yield at once), so the mixture changed; 3: heterogeneous drivers who may not
+# yield (traffic.drivers); 2: traffic never reverses; 1: highway-env's kinematics let
+# IDM's braking drive a stopped car below 0 m/s (MIN_SPEED is -40), so a ramp merger
+# stalled at the lane end backed into whoever waited behind it
+TRAFFIC_VERSION = 4
 
 
 class ForwardIDMVehicle(IDMVehicle):
