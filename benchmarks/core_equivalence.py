@@ -1,8 +1,10 @@
 """Does the compiled core change what happens? Trajectories and outcome rates against
 stock highway-env objects.
 
-1. Trajectories: whole episodes of a seeded random driver, every scenario and density,
-   on the compiled path and on the stock path (``_common.PATHS``). Every vehicle's
+1. Trajectories: whole episodes of a seeded random driver, every scenario and traffic
+   condition (the drivers who may not yield, the situations and the obstacle
+   included), on the compiled path and on the object path (``_common.PATHS``; with
+   ``--against stock``, highway-env's own vehicle objects with the drivers' rule). Every vehicle's
    position is compared at every decision; reported: the largest deviation and, where it
    exceeds 1e-6 m, the first divergence (time, vehicle, its speed) — which, if the core
    is right, is float rounding amplified by a discrete or ill-conditioned step: a MOBIL
@@ -13,8 +15,8 @@ stock highway-env objects.
    evaluation protocol, seeds from 10000) on both paths, rates with 95 % Wilson
    intervals, whether each lies inside the other's, how many episodes end alike.
 
-    python benchmarks/core_equivalence.py [--seeds 20] [--outcome-episodes 200]
-        [--out results/bench.md]
+    python benchmarks/core_equivalence.py [--seeds 7] [--against objects|stock]
+        [--outcome-episodes 200] [--out results/bench.md]
 """
 
 from __future__ import annotations
@@ -30,13 +32,14 @@ from rampbench.config import EnvSettings, EvalSettings
 from rampbench.evaluation import evaluate, make_env
 from rampbench.metrics import OUTCOMES, proportion_ci
 from rampbench.scenarios import make
+from rampbench.scenarios.conditions import CONDITIONS
 
 TOLERANCE_M = 1e-6
 
 
-def trajectory(scenario: str, density: str, seed: int, path: str) -> tuple[list[dict], str]:
+def trajectory(scenario: str, condition: str, seed: int, path: str) -> tuple[list[dict], str]:
     """Per decision: vehicle id -> (position, speed), of one seeded random-driver episode."""
-    env = make(scenario, {**PATHS[path], "density": density})
+    env = make(scenario, {**PATHS[path], "condition": condition})
     _, info = env.reset(seed=seed)
     rng = np.random.default_rng(seed)
     out, done = [], False
@@ -64,24 +67,26 @@ def compare(a: list[dict], b: list[dict], dt: float) -> tuple[float, tuple | Non
     return worst, first
 
 
-def trajectory_section(seeds: int) -> list[str]:
+def trajectory_section(seeds: int, against: str) -> list[str]:
+    conditions = [name for name, c in CONDITIONS.items() if c.weight > 0]
     lines = [
-        "## Compiled core vs stock highway-env: trajectories (`benchmarks/core_equivalence.py`)",
+        f"## Compiled core vs the {against} path: trajectories (`benchmarks/core_equivalence.py`)",
         "",
-        f"seeded random driver, {seeds} whole episodes per scenario and density (seeds 0 .."
-        f" {seeds - 1}); every vehicle's position at every decision, compiled vs stock"
-        f" objects; divergence: a deviation above {TOLERANCE_M:g} m",
+        f"seeded random driver, {seeds} whole episodes per scenario and traffic condition"
+        f" (seeds 0 .. {seeds - 1}; {2 * len(conditions) * seeds} episodes); every vehicle's"
+        f" position at every decision, compiled vs {against}; divergence: a deviation above"
+        f" {TOLERANCE_M:g} m",
         "",
-        "| scenario | density | episodes | decisions | same outcome | largest deviation m |"
+        "| scenario | condition | episodes | decisions | same outcome | largest deviation m |"
         " episodes diverging | first divergences (seed: t s, what, its speed m/s) |",
         "|---|---|---|---|---|---|---|---|",
     ]
     for scenario in ("cut-in", "cut-out"):
-        for density in ("low", "medium", "high"):
+        for condition in conditions:
             worst, decisions, same, diverging = 0.0, 0, 0, []
             for seed in range(seeds):
-                a, outcome_a = trajectory(scenario, density, seed, "compiled")
-                b, outcome_b = trajectory(scenario, density, seed, "stock")
+                a, outcome_a = trajectory(scenario, condition, seed, "compiled")
+                b, outcome_b = trajectory(scenario, condition, seed, against)
                 w, first = compare(a, b, 0.5)
                 worst = max(worst, w)
                 decisions += len(b)
@@ -89,7 +94,7 @@ def trajectory_section(seeds: int) -> list[str]:
                 if first is not None:
                     diverging.append(f"{seed}: {first[0]:.1f}, {first[1]}, {first[2]:.2f}")
             lines.append(
-                f"| {scenario} | {density} | {seeds} | {decisions} | {same}/{seeds} |"
+                f"| {scenario} | {condition} | {seeds} | {decisions} | {same}/{seeds} |"
                 f" {worst:.1e} | {len(diverging)} | {'; '.join(diverging) or '—'} |"
             )
             print(lines[-1], flush=True)
@@ -148,11 +153,12 @@ def outcome_section(n: int) -> list[str]:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--seeds", type=int, default=20, help="episodes per scenario, density")
+    parser.add_argument("--seeds", type=int, default=7, help="episodes per scenario, condition")
+    parser.add_argument("--against", choices=("objects", "stock"), default="objects")
     parser.add_argument("--outcome-episodes", type=int, default=200, help="0: skip")
     parser.add_argument("--out", default=None)
     args = parser.parse_args()
-    lines = trajectory_section(args.seeds)
+    lines = trajectory_section(args.seeds, args.against)
     if args.outcome_episodes:
         lines += outcome_section(args.outcome_episodes)
     emit(lines, args.out)

@@ -291,7 +291,12 @@ def run_job(job: Job, root: str) -> JobResult:
             agent = cls(env.observation_space, env.action_space, config=config,
                         seed=EVAL_SEED_START)  # fmt: skip
             t_eval = time.perf_counter()
-            _, result = evaluate(agent, settings, out_dir=folder, variant=job.variant)
+            # a variant's row is a floor or the ceiling's twin in the conditions table:
+            # its outcomes, observed and lane-wide ΔV, without the counterfactual copies
+            # (three times its cost)
+            extra = {"counterfactual_dv": False} if job.variant else None
+            _, result = evaluate(agent, settings, out_dir=folder, variant=job.variant,
+                                 env_extra=extra)  # fmt: skip
             result["wall_time_s"] = round(time.perf_counter() - t_eval, 1)
             write_json(folder / "eval_summary.json", result)
         return JobResult(job, True, False, time.perf_counter() - t0)
