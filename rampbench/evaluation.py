@@ -54,6 +54,55 @@ class Played:
     reward_parts: dict[str, float]
 
 
+class Episode:
+    """One episode being played, a decision at a time: reset on ``seed`` at creation;
+    :meth:`step` takes the decision's action. :func:`play_episode` drives one with the
+    method's own actions; a seed batch (``rampbench.seed_batch``) drives many, its
+    actions chosen together. ``observe(obs, action, reward, next_obs, terminated,
+    truncated, info)`` receives every transition (a learner's), and what it returns, if
+    anything, goes to ``stats``; ``before_step(obs, action)`` and ``after_step(reward,
+    info)`` let a caller watch."""
+
+    def __init__(
+        self,
+        env: RampEnv,
+        method: Method,
+        seed: int,
+        observe: Callable[..., dict | None] | None = None,
+        stats: list[dict] | None = None,
+        before_step: Callable[[dict, Any], None] | None = None,
+        after_step: Callable[[float, dict], None] | None = None,
+    ) -> None:
+        self.env, self.observe, self.stats = env, observe, stats
+        self.before_step, self.after_step = before_step, after_step
+        self.obs, self.info = env.reset(seed=seed)
+        method.reset()
+        if method.privileged:
+            method.bind(env.unwrapped)
+        self.parts = dict.fromkeys(REWARD_COMPONENTS, 0.0)
+        self.total, self.decisions, self.done = 0.0, 0, False
+
+    def step(self, action) -> None:
+        if self.before_step is not None:
+            self.before_step(self.obs, action)
+        next_obs, reward, terminated, truncated, info = self.env.step(action)
+        if self.observe is not None:
+            result = self.observe(self.obs, action, reward, next_obs, terminated, truncated, info)
+            if result and self.stats is not None:
+                self.stats.append(result)
+        if self.after_step is not None:
+            self.after_step(float(reward), info)
+        self.obs, self.info = next_obs, info
+        self.total += reward
+        self.decisions += 1
+        for k, v in info["rewards"].items():
+            self.parts[k] += v
+        self.done = terminated or truncated
+
+    def played(self) -> Played:
+        return Played(self.info, self.done, self.decisions, self.total, self.parts)
+
+
 def play_episode(
     env: RampEnv,
     method: Method,
@@ -69,30 +118,48 @@ def play_episode(
     on ``seed``, act, step until the episode ends (or ``max_decisions``). With ``learn``
     the method observes every transition and its training statistics go to ``stats``;
     ``before_step(obs, action)`` and ``after_step(reward, info)`` let a caller watch."""
-    obs, info = env.reset(seed=seed)
-    method.reset()
-    if method.privileged:
-        method.bind(env.unwrapped)
-    parts = dict.fromkeys(REWARD_COMPONENTS, 0.0)
-    total, decisions, done = 0.0, 0, False
-    while not done and (max_decisions is None or decisions < max_decisions):
-        action = method.act(obs, deterministic=deterministic)
-        if before_step is not None:
-            before_step(obs, action)
-        next_obs, reward, terminated, truncated, info = env.step(action)
-        if learn:
-            result = method.observe(obs, action, reward, next_obs, terminated, truncated, info)
-            if result and stats is not None:
-                stats.append(result)
-        if after_step is not None:
-            after_step(float(reward), info)
-        obs = next_obs
-        total += reward
-        decisions += 1
-        for k, v in info["rewards"].items():
-            parts[k] += v
-        done = terminated or truncated
-    return Played(info, done, decisions, total, parts)
+    episode = Episode(env, method, seed, method.observe if learn else None, stats,
+                      before_step, after_step)  # fmt: skip
+    while not episode.done and (max_decisions is None or episode.decisions < max_decisions):
+        episode.step(method.act(episode.obs, deterministic=deterministic))
+    return episode.played()
+
+
+class EpisodeRecord:
+    """What an episode's metrics row needs beyond its end: every lane-change start (its
+    true gaps, and eq. 7's verdict) and the continuous level's outputs, if the method
+    has one; its hooks go to :class:`Episode` (or :func:`play_episode`)."""
+
+    def __init__(self, method: Method) -> None:
+        self.method = method
+        self.starts: list[dict] = []
+        self.actor: list[float] = []
+
+    def before_step(self, obs, action) -> None:
+        output = self.method.actor_output()
+        if output is not None:
+            self.actor.append(float(output))
+
+    def after_step(self, reward: float, info: dict) -> None:
+        if info.get("lane_change_start"):
+            self.starts.append(info["lane_change_start"])
+
+    def row(self, env: RampEnv, seed: int, played: Played) -> dict:
+        """The episode's metrics row."""
+        info = played.info
+        trace = env.trace
+        row: dict = {"seed": seed, "outcome": info["outcome"], "reason": info["reason"]}
+        if trace is not None:
+            row.update(
+                metrics.episode_metrics(
+                    trace.ego(), trace.others(), info["outcome"], trace.counterfactual()
+                )
+            )
+        row["reward"] = played.reward
+        row.update({f"reward_{k}": v for k, v in played.reward_parts.items()})
+        row["decisions"] = played.decisions
+        row.update(safety_columns(self.starts, self.actor))
+        return row
 
 
 def run_episode(
@@ -104,34 +171,10 @@ def run_episode(
     stats: list[dict] | None = None,
 ) -> tuple[dict, Trace | None]:
     """Play one episode (:func:`play_episode`); returns its metrics row and its trace."""
-    starts: list[dict] = []  # every lane-change start: its true gaps, and eq. 7's verdict
-    actor: list[float] = []  # the continuous level's outputs, if the method has one
-
-    def before_step(obs, action) -> None:
-        output = method.actor_output()
-        if output is not None:
-            actor.append(float(output))
-
-    def after_step(reward: float, info: dict) -> None:
-        if info.get("lane_change_start"):
-            starts.append(info["lane_change_start"])
-
+    record = EpisodeRecord(method)
     played = play_episode(env, method, seed, deterministic, learn, stats,
-                          before_step=before_step, after_step=after_step)  # fmt: skip
-    info = played.info
-    trace = env.trace
-    row: dict = {"seed": seed, "outcome": info["outcome"], "reason": info["reason"]}
-    if trace is not None:
-        row.update(
-            metrics.episode_metrics(
-                trace.ego(), trace.others(), info["outcome"], trace.counterfactual()
-            )
-        )
-    row["reward"] = played.reward
-    row.update({f"reward_{k}": v for k, v in played.reward_parts.items()})
-    row["decisions"] = played.decisions
-    row.update(safety_columns(starts, actor))
-    return row, trace
+                          before_step=record.before_step, after_step=record.after_step)  # fmt: skip
+    return record.row(env, seed, played), env.trace
 
 
 def safety_columns(starts: list[dict], actor: list[float]) -> dict:

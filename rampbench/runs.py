@@ -18,8 +18,9 @@ from rampbench import shared_parts
 from rampbench.config import EVAL_SEED_START, EnvSettings, EvalSettings
 from rampbench.evaluation import ProgressHook, evaluate, start_evaluation
 from rampbench.files import write_json, write_text
+from rampbench.seed_batch import BatchProgressHook, train_seeds
 from rampbench.training import ProgressHook as TrainProgressHook
-from rampbench.training import TrainingError, load_run, train
+from rampbench.training import TrainingError, load_run
 from rampbench.variants import resolve
 
 FIGURE_TRACES = 3  # evaluation traces kept where the report draws from
@@ -87,17 +88,55 @@ def complete_run(
     **train_kwargs,
 ) -> dict | None:
     """Train (or resume) the run in ``folder`` and evaluate it; returns the evaluation
-    summary (None when ``evaluate_after`` is off or the run was complete already)."""
+    summary (None when ``evaluate_after`` is off or the run was complete already).
+    :func:`complete_runs` with one seed."""
+    seed = train_kwargs.pop("seed", 0)
+    hook = None if train_progress is None else (lambda k, d, n, row: train_progress(d, n, row))
+    (result,) = complete_runs(method, env_settings, [folder], [seed], eval_episodes=eval_episodes,
+                              evaluate_after=evaluate_after, train_progress=hook,
+                              eval_progress=eval_progress, **train_kwargs)  # fmt: skip
+    if isinstance(result, TrainingError):
+        raise result
+    return result
+
+
+def complete_runs(
+    method: str,
+    env_settings: EnvSettings,
+    folders: list[Path],
+    seeds: list[int],
+    *,
+    eval_episodes: int,
+    evaluate_after: bool = True,
+    train_progress: BatchProgressHook | None = None,
+    eval_progress: ProgressHook | None = None,
+    **train_kwargs,
+) -> list[dict | None | TrainingError]:
+    """Train (or resume) the runs in ``folders`` (one per seed, one configuration)
+    together (:func:`rampbench.seed_batch.train_seeds`), then evaluate each; per run,
+    its evaluation summary, None (not evaluated, or complete already), or the error
+    that stopped its training (the other runs go on)."""
     requested = env_settings.model_copy(update=resolve(train_kwargs.get("variant"))["env"])
-    _refuse_other_shared_parts(folder, requested.reward)
-    if (folder / "eval_summary.json").exists():  # evaluated; DONE may be what a kill cut
-        write_text(folder / "DONE", "done\n")
-        return None
-    train(method, env_settings, folder, progress=train_progress, **train_kwargs)
-    if not evaluate_after:
-        return None
+    results: list[dict | None | TrainingError] = [None] * len(folders)
+    todo = []
+    for k, folder in enumerate(folders):
+        _refuse_other_shared_parts(folder, requested.reward)
+        if (folder / "eval_summary.json").exists():  # evaluated; DONE may be what a kill cut
+            write_text(folder / "DONE", "done\n")
+        else:
+            todo.append(k)
+    errors = train_seeds(method, env_settings, [folders[k] for k in todo],
+                         [seeds[k] for k in todo], progress=None if train_progress is None
+                         else (lambda i, d, n, row: train_progress(todo[i], d, n, row)),
+                         **train_kwargs)  # fmt: skip
     traces = kept_traces(env_settings.scenario, method, train_kwargs.get("variant") or "")
-    return evaluate_run(folder, eval_episodes, traces=traces, progress=eval_progress)
+    for k, error in zip(todo, errors, strict=True):
+        if error is not None:
+            results[k] = error
+        elif evaluate_after:
+            results[k] = evaluate_run(folders[k], eval_episodes, traces=traces,
+                                      progress=eval_progress)  # fmt: skip
+    return results
 
 
 def _refuse_other_shared_parts(folder: Path, reward: str) -> None:

@@ -189,135 +189,193 @@ def train(
     ``tensorboard`` the training and validation curves also go to TensorBoard event
     files under ``tensorboard/<scenario>/<method>[+<variant>]/seed<k>`` (the rows stay
     the record; a resumed run continues its curves from the checkpoint)."""
-    out.mkdir(parents=True, exist_ok=True)
-    if (out / "selection.json").exists():
-        return out  # trained
-    checkpoint_path = out / "checkpoint.pt"
-    if unfinished(out) and not resume:
-        raise TrainingError(f"{out} holds an unfinished run; pass --resume to continue it")
-    for stale in out.glob("*.tmp"):  # what a killed write left; it never took a real name
-        stale.unlink()
-    agent, env_info = build_method(method, env_settings, variant, seed, method_config)
-    if not agent.trainable:
-        raise TrainingError(f"method {method!r} does not learn; evaluate it instead")
-    env = make_env(EnvSettings(**env_info["env"]), agent.action_mode)
-    config = {
-        "method": method,
-        "variant": variant or "",
-        "scenario": env_settings.scenario,
-        "seed": seed,
-        "episodes": episodes,
-        "profile": profile,
-        "method_config": agent.config,
-        "env_settings": env_info["env"],
-        "env_config": env.config,
-        "env_id": ENV_IDS[env_settings.scenario],
-        "checkpoint_every": checkpoint_every,
-        "validation": {
-            "every": validate_every,
-            "episodes": validate_episodes if validate_every else 0,
-            "seed_start": VALIDATION_SEED_START,
-            "selection": "best validation success, then return" if validate_every else "last",
-        },
-        "versions": {
-            "rampbench": version("rampbench"),
-            "highway-env": version("highway-env"),
-            "torch": torch.__version__,
-            "python": platform.python_version(),
-        },
-        "git_commit": git_commit(),
-    }
-    start = 0
-    best: dict | None = None  # the selected policy's validation row
-    if checkpoint_path.exists():
-        state = torch.load(checkpoint_path, map_location="cpu", weights_only=False)
-        agent.restore_checkpoint(state["method"])
-        start = int(state["episodes_done"])
-        best = state.get("best_validation")
-    if not (out / "config.json").exists():
-        write_json(out / "config.json", json.loads(json.dumps(config, default=str)), sort_keys=True)
-    elif start > 0:
-        # a run continued by other code says so: config.json keeps the commit that
-        # started it and lists every resume with the commit that carried it on
-        recorded = json.loads((out / "config.json").read_text())
-        recorded.setdefault("resumes", []).append(
-            {"episode": start, "git_commit": config["git_commit"]}
-        )
-        write_json(out / "config.json", recorded, sort_keys=True)
-    rows = _Rows(out / "train_episodes.csv", keep=lambda r: int(r["episode"]) < start)
-    validation = _Rows(out / "validation.csv", keep=lambda r: int(r["episode"]) <= start)
-    curves = None if tensorboard is None else Curves(
-        tensorboard / "/".join(out.parts[-3:]), start)  # fmt: skip
-    t0 = time.perf_counter()
+    run = Run(method, env_settings, out, seed, episodes, variant, profile, resume,
+              checkpoint_every, method_config, progress, validate_every, validate_episodes,
+              tensorboard)  # fmt: skip
+    if run.trained:
+        return out
+    agent = run.agent
     try:
-        for episode in range(start, episodes):
-            agent.schedule(episode, episodes)
-            ep_t0 = time.perf_counter()
+        while not run.done:
+            agent.schedule(run.episode, episodes)
             stats: list[dict] = []
-            row, _ = run_episode(
-                env,
-                agent,
-                train_seed(seed, episode),
-                deterministic=False,
-                learn=True,
-                stats=stats,
-            )
-            losses = [s["loss"] for s in stats if "loss" in s]
-            row = {
-                "episode": episode,
-                **row,
-                "epsilon": getattr(agent, "epsilon", math.nan),
-                "updates": len(losses),
-                "loss": sum(losses) / len(losses) if losses else math.nan,
-                "wall_time_s": time.perf_counter() - t0,
-                "episode_time_s": time.perf_counter() - ep_t0,
-            }
-            rows.write(row)
-            done = episode + 1
-            if curves is not None:
-                curves.episode(done, row)
-            if validate_every and (done % validate_every == 0 or done == episodes):
-                result = validate(agent, env, validate_episodes)
-                result = {"episode": done, **result}
-                validation.write(result)
-                if curves is not None:
-                    curves.validation(done, result)
-                if best is None or _better(result, best):
-                    best = result
-                    agent.save(out / "best_policy.pt.tmp")
-                    os.replace(out / "best_policy.pt.tmp", out / "best_policy.pt")
-            if done % checkpoint_every == 0 or done == episodes:
-                torch_save(
-                    {"method": agent.checkpoint_state(), "episodes_done": done,
-                     "best_validation": best},
-                    checkpoint_path, event="checkpoint",
-                )  # fmt: skip
-            if progress is not None:
-                progress(done, episodes, row)
+            started = time.perf_counter()
+            row, _ = run_episode(run.env, agent, run.episode_seed(), deterministic=False,
+                                 learn=True, stats=stats)  # fmt: skip
+            run.record(row, stats, started)
     except FloatingPointError as exc:
-        raise TrainingError(
-            f"training episode {episode}: {exc}; stopped, the last good checkpoint"
-            f" ({_checkpoint_episodes(checkpoint_path)} episodes) stays in {checkpoint_path}"
-        ) from exc
+        raise run.diverged(exc) from exc
     finally:
-        rows.close()
-        validation.close()
-        if curves is not None:
-            curves.close()
-    agent.save(out / "last_policy.pt.tmp")
-    os.replace(out / "last_policy.pt.tmp", out / "last_policy.pt")
-    selected = out / ("best_policy.pt" if best is not None else "last_policy.pt")
-    write_bytes(out / "policy.pt", selected.read_bytes())
-    write_json(
-        out / "selection.json",
-        {"policy": "best validation" if best is not None else "last",
-         "episode": best["episode"] if best is not None else episodes,
-         "validation": best},
-        sort_keys=True,
-    )  # fmt: skip
-    # after selection.json: until then a resume may still need it
-    (out / "best_policy.pt").unlink(missing_ok=True)
+        run.close()
+    run.select()
     return out
+
+
+class Run:
+    """One run folder being trained: its setup (or resume), the rows of its finished
+    episodes, its validations, checkpoints and, at the end, the selected policy. The
+    one place these happen, whether the run trains alone (:func:`train`) or with other
+    seeds of its configuration (``rampbench.seed_batch``)."""
+
+    def __init__(
+        self,
+        method: str,
+        env_settings: EnvSettings,
+        out: Path,
+        seed: int,
+        episodes: int,
+        variant: str | None,
+        profile: str,
+        resume: bool,
+        checkpoint_every: int,
+        method_config: dict | None,
+        progress: ProgressHook | None,
+        validate_every: int,
+        validate_episodes: int,
+        tensorboard: Path | None,
+    ) -> None:
+        out.mkdir(parents=True, exist_ok=True)
+        self.out, self.seed, self.episodes = out, seed, episodes
+        self.checkpoint_every, self.progress = checkpoint_every, progress
+        self.validate_every, self.validate_episodes = validate_every, validate_episodes
+        self.trained = (out / "selection.json").exists()
+        if self.trained:
+            return
+        self.checkpoint_path = out / "checkpoint.pt"
+        if unfinished(out) and not resume:
+            raise TrainingError(f"{out} holds an unfinished run; pass --resume to continue it")
+        for stale in out.glob("*.tmp"):  # what a killed write left; it never took a real name
+            stale.unlink()
+        agent, env_info = build_method(method, env_settings, variant, seed, method_config)
+        if not agent.trainable:
+            raise TrainingError(f"method {method!r} does not learn; evaluate it instead")
+        self.agent = agent
+        self.env = env = make_env(EnvSettings(**env_info["env"]), agent.action_mode)
+        config = {
+            "method": method,
+            "variant": variant or "",
+            "scenario": env_settings.scenario,
+            "seed": seed,
+            "episodes": episodes,
+            "profile": profile,
+            "method_config": agent.config,
+            "env_settings": env_info["env"],
+            "env_config": env.config,
+            "env_id": ENV_IDS[env_settings.scenario],
+            "checkpoint_every": checkpoint_every,
+            "validation": {
+                "every": validate_every,
+                "episodes": validate_episodes if validate_every else 0,
+                "seed_start": VALIDATION_SEED_START,
+                "selection": "best validation success, then return" if validate_every else "last",
+            },
+            "versions": {
+                "rampbench": version("rampbench"),
+                "highway-env": version("highway-env"),
+                "torch": torch.__version__,
+                "python": platform.python_version(),
+            },
+            "git_commit": git_commit(),
+        }
+        start = 0
+        self.best: dict | None = None  # the selected policy's validation row
+        if self.checkpoint_path.exists():
+            state = torch.load(self.checkpoint_path, map_location="cpu", weights_only=False)
+            agent.restore_checkpoint(state["method"])
+            start = int(state["episodes_done"])
+            self.best = state.get("best_validation")
+        if not (out / "config.json").exists():
+            write_json(out / "config.json", json.loads(json.dumps(config, default=str)),
+                       sort_keys=True)  # fmt: skip
+        elif start > 0:
+            # a run continued by other code says so: config.json keeps the commit that
+            # started it and lists every resume with the commit that carried it on
+            recorded = json.loads((out / "config.json").read_text())
+            recorded.setdefault("resumes", []).append(
+                {"episode": start, "git_commit": config["git_commit"]}
+            )
+            write_json(out / "config.json", recorded, sort_keys=True)
+        self.episode = start
+        self.rows = _Rows(out / "train_episodes.csv", keep=lambda r: int(r["episode"]) < start)
+        self.validation = _Rows(out / "validation.csv", keep=lambda r: int(r["episode"]) <= start)
+        self.curves = None if tensorboard is None else Curves(
+            tensorboard / "/".join(out.parts[-3:]), start)  # fmt: skip
+        self.t0 = time.perf_counter()
+
+    @property
+    def done(self) -> bool:
+        return self.trained or self.episode >= self.episodes
+
+    def episode_seed(self) -> int:
+        return train_seed(self.seed, self.episode)
+
+    def record(self, row: dict, stats: list[dict], started: float) -> None:
+        """A training episode has ended: its row, and the validation and checkpoint due
+        after it."""
+        agent, episode = self.agent, self.episode
+        losses = [s["loss"] for s in stats if "loss" in s]
+        row = {
+            "episode": episode,
+            **row,
+            "epsilon": getattr(agent, "epsilon", math.nan),
+            "updates": len(losses),
+            "loss": sum(losses) / len(losses) if losses else math.nan,
+            "wall_time_s": time.perf_counter() - self.t0,
+            "episode_time_s": time.perf_counter() - started,
+        }
+        self.rows.write(row)
+        done = self.episode = episode + 1
+        if self.curves is not None:
+            self.curves.episode(done, row)
+        every = self.validate_every
+        if every and (done % every == 0 or done == self.episodes):
+            result = {"episode": done, **validate(agent, self.env, self.validate_episodes)}
+            self.validation.write(result)
+            if self.curves is not None:
+                self.curves.validation(done, result)
+            if self.best is None or _better(result, self.best):
+                self.best = result
+                agent.save(self.out / "best_policy.pt.tmp")
+                os.replace(self.out / "best_policy.pt.tmp", self.out / "best_policy.pt")
+        if done % self.checkpoint_every == 0 or done == self.episodes:
+            torch_save(
+                {"method": agent.checkpoint_state(), "episodes_done": done,
+                 "best_validation": self.best},
+                self.checkpoint_path, event="checkpoint",
+            )  # fmt: skip
+        if self.progress is not None:
+            self.progress(done, self.episodes, row)
+
+    def diverged(self, exc: FloatingPointError) -> TrainingError:
+        return TrainingError(
+            f"training episode {self.episode}: {exc}; stopped, the last good checkpoint"
+            f" ({_checkpoint_episodes(self.checkpoint_path)} episodes) stays in"
+            f" {self.checkpoint_path}"
+        )
+
+    def close(self) -> None:
+        self.rows.close()
+        self.validation.close()
+        if self.curves is not None:
+            self.curves.close()
+
+    def select(self) -> None:
+        """Training is over: the last weights, the selected policy, ``selection.json``."""
+        out, best = self.out, self.best
+        self.agent.save(out / "last_policy.pt.tmp")
+        os.replace(out / "last_policy.pt.tmp", out / "last_policy.pt")
+        selected = out / ("best_policy.pt" if best is not None else "last_policy.pt")
+        write_bytes(out / "policy.pt", selected.read_bytes())
+        write_json(
+            out / "selection.json",
+            {"policy": "best validation" if best is not None else "last",
+             "episode": best["episode"] if best is not None else self.episodes,
+             "validation": best},
+            sort_keys=True,
+        )  # fmt: skip
+        # after selection.json: until then a resume may still need it
+        (out / "best_policy.pt").unlink(missing_ok=True)
+        self.trained = True
 
 
 def _checkpoint_episodes(path: Path) -> int:

@@ -228,7 +228,7 @@ def test_shifted_histories_share_frames_and_equal_two_passes(switches):
     if enc.use_lstm:  # the shifted pair computes T + 1 frames' features, not 2 T
         rows = []
         step_features = enc.step_features
-        enc.step_features = lambda flat: rows.append(len(flat)) or step_features(flat)
+        enc.step_features = lambda flat: rows.append(flat.shape[:-1].numel()) or step_features(flat)
         enc.forward_shifted(seq, shifted)
         assert sum(rows) == b * (t + 1)
 

@@ -39,6 +39,11 @@ class Method(ABC):
     # a privileged reference: the episode loop hands it the environment itself
     # (:meth:`bind`), the explicit channel to what no observation carries
     privileged: ClassVar[bool] = False
+    # the method's seed-batched learner (``rampbench.seed_batch``): a class taking S
+    # learners of one configuration, with ``act``, ``learn`` and ``sync``; None: its
+    # seeds train one after the other. A batched method's learners have ``remember``
+    # (store a transition; whether an update is due), which ``observe`` is made of.
+    batched: ClassVar[Any] = None
 
     def __init__(
         self,

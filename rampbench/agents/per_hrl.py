@@ -42,6 +42,7 @@ from rampbench.agents.replay import ReplayBuffer
 from rampbench.control.planner import LANE_CHANGE, LOWER_ACTIONS, UPPER_ACTIONS, decode, encode
 from rampbench.features.encoder import Encoder
 from rampbench.features.observation import feature_dim, featurize
+from rampbench.features.stacked import SeedAdam, per_seed_norms, seed_state, stack_modules
 
 N_UPPER, N_LOWER = len(UPPER_ACTIONS), len(LOWER_ACTIONS)
 
@@ -65,7 +66,8 @@ class HierarchicalQNet(nn.Module):
         self.lower = nn.Sequential(nn.Linear(h + N_UPPER, 64), nn.ReLU(), nn.Linear(64, N_LOWER))
 
     def forward(self, seq: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """(B, T, F) -> (Q_upper (B, 2), Q_lower for each upper choice (B, 2, 3))."""
+        """(..., T, F) -> (Q_upper (..., 2), Q_lower for each upper choice (..., 2, 3));
+        any leading dimensions (a batch; seeds first, stacked)."""
         return self.heads(self.encoder(seq))
 
     def forward_shifted(self, seq: torch.Tensor, next_seq: torch.Tensor):
@@ -77,11 +79,12 @@ class HierarchicalQNet(nn.Module):
         return self.heads(z), next_q
 
     def heads(self, z: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Encoding (B, hidden) -> (Q_upper, Q_lower), as :meth:`forward`."""
+        """Encoding (..., hidden) -> (Q_upper, Q_lower), as :meth:`forward`."""
         q_upper = self.upper(z)
         onehots = torch.eye(N_UPPER, device=z.device)
-        z2 = z[:, None, :].expand(-1, N_UPPER, -1)
-        q_lower = self.lower(torch.cat([z2, onehots.expand(len(z), -1, -1)], dim=-1))
+        lead = z.shape[:-1]
+        z2 = z.unsqueeze(-2).expand(*lead, N_UPPER, z.shape[-1])
+        q_lower = self.lower(torch.cat([z2, onehots.expand(*lead, -1, -1)], dim=-1))
         return q_upper, q_lower
 
 
@@ -183,23 +186,35 @@ class PERHRL(TorchStateMixin, Method):
         return history_sequence(frames, self.config["seq_len"], self.config["history_padding"])
 
     def act(self, obs, deterministic: bool = True) -> int:
-        self.history.append(self._features(obs))
-        seq = self._sequence(self.history)
-        self._last_seq = seq
-        self._values = None
-        self._attention = None
-        allowed = upper_mask(obs)
-        if not deterministic and self.rng.random() < self.epsilon:
-            upper = int(self.rng.choice(np.flatnonzero(allowed)))
-            return encode(upper, int(self.rng.integers(N_LOWER)))
+        explored = self.explore(obs, deterministic)
+        if explored is not None:
+            return explored
         with torch.no_grad():
-            q_upper, q_lower = self.net(torch.from_numpy(seq)[None])
-        upper = int(np.argmax(np.where(allowed, q_upper[0].numpy(), -np.inf)))
-        lower = int(q_lower[0, upper].argmax())
-        self._values = {"upper": float(q_upper[0, upper]), "lower": float(q_lower[0, upper, lower])}
+            q_upper, q_lower = self.net(torch.from_numpy(self._last_seq)[None])
+        action = self.greedy(obs, q_upper[0], q_lower[0])
         weights = self.net.encoder.last_attention  # (T, heads, 1, 1 + N) of this sequence
         if weights is not None:  # the current step's, ego node's query; node j is row j - 1
             self._attention = weights[-1, :, 0, 1:].mean(dim=0).numpy().copy()
+        return action
+
+    def explore(self, obs, deterministic: bool) -> int | None:
+        """The first half of :meth:`act`: the new history, and the random action of an
+        exploring choice (None: the greedy action is due, of the history's values)."""
+        self.history.append(self._features(obs))
+        self._last_seq = self._sequence(self.history)
+        self._values = None
+        self._attention = None
+        if not deterministic and self.rng.random() < self.epsilon:
+            upper = int(self.rng.choice(np.flatnonzero(upper_mask(obs))))
+            return encode(upper, int(self.rng.integers(N_LOWER)))
+        return None
+
+    def greedy(self, obs, q_upper: torch.Tensor, q_lower: torch.Tensor) -> int:
+        """The second half: the greedy feasible action of the values (2,), (2, 3)."""
+        allowed = upper_mask(obs)
+        upper = int(np.argmax(np.where(allowed, q_upper.numpy(), -np.inf)))
+        lower = int(q_lower[upper].argmax())
+        self._values = {"upper": float(q_upper[upper]), "lower": float(q_lower[upper, lower])}
         return encode(upper, lower)
 
     def value_estimates(self) -> dict[str, float] | None:
@@ -210,6 +225,12 @@ class PERHRL(TorchStateMixin, Method):
 
     # -- learning -------------------------------------------------------------------
     def observe(self, obs, action, reward, next_obs, terminated, truncated, info) -> dict:
+        if self.remember(obs, action, reward, next_obs, terminated, truncated, info):
+            return self.learn()
+        return {}
+
+    def remember(self, obs, action, reward, next_obs, terminated, truncated, info) -> bool:
+        """Store the transition; whether a gradient update is due after it."""
         next_f = featurize(next_obs, with_field=self.config["use_safety_field"])
         self._cached = (id(next_obs), next_f)
         next_seq = self._sequence([*self.history, next_f])  # what act() sees next
@@ -222,39 +243,14 @@ class PERHRL(TorchStateMixin, Method):
         )  # fmt: skip
         self.decisions += 1
         c = self.config
-        if len(self.replay) >= c["learning_starts"] and self.decisions % c["train_every"] == 0:
-            return self.learn()
-        return {}
+        return len(self.replay) >= c["learning_starts"] and self.decisions % c["train_every"] == 0
 
     def learn(self) -> dict:
         """One gradient step of both levels on a (prioritized) batch."""
         c = self.config
         index, weights, b = self.replay.sample(c["batch_size"], self.beta)
-        seq = torch.from_numpy(b["seq"])
-        next_seq = torch.from_numpy(b["next_seq"])
-        upper = torch.from_numpy(b["upper"])
-        lower = torch.from_numpy(b["lower"])
-        reward = torch.from_numpy(b["reward"])
-        not_done = 1.0 - torch.from_numpy(b["done"])
-        rows = torch.arange(len(index))
-
-        # the online net reads s and s' in one pass (their histories share all but one frame)
-        (q_upper, q_lower_all), (next_upper_online, next_lower_online) = self.net.forward_shifted(
-            seq, next_seq
-        )
-        q_u = q_upper[rows, upper]
-        q_l = q_lower_all[rows, upper, lower]
-        with torch.no_grad():
-            next_upper_target, next_lower_target = self.target(next_seq)
-            infeasible = torch.zeros_like(next_upper_online, dtype=torch.bool)
-            infeasible[:, LANE_CHANGE] = torch.from_numpy(b["next_change_ok"]) < 0.5
-            u_star = next_upper_online.masked_fill(infeasible, float("-inf")).argmax(dim=1)
-            l_star = next_lower_online[rows, u_star].argmax(dim=1)
-            y_u = reward + c["gamma"] * not_done * next_upper_target[rows, u_star]
-            y_l = reward + c["gamma"] * not_done * next_lower_target[rows, u_star, l_star]
-        w = torch.from_numpy(weights.astype(np.float32))
-        loss_u = (w * F.smooth_l1_loss(q_u, y_u, reduction="none")).mean()
-        loss_l = (w * F.smooth_l1_loss(q_l, y_l, reduction="none")).mean()
+        loss_u, loss_l, td_u, td_l = td_losses(self.net, self.target, batch_tensors(b, weights),
+                                               c["gamma"])  # fmt: skip
         loss = loss_u + loss_l
         if not torch.isfinite(loss):
             raise FloatingPointError(f"{self.name}: loss is {loss.item()} at update {self.updates}")
@@ -265,11 +261,145 @@ class PERHRL(TorchStateMixin, Method):
         self.updates += 1
         if self.updates % c["target_update"] == 0:
             self.target.load_state_dict(self.net.state_dict())
-        td_u = (y_u - q_u).detach().numpy()
-        td_l = (y_l - q_l).detach().numpy()
-        self.replay.update_td(index, td_u, td_l)
+        self.replay.update_td(index, td_u.numpy(), td_l.numpy())
         return {
             "loss": float(loss.item()),
             "loss_upper": float(loss_u.item()),
             "loss_lower": float(loss_l.item()),
         }
+
+
+def batch_tensors(b: dict[str, np.ndarray], weights: np.ndarray) -> dict[str, torch.Tensor]:
+    """A replay sample (and its importance weights) as the tensors :func:`td_losses`
+    reads; stacked samples of S seeds give (S, B, ...) tensors."""
+    out = {k: torch.from_numpy(v) for k, v in b.items()}
+    out["weights"] = torch.from_numpy(weights.astype(np.float32))
+    return out
+
+
+def td_losses(net: nn.Module, target: nn.Module, b: dict[str, torch.Tensor],
+              gamma: float) -> tuple[torch.Tensor, ...]:  # fmt: skip
+    """PER-HRL's update rule on a batch: (upper loss, lower loss, upper TD errors, lower
+    TD errors), the losses importance-weighted Huber means over the batch. Any leading
+    dimensions: for S stacked seeds, (S,) losses and (S, B) errors. ``net`` and
+    ``target``: :class:`HierarchicalQNet` or S of them stacked."""
+    upper, lower = b["upper"].unsqueeze(-1), b["lower"].unsqueeze(-1)
+    not_done = 1.0 - b["done"]
+    # the online net reads s and s' in one pass (their histories share all but one frame)
+    shifted = net.forward_shifted(b["seq"], b["next_seq"])  # type: ignore[operator]
+    (q_upper, q_lower_all), (next_upper_online, next_lower_online) = shifted
+    q_u = q_upper.gather(-1, upper).squeeze(-1)
+    q_l = q_lower_all.gather(-2, upper.unsqueeze(-1).expand(*upper.shape, N_LOWER))
+    q_l = q_l.squeeze(-2).gather(-1, lower).squeeze(-1)
+    with torch.no_grad():
+        next_upper_target, next_lower_target = target(b["next_seq"])
+        infeasible = torch.zeros_like(next_upper_online, dtype=torch.bool)
+        infeasible[..., LANE_CHANGE] = b["next_change_ok"] < 0.5
+        u_star = next_upper_online.masked_fill(infeasible, float("-inf")).argmax(dim=-1)
+        u_pick = u_star.unsqueeze(-1)
+        u_rows = u_pick.unsqueeze(-1).expand(*u_pick.shape, N_LOWER)
+        l_star = next_lower_online.gather(-2, u_rows).squeeze(-2).argmax(dim=-1)
+        y_u = reward_plus(b, gamma, not_done, next_upper_target.gather(-1, u_pick).squeeze(-1))
+        lower_target = next_lower_target.gather(-2, u_rows).squeeze(-2)
+        y_l = reward_plus(b, gamma, not_done, lower_target.gather(-1, l_star.unsqueeze(-1))
+                          .squeeze(-1))  # fmt: skip
+    w = b["weights"]
+    loss_u = (w * F.smooth_l1_loss(q_u, y_u, reduction="none")).mean(dim=-1)
+    loss_l = (w * F.smooth_l1_loss(q_l, y_l, reduction="none")).mean(dim=-1)
+    return loss_u, loss_l, (y_u - q_u).detach(), (y_l - q_l).detach()
+
+
+def reward_plus(b: dict[str, torch.Tensor], gamma: float, not_done: torch.Tensor,
+                next_value: torch.Tensor) -> torch.Tensor:  # fmt: skip
+    """The one-step target r + γ (1 − done) V(s')."""
+    return b["reward"] + gamma * not_done * next_value
+
+
+class PERHRLSeeds:
+    """S PER-HRL learners of one configuration, learning together: their networks
+    stacked (:mod:`rampbench.features.stacked`), one forward, backward and Adam step for
+    all S per update, and their greedy choices in one forward; everything else — replay
+    and priorities, ε, histories, random streams, counters — stays each learner's own.
+    :meth:`sync` writes a seed's weights and optimizer state back into its learner (for
+    its validation, policy files and checkpoint, which are the single-seed ones)."""
+
+    def __init__(self, agents: list[PERHRL]) -> None:
+        self.agents = agents
+        c = agents[0].config
+        self.net = stack_modules([a.net for a in agents])
+        self.target = stack_modules([a.target for a in agents])
+        self.optimizer = SeedAdam(list(self.net.parameters()), c["lr"], len(agents))
+        for k, agent in enumerate(agents):
+            self.optimizer.load_seed_state(k, agent.optimizer.state_dict())
+
+    def act(self, observations: list[dict], deterministic: bool = False) -> list[int]:
+        """Each learner's action on its observation (ε-greedy unless ``deterministic``)."""
+        pairs = zip(self.agents, observations, strict=True)
+        actions = [a.explore(o, deterministic) for a, o in pairs]
+        if all(x is not None for x in actions):
+            return [int(x) for x in actions]  # type: ignore[arg-type]
+        seqs = np.stack([a._last_seq for a in self.agents])  # type: ignore[misc]
+        with torch.no_grad():
+            q_upper, q_lower = self.net(torch.from_numpy(seqs)[:, None])
+        return [
+            x if x is not None else a.greedy(o, q_upper[k, 0], q_lower[k, 0])
+            for k, (a, o, x) in enumerate(zip(self.agents, observations, actions, strict=True))
+        ]
+
+    def learn(self, due: list[int]) -> dict[int, dict]:
+        """One update of each learner in ``due`` (the others' weights stay); per seed,
+        its statistics, or ``{"error": ...}`` where its loss was not finite (that seed
+        must stop; its weights are not stepped)."""
+        agents, c = self.agents, self.agents[0].config
+        samples: list[tuple | None] = [None] * len(agents)
+        for k in due:
+            samples[k] = agents[k].replay.sample(c["batch_size"], agents[k].beta)
+        filler = next(x for x in samples if x is not None)
+        stacked_b = {
+            key: np.stack([(x or filler)[2][key] for x in samples]) for key in filler[2]
+        }  # fmt: skip
+        weights = np.stack([(x or filler)[1] for x in samples])
+        batch = batch_tensors(stacked_b, weights)
+        loss_u, loss_l, td_u, td_l = td_losses(self.net, self.target, batch, c["gamma"])
+        loss = loss_u + loss_l  # (S,)
+        finite = torch.isfinite(loss).detach()
+        active = torch.zeros(len(agents), dtype=torch.bool)
+        active[due] = True
+        active &= finite
+        self.optimizer.zero_grad()
+        torch.where(active, loss, torch.zeros_like(loss)).sum().backward()
+        params = list(self.net.parameters())
+        grads = [p.grad for p in params if p.grad is not None]
+        norms = per_seed_norms(grads)
+        coef = (c["grad_clip"] / (norms + 1e-6)).clamp(max=1.0)
+        for g in grads:
+            g.mul_(coef.view(-1, *([1] * (g.dim() - 1))))
+        self.optimizer.step(active)
+        out: dict[int, dict] = {}
+        for k in due:
+            agent = agents[k]
+            if not bool(finite[k]):
+                out[k] = {"error": f"{agent.name}: loss is {float(loss[k])} at update "
+                                   f"{agent.updates}"}  # fmt: skip
+                continue
+            agent.updates += 1
+            if agent.updates % c["target_update"] == 0:
+                with torch.no_grad():
+                    for t, p in zip(self.target.parameters(), params, strict=True):
+                        t[k].copy_(p[k])
+            index = samples[k][0]  # type: ignore[index]
+            agent.replay.update_td(index, td_u[k].numpy(), td_l[k].numpy())
+            out[k] = {"loss": float(loss[k].detach()), "loss_upper": float(loss_u[k].detach()),
+                      "loss_lower": float(loss_l[k].detach())}  # fmt: skip
+        return out
+
+    def sync(self, k: int) -> None:
+        """Seed ``k``'s learner gets its weights, target and optimizer state."""
+        agent = self.agents[k]
+        agent.net.load_state_dict(seed_state(self.net, k))
+        agent.target.load_state_dict(seed_state(self.target, k))
+        template = agent.optimizer.state_dict()
+        agent.optimizer.load_state_dict(self.optimizer.seed_state_dict(k, template))
+
+
+PERHRL.batched = PERHRLSeeds

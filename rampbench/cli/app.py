@@ -178,12 +178,20 @@ def parse_scenarios(text: str) -> list[str]:
 
 
 def parse_seeds(text: str) -> list[int]:
+    """Run seeds: comma-separated integers and ranges, ``0-9`` or ``0,2,5-7``."""
+    seeds: list[int] = []
     try:
-        seeds = [int(s) for s in text.split(",") if s.strip()]
+        for part in (p.strip() for p in text.split(",")):
+            if not part:
+                continue
+            lo, sep, hi = part.partition("-")
+            seeds += list(range(int(lo), int(hi) + 1)) if sep else [int(part)]
     except ValueError:
-        fail(f"--seeds must be comma-separated integers, got {text!r}")
+        fail(f"--seeds must be comma-separated integers or ranges (0-9), got {text!r}")
     if not seeds or any(s < 0 for s in seeds):
         fail("--seeds needs at least one non-negative integer")
+    if len(set(seeds)) != len(seeds):
+        fail(f"--seeds names a seed twice: {text!r}")
     return seeds
 
 

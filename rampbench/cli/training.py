@@ -37,7 +37,10 @@ def train(
     method: Annotated[str, typer.Option(help="a learning method (rampbench list methods)")],
     scenario: Annotated[str, typer.Option(help="cut-in or cut-out")],
     variant: Annotated[str, typer.Option(help="ablation variant (rampbench list)")] = "",
-    seeds: Annotated[str, typer.Option(help="comma-separated run seeds")] = "0",
+    seeds: Annotated[str, typer.Option(help="run seeds: comma-separated, ranges (0-9)")] = "0",
+    seed_batch: Annotated[
+        int, typer.Option(help="seeds trained together in one process (1: one at a time)", min=1)
+    ] = 10,
     episodes: Annotated[
         int | None, typer.Option(help="training episodes (default: the profile's)")
     ] = None,
@@ -73,7 +76,7 @@ def train(
     --workers > 1 or --backend ray the seeds run as jobs of the grid."""
     from rampbench.agents import get_method
     from rampbench.config import PROFILES, EnvSettings
-    from rampbench.runs import complete_run
+    from rampbench.runs import complete_runs
     from rampbench.training import TrainingError, run_dir
     from rampbench.variants import resolve
 
@@ -139,27 +142,33 @@ def train(
         if any(not r.ok for r in results):
             raise typer.Exit(code=1)
         return
-    for seed in seed_list:
-        folder = run_dir(out_dir, scenario, method, variant or None, seed)
-        label = f"{folder.parent.name} seed {seed} on {scenario}"
-        recent: list[float] = []
+    for first in range(0, len(seed_list), seed_batch):
+        batch = seed_list[first : first + seed_batch]
+        folders = [run_dir(out_dir, scenario, method, variant or None, s) for s in batch]
         with Progress(
-            TextColumn(f"[bold]{label}[/]"), BarColumn(), MofNCompleteColumn(),
+            TextColumn("[bold]{task.description}[/]"), BarColumn(), MofNCompleteColumn(),
             TextColumn("success(100) {task.fields[success]:5.1f} %  ε {task.fields[eps]:.2f}"),
             TimeRemainingColumn(), console=err, disable=not err.is_terminal,
         ) as bar:  # fmt: skip
-            task = bar.add_task("train", total=n_episodes, success=0.0, eps=1.0)
+            tasks = [
+                bar.add_task(f"{f.parent.name} seed {s} on {scenario}", total=n_episodes,
+                             success=0.0, eps=1.0)
+                for f, s in zip(folders, batch, strict=True)
+            ]  # fmt: skip
+            recent: list[list[float]] = [[] for _ in batch]
 
-            def hook(done: int, total: int, row: dict, recent=recent, task=task, bar=bar) -> None:
-                recent.append(float(row["outcome"] == "success"))
-                del recent[:-100]
-                bar.update(task, completed=done, success=100 * sum(recent) / len(recent),
+            def hook(k: int, done: int, total: int, row: dict, bar=bar, tasks=tasks,
+                     recent=recent) -> None:  # fmt: skip
+                recent[k].append(float(row["outcome"] == "success"))
+                del recent[k][:-100]
+                bar.update(tasks[k], completed=done,
+                           success=100 * sum(recent[k]) / len(recent[k]),
                            eps=float(row.get("epsilon", 0.0)))  # fmt: skip
 
             try:
-                result = complete_run(
-                    method, env_settings, folder, eval_episodes=prof.eval_episodes,
-                    evaluate_after=evaluate_after, train_progress=hook, seed=seed,
+                results = complete_runs(
+                    method, env_settings, folders, batch, eval_episodes=prof.eval_episodes,
+                    evaluate_after=evaluate_after, train_progress=hook,
                     episodes=n_episodes, variant=variant or None, profile=profile,
                     resume=resume, checkpoint_every=checkpoint_every,
                     validate_every=n_validate, validate_episodes=n_validation_episodes,
@@ -168,11 +177,17 @@ def train(
             except TrainingError as exc:
                 fail(str(exc))
             except OSError as exc:  # the disk filled up, or the folder is not writable
-                fail(f"cannot write in {folder}: {exc.strerror or exc}; the last checkpoint"
-                     " stays, --resume continues the run")  # fmt: skip
-        err.print(f"{'evaluated' if result else 'trained'} {folder}")
-        if result:
-            print_summary(result)
+                fail(f"cannot write in {out_dir}: {exc.strerror or exc}; the last checkpoints"
+                     " stay, --resume continues the runs")  # fmt: skip
+        stopped = [r for r in results if isinstance(r, TrainingError)]
+        for folder, result in zip(folders, results, strict=True):
+            if isinstance(result, TrainingError):
+                continue
+            err.print(f"{'evaluated' if result else 'trained'} {folder}")
+            if result:
+                print_summary(result)
+        if stopped:
+            fail(str(stopped[0]))
 
 
 @app.command()

@@ -15,7 +15,9 @@ from rampbench.features.observation import EGO_DIM, FIELD_DIM, NODE_DIM, layout
 
 
 class Encoder(nn.Module):
-    """(B, T, feature_dim) -> (B, hidden); ``last_attention`` keeps the GAT weights."""
+    """(..., T, feature_dim) -> (..., hidden); ``last_attention`` keeps the GAT weights.
+    Written for any leading dimensions, so that :func:`rampbench.features.stacked.
+    stack_modules` runs S seeds' encoders as one."""
 
     def __init__(
         self,
@@ -49,51 +51,54 @@ class Encoder(nn.Module):
         self.last_attention: torch.Tensor | None = None
 
     def step_features(self, flat: torch.Tensor) -> torch.Tensor:
-        """(K, feature_dim) -> (K, hidden): one decision step's spatial features."""
+        """(..., feature_dim) -> (..., hidden): one decision step's spatial features (any
+        leading dimensions: a batch of steps; seeds first, stacked)."""
         p = self.parts
-        nodes = flat[:, p["nodes"]].reshape(-1, self.m, NODE_DIM)
+        nodes = flat[..., p["nodes"]].unflatten(-1, (self.m, NODE_DIM))
         if self.use_gat:
-            out, attn = self.gat(nodes, flat[:, p["mask"]], queries=1)
-            spatial = out[:, 0]  # the ego node's aggregate
+            out, attn = self.gat(nodes, flat[..., p["mask"]], queries=1)
+            spatial = out[..., 0, :]  # the ego node's aggregate
             self.last_attention = attn.detach()
         else:
-            spatial = self.set_mlp(nodes.reshape(len(flat), -1))
-        parts = [spatial, flat[:, p["ego"]]]
+            spatial = self.set_mlp(nodes.flatten(-2))
+        parts = [spatial, flat[..., p["ego"]]]
         if self.use_safety_field:
-            parts.append(flat[:, p["field"]])
+            parts.append(flat[..., p["field"]])
         return self.step(torch.cat(parts, dim=-1))
 
     def forward(self, seq: torch.Tensor) -> torch.Tensor:
-        b, t, f = seq.shape
+        """(..., T, feature_dim) -> (..., hidden)."""
         if not self.use_lstm:
-            return self.last(self.step_features(seq[:, -1]))
-        return self.temporal(self.step_features(seq.reshape(b * t, f)).reshape(b, t, self.hidden))
+            return self.last(self.step_features(seq[..., -1, :]))
+        return self.temporal(self.step_features(seq))
 
     def temporal(self, steps: torch.Tensor) -> torch.Tensor:
-        """(B, T, hidden) step features -> (B, hidden): the LSTM's last output."""
+        """(..., T, hidden) step features -> (..., hidden): the LSTM's last output."""
         out, _ = self.lstm(steps)
-        return out[:, -1]
+        return out[..., -1, :]
 
     def forward_shifted(
         self, seq: torch.Tensor, next_seq: torch.Tensor
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """(encoding of ``seq``, encoding of ``next_seq`` without gradient) for a batch of
         transitions whose next history is the history shifted by one decision
-        (``next_seq[:, :-1] == seq[:, 1:]``, as :func:`history_sequence` builds them).
+        (``next_seq[..., :-1, :] == seq[..., 1:, :]``, as :func:`history_sequence` builds
+        them).
 
         The step features of the shared frames are computed once: ``next_seq`` needs only
         those of its newest frame. Each frame's features are computed row by row, so the
         result equals ``forward(seq), forward(next_seq)``; where the frames are not shared
         (or there is no LSTM to read them), it is exactly that.
         """
-        b, t, f = seq.shape
-        if not self.use_lstm or t < 2 or not torch.equal(next_seq[:, :-1], seq[:, 1:]):
+        t = seq.shape[-2]
+        shared = t >= 2 and torch.equal(next_seq[..., :-1, :], seq[..., 1:, :])
+        if not self.use_lstm or not shared:
             z = self(seq)
             with torch.no_grad():
                 return z, self(next_seq)
-        steps = self.step_features(seq.reshape(b * t, f)).reshape(b, t, self.hidden)
+        steps = self.step_features(seq)
         z = self.temporal(steps)
         with torch.no_grad():
-            newest = self.step_features(next_seq[:, -1])
-            next_steps = torch.cat([steps[:, 1:].detach(), newest[:, None]], dim=1)
+            newest = self.step_features(next_seq[..., -1, :])
+            next_steps = torch.cat([steps[..., 1:, :].detach(), newest.unsqueeze(-2)], dim=-2)
             return z, self.temporal(next_steps)

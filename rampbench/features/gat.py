@@ -15,6 +15,8 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
+from rampbench.features.stacked import seed_view
+
 
 class GraphAttention(nn.Module):
     """One GATv2 layer on a fully connected graph of up to M nodes, with a node mask.
@@ -36,23 +38,26 @@ class GraphAttention(nn.Module):
     def forward(
         self, x: torch.Tensor, mask: torch.Tensor, queries: int | None = None
     ) -> tuple[torch.Tensor, torch.Tensor]:
-        """x (B, M, in_dim), mask (B, M) -> (out (B, Q, heads*out_dim), attn (B, heads, Q, M)).
+        """x (..., M, in_dim), mask (..., M) -> (out (..., Q, heads*out_dim), attn (...,
+        heads, Q, M)); any leading dimensions (a batch; seeds first, stacked:
+        ``rampbench.features.stacked``).
 
         ``queries``: compute the outputs of the first Q nodes only (all M by default). The
         encoder reads the ego node alone, so it asks for Q = 1.
         """
-        b, m, _ = x.shape
+        *lead, m, _ = x.shape
         q = m if queries is None else queries
         h, d = self.heads, self.out_dim
-        # The pair tensor (the layer's largest) is built node-major, (B, Q, M, H, D), so
+        # The pair tensor (the layer's largest) is built node-major, (..., Q, M, H, D), so
         # that no operand needs a transposed copy; only the scores turn head-major.
-        keys = self.key(x).view(b, m, h, d)  # (B, M, H, D)
-        qs = self.query(x[:, :q]).view(b, q, h, d)  # (B, Q, H, D)
-        pair = F.leaky_relu(qs[:, :, None] + keys[:, None], self.slope)  # (B, Q, M, H, D)
-        e = (pair * self.attend).sum(-1).permute(0, 3, 1, 2)  # (B, H, Q, M)
-        valid = mask[:, None, None, :] > 0.5  # attend to valid nodes only
+        keys = self.key(x).view(*lead, m, h, d)  # (..., M, H, D)
+        qs = self.query(x[..., :q, :]).view(*lead, q, h, d)  # (..., Q, H, D)
+        pair = F.leaky_relu(qs.unsqueeze(-3) + keys.unsqueeze(-4), self.slope)  # (..., Q, M, H, D)
+        attend = seed_view(self.attend, pair, 2)
+        e = (pair * attend).sum(-1).movedim(-1, -3)  # (..., H, Q, M)
+        valid = mask[..., None, None, :] > 0.5  # attend to valid nodes only
         e = e.masked_fill(~valid, float("-inf"))
         attn = torch.softmax(e, dim=-1)
         attn = torch.nan_to_num(attn, nan=0.0)  # rows of padded nodes: nothing to attend to
-        out = attn @ keys.transpose(1, 2)  # (B, H, Q, D)
-        return F.elu(out.transpose(1, 2).reshape(b, q, h * d)), attn
+        out = attn @ keys.transpose(-3, -2)  # (..., H, Q, D)
+        return F.elu(out.transpose(-3, -2).reshape(*lead, q, h * d)), attn
