@@ -124,7 +124,54 @@ class ConditionJob:
         return f"evaluate {self.scenario} {name} seed{self.seed} {self.condition}"
 
 
-Job = TrainJob | EvalJob | ConditionJob
+@dataclass(frozen=True)
+class SeedBatchJob:
+    """The training jobs of one configuration, for several seeds, trained together in
+    one process (``rampbench.seed_batch``); complete when every one of them is."""
+
+    members: tuple[TrainJob, ...]
+
+    def folder(self, root: Path) -> Path:
+        return self.members[0].folder(root)
+
+    def complete(self, root: Path) -> bool:
+        return all(j.complete(root) for j in self.members)
+
+    def label(self) -> str:
+        name = self.members[0].label().rsplit(" seed", 1)[0]
+        return f"{name} seeds {','.join(str(j.seed) for j in self.members)}"
+
+
+Job = TrainJob | EvalJob | ConditionJob | SeedBatchJob
+
+
+def seed_batches(jobs: Iterable[Job], size: int) -> list[Job]:
+    """``jobs`` with the training jobs of each configuration (every field but the seed
+    alike) grouped ``size`` seeds to a job, in the order their first seed came; every
+    other job as it was. ``size`` 1: the jobs unchanged."""
+    jobs = list(jobs)
+    if size <= 1:
+        return jobs
+    groups: dict[tuple, list[TrainJob]] = {}
+    out: list[Job | tuple] = []
+    for job in jobs:
+        if not isinstance(job, TrainJob):
+            out.append(job)
+            continue
+        key = tuple((k, v) for k, v in asdict(job).items() if k != "seed")
+        group = groups.setdefault(key, [])
+        if len(group) % size == 0:
+            out.append((key, len(group) // size))  # where this batch goes
+        group.append(job)
+    batched: list[Job] = []
+    for item in out:
+        if isinstance(item, tuple):
+            key, index = item
+            members = tuple(groups[key][index * size : (index + 1) * size])
+            batched.append(members[0] if len(members) == 1 else SeedBatchJob(members))
+        else:
+            batched.append(item)
+    return batched
 
 
 def condition_settings(scenario: str, condition: str, sensing: str = "kalman") -> EnvSettings:
@@ -240,25 +287,32 @@ def run_job(job: Job, root: str) -> JobResult:
     if job.complete(base):
         return JobResult(job, True, True, 0.0)
     try:
-        if isinstance(job, TrainJob):
-            from rampbench.runs import complete_run
+        if isinstance(job, TrainJob | SeedBatchJob):
+            from rampbench.runs import complete_runs
 
-            prof = PROFILES[job.profile]
-            env_settings = EnvSettings(scenario=job.scenario, condition=job.condition,
-                                       density=job.density, obstacle=job.obstacle)  # fmt: skip
-            # None: the profile's
-            every, episodes = job.validate_every, job.validate_episodes
-            validate_every = prof.validate_every if every is None else every
-            validate_episodes = prof.validate_episodes if episodes is None else episodes
-            complete_run(job.method, env_settings, job.folder(base),
-                         eval_episodes=job.eval_episodes, evaluate_after=job.evaluate,
-                         seed=job.seed, episodes=job.episodes, variant=job.variant or None,
-                         profile=job.profile, resume=job.resume,
-                         checkpoint_every=job.checkpoint_every, validate_every=validate_every,
-                         validate_episodes=validate_episodes,
-                         method_config=dict(prof.method_config) or None,
-                         tensorboard=Path(job.tensorboard) if job.tensorboard else None,
-                         )  # fmt: skip
+            # a training job is a batch of one: the single-seed path
+            members = job.members if isinstance(job, SeedBatchJob) else (job,)
+            first = members[0]
+            prof = PROFILES[first.profile]
+            env_settings = EnvSettings(scenario=first.scenario, condition=first.condition,
+                                       density=first.density, obstacle=first.obstacle)  # fmt: skip
+            every, episodes = first.validate_every, first.validate_episodes
+            results = complete_runs(
+                first.method, env_settings, [j.folder(base) for j in members],
+                [j.seed for j in members], eval_episodes=first.eval_episodes,
+                evaluate_after=first.evaluate, episodes=first.episodes,
+                variant=first.variant or None, profile=first.profile, resume=first.resume,
+                checkpoint_every=first.checkpoint_every,
+                validate_every=prof.validate_every if every is None else every,
+                validate_episodes=prof.validate_episodes if episodes is None else episodes,
+                method_config=dict(prof.method_config) or None,
+                tensorboard=Path(first.tensorboard) if first.tensorboard else None,
+            )  # fmt: skip
+            stopped = [r for r in results if isinstance(r, Exception)]
+            if len(stopped) == 1:
+                raise stopped[0]
+            if stopped:
+                raise RuntimeError("; ".join(str(r) for r in stopped))
         elif isinstance(job, ConditionJob):
             from rampbench.runs import evaluate_run
 

@@ -225,3 +225,14 @@ def test_conditions_list_as_json_and_evaluate_under_one():
     proc = run("evaluate", "--method", "random", "--scenario", "cut-in", "--condition", "rush")
     assert proc.returncode == 2 and "condition" in proc.stderr
     assert len(proc.stderr.strip().splitlines()) == 1
+
+
+def test_seeds_take_ranges_and_refuse_repeats():
+    import typer
+
+    from rampbench.cli.app import parse_seeds
+
+    assert parse_seeds("0-2,5") == [0, 1, 2, 5] and parse_seeds("7") == [7]
+    for bad in ("1,1", "0-2,2", "a-b", ""):
+        with pytest.raises((SystemExit, typer.Exit)):
+            parse_seeds(bad)

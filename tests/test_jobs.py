@@ -82,3 +82,30 @@ def test_evaluations_keep_only_the_traces_the_report_draws():
                  ("cut-in", "robust-hrl"), ("cut-out", "rule-based")):  # fmt: skip
         assert kept_traces(*args) == 0
     assert kept_traces("cut-in", "rule-based", condition="obstacle") == 0
+
+
+def test_seed_batches_group_the_seeds_of_each_configuration():
+    from rampbench.jobs import SeedBatchJob, seed_batches
+
+    jobs = [*training_grid(["cut-in"], ["per-hrl"], ["", "no-gat"], [0, 1, 2], "smoke"),
+            EvalJob("cut-in", "random", "mixture", 3)]  # fmt: skip
+    assert seed_batches(jobs, 1) == jobs
+    batched = seed_batches(jobs, 2)
+    kinds = [type(j).__name__ for j in batched]
+    assert kinds == ["SeedBatchJob", "TrainJob", "SeedBatchJob", "TrainJob", "EvalJob"]
+    first = batched[0]
+    assert isinstance(first, SeedBatchJob)
+    assert [j.seed for j in first.members] == [0, 1] and first.members[0].variant == ""
+    assert batched[1].seed == 2 and batched[3].variant == "no-gat"
+    assert first.label() == "train cut-in per-hrl seeds 0,1"
+
+
+def test_a_seed_batch_job_trains_its_seeds_together_and_completes(tmp_path):
+    from rampbench.jobs import seed_batches
+
+    jobs = seed_batches(training_grid(["cut-in"], ["per-hrl"], [""], [0, 1], "smoke"), 2)
+    (result,) = run_local(jobs, tmp_path, workers=1)
+    assert result.ok, result.message
+    for seed in (0, 1):
+        assert (tmp_path / "runs" / "cut-in" / "per-hrl" / f"seed{seed}" / "DONE").exists()
+    assert jobs[0].complete(tmp_path)

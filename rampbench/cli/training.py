@@ -17,6 +17,7 @@ from rampbench.cli.app import (
     DensityOption,
     ObstacleOption,
     RootOption,
+    SeedBatchOption,
     WorkersOption,
     app,
     condition_options,
@@ -38,9 +39,7 @@ def train(
     scenario: Annotated[str, typer.Option(help="cut-in or cut-out")],
     variant: Annotated[str, typer.Option(help="ablation variant (rampbench list)")] = "",
     seeds: Annotated[str, typer.Option(help="run seeds: comma-separated, ranges (0-9)")] = "0",
-    seed_batch: Annotated[
-        int, typer.Option(help="seeds trained together in one process (1: one at a time)", min=1)
-    ] = 10,
+    seed_batch: SeedBatchOption = 10,
     episodes: Annotated[
         int | None, typer.Option(help="training episodes (default: the profile's)")
     ] = None,
@@ -106,7 +105,7 @@ def train(
     if not cls.trainable:
         fail(f"method {method!r} does not learn; use rampbench evaluate")
     if workers > 1 or backend != "local":
-        from rampbench.jobs import TrainJob
+        from rampbench.jobs import TrainJob, seed_batches
         from rampbench.training import unfinished
 
         # --out is the root of the run folders here too, and every option of the
@@ -138,7 +137,8 @@ def train(
             )
             for seed in seed_list
         ]
-        results = run_grid(jobs, out_dir.parent, workers, backend, address)
+        results = run_grid(seed_batches(jobs, seed_batch), out_dir.parent, workers, backend,
+                           address)  # fmt: skip
         if any(not r.ok for r in results):
             raise typer.Exit(code=1)
         return
@@ -195,7 +195,9 @@ def ablate(
     scenario: Annotated[str, typer.Option(help="cut-in, cut-out or all")] = "all",
     variants: Annotated[str, typer.Option(help="comma-separated, or 'paper' / 'all'")] = "paper",
     method: Annotated[str, typer.Option(help="the method to ablate")] = "per-hrl",
-    seeds: Annotated[str, typer.Option(help="comma-separated run seeds (default: profile's)")] = "",
+    seeds: Annotated[
+        str, typer.Option(help="run seeds: comma-separated, ranges (default: the profile's)")
+    ] = "",
     profile: Annotated[str, typer.Option(help="smoke, quick, tune or paper")] = "paper",
     workers: WorkersOption = 2,
     backend: BackendOption = "local",
@@ -209,13 +211,14 @@ def ablate(
             min=0,
         ),
     ] = 0,
+    seed_batch: SeedBatchOption = 10,
 ) -> None:
     """Train and evaluate the full method and its ablation variants (on the training
     mixture, then under each named condition); with --reference-episodes, first the
     references the tables compare them with."""
     from rampbench.agents import available_methods
     from rampbench.config import PROFILES
-    from rampbench.jobs import condition_grid, phases, reference_grid, training_grid
+    from rampbench.jobs import condition_grid, phases, reference_grid, seed_batches, training_grid
     from rampbench.scenarios import SCENARIOS
     from rampbench.variants import PAPER_ABLATIONS, VARIANTS
 
@@ -234,7 +237,8 @@ def ablate(
     references = [m for m, cls in available_methods().items() if not cls.trainable]
     checks = reference_grid(SCENARIOS, references, reference_episodes) if reference_episodes else []
     # the references, the runs, then each finished run under every named condition
-    for part in phases([*checks, *trained, *condition_grid(trained, profile)]):
+    jobs = [*checks, *seed_batches(trained, seed_batch), *condition_grid(trained, profile)]
+    for part in phases(jobs):
         run_grid(part, root, workers, backend, address)
 
 
@@ -280,13 +284,14 @@ def reproduce(
     reference_episodes: Annotated[
         int | None, typer.Option(help="episodes per reference run (default: the profile's)")
     ] = None,
+    seed_batch: SeedBatchOption = 10,
 ) -> None:
     """Everything: reference evaluations, every learning method and the paper's
     ablations on both scenarios over the profile's seeds, then the report."""
     import time as _time
 
     from rampbench.config import PROFILES
-    from rampbench.jobs import phases, reproduce_grid
+    from rampbench.jobs import phases, reproduce_grid, seed_batches
 
     if profile not in PROFILES:
         fail(f"unknown profile {profile!r}; choose from {', '.join(PROFILES)}")
@@ -296,7 +301,7 @@ def reproduce(
     started = _time.strftime("%Y-%m-%dT%H:%M:%SZ", _time.gmtime())
     out_dir = Path("results") / profile if out_dir is None else out_dir  # profiles never mix
     results = []
-    for part in phases(reproduce_grid(profile, reference_episodes)):
+    for part in phases(seed_batches(reproduce_grid(profile, reference_episodes), seed_batch)):
         results += run_grid(part, out_dir, workers, backend, address)
     report(root=out_dir, out_dir=out_dir, formats="md,csv,tex")
     wall = _time.perf_counter() - start
