@@ -214,7 +214,7 @@ def ablate(
     seed_batch: SeedBatchOption = 10,
 ) -> None:
     """Train and evaluate the full method and its ablation variants (on the training
-    mixture, then under each named condition); with --reference-episodes, first the
+    mixture, then under each named condition); with --reference-episodes, also the
     references the tables compare them with."""
     from rampbench.agents import available_methods
     from rampbench.config import PROFILES
@@ -236,8 +236,9 @@ def ablate(
     root = Path("results") / profile if out_dir is None else out_dir
     references = [m for m, cls in available_methods().items() if not cls.trainable]
     checks = reference_grid(SCENARIOS, references, reference_episodes) if reference_episodes else []
-    # the references, the runs, then each finished run under every named condition
-    jobs = [*checks, *seed_batches(trained, seed_batch), *condition_grid(trained, profile)]
+    # the runs (the longest jobs first), the references, then each finished run under
+    # every named condition
+    jobs = [*seed_batches(trained, seed_batch), *checks, *condition_grid(trained, profile)]
     for part in phases(jobs):
         run_grid(part, root, workers, backend, address)
 
