@@ -69,6 +69,7 @@ from rampbench.agents.common import (
     speed_of,
 )
 from rampbench.agents.replay import ReplayBuffer
+from rampbench.agents.seed_learners import SeedLearners, copy_seeds_, soft_update_seeds_
 from rampbench.scenarios.reward import default_config as reward_defaults
 
 STATE_DIM = 19  # relation_features (12) + ego_features (7)
@@ -91,7 +92,7 @@ class DuelingQ(nn.Module):
     def forward(self, s: torch.Tensor) -> torch.Tensor:
         h = self.body(s)
         a = self.advantage(h)
-        return self.value(h) + a - a.mean(dim=1, keepdim=True)
+        return self.value(h) + a - a.mean(dim=-1, keepdim=True)
 
 
 class D3QNDDPG(TorchStateMixin, Method):
@@ -288,6 +289,13 @@ class D3QNDDPG(TorchStateMixin, Method):
         )
 
     def observe(self, obs, action, reward, next_obs, terminated, truncated, info) -> dict:
+        if self.remember(obs, action, reward, next_obs, terminated, truncated, info):
+            return self.learn()
+        return {}
+
+    def remember(self, obs, action, reward, next_obs, terminated, truncated, info) -> bool:
+        """Store the lower transition (and the upper one, at a segment's end); whether
+        an update is due after it."""
         c = self.config
         seg, low = self._segment, self._lower
         assert seg is not None and low is not None, "act() before observe()"
@@ -309,10 +317,8 @@ class D3QNDDPG(TorchStateMixin, Method):
             self._close_segment(s2, mask2, terminated)
         # learning starts after the same number of decisions as the other methods (the
         # upper buffer holds one segment per `upper_every` decisions: one batch suffices)
-        if (len(self.lower_replay) >= c["learning_starts"]
-                and len(self.upper_replay) >= c["batch_size"]):  # fmt: skip
-            return self.learn()
-        return {}
+        return (len(self.lower_replay) >= c["learning_starts"]
+                and len(self.upper_replay) >= c["batch_size"])  # fmt: skip
 
     def _greedy_upper(self, s: np.ndarray, mask: np.ndarray) -> tuple[int, float]:
         """The upper level's best allowed action at ``s`` and its Q."""
@@ -337,31 +343,12 @@ class D3QNDDPG(TorchStateMixin, Method):
     def learn(self) -> dict:
         """One step of both levels: shielded dueling DDQN, then DDPG."""
         c = self.config
-        # upper
-        _, _, b = self.upper_replay.sample(c["batch_size"])
-        s, u = torch.from_numpy(b["s"]), torch.from_numpy(b["u"])
-        s2, mask2 = torch.from_numpy(b["s2"]), torch.from_numpy(b["mask2"])
-        rows = torch.arange(len(u))
-        q = self.upper(s)[rows, u]
-        with torch.no_grad():
-            online = self.upper(s2).masked_fill(mask2 < 0.5, float("-inf"))
-            u_star = online.argmax(dim=1)
-            y = (
-                torch.from_numpy(b["r"])
-                + torch.from_numpy(b["discount"]) * (self.upper_target(s2)[rows, u_star])
-            )
-        loss_u = F.smooth_l1_loss(q, y)
-        # lower
-        _, _, lb = self.lower_replay.sample(c["batch_size"])
-        ls, la = torch.from_numpy(lb["s"]), torch.from_numpy(lb["a"])
-        ls2 = torch.from_numpy(lb["s2"])
-        with torch.no_grad():
-            y_l = (
-                torch.from_numpy(lb["r"])
-                + torch.from_numpy(lb["discount"])
-                * (self.critic_target(torch.cat([ls2, self.actor_target(ls2)], 1))[:, 0])
-            )
-        critic_loss = F.mse_loss(self.critic(torch.cat([ls, la], 1))[:, 0], y_l)
+        _, _, upper = self.upper_replay.sample(c["batch_size"])
+        _, _, lower = self.lower_replay.sample(c["batch_size"])
+        b = {k: torch.from_numpy(v) for k, v in upper.items()}
+        lb = {k: torch.from_numpy(v) for k, v in lower.items()}
+        loss_u = upper_loss(self.upper, self.upper_target, b)
+        critic_loss = lower_critic_loss(self.actor_target, self.critic, self.critic_target, lb)
         if not (torch.isfinite(loss_u) and torch.isfinite(critic_loss)):
             raise FloatingPointError(f"{self.name}: non-finite loss at update {self.updates}")
         self.upper_opt.zero_grad()
@@ -372,7 +359,7 @@ class D3QNDDPG(TorchStateMixin, Method):
         critic_loss.backward()
         self.critic_opt.step()
         with frozen(self.critic):
-            actor_loss = actor_objective(self.actor, self.critic, ls, c["preact_penalty"])
+            actor_loss = actor_objective(self.actor, self.critic, lb["s"], c["preact_penalty"])
         self.actor_opt.zero_grad()
         actor_loss.backward()
         self.actor_opt.step()
@@ -384,3 +371,77 @@ class D3QNDDPG(TorchStateMixin, Method):
         return {"loss": float(loss_u.item() + critic_loss.item()),
                 "loss_upper": float(loss_u.item()), "critic_loss": float(critic_loss.item()),
                 "actor_loss": float(actor_loss.item())}  # fmt: skip
+
+
+def upper_loss(upper: nn.Module, upper_target: nn.Module,
+               b: dict[str, torch.Tensor]) -> torch.Tensor:  # fmt: skip
+    """The upper level's shielded dueling double-DQN loss on a batch (Huber, mean over
+    the batch): the online argmax over the actions the shield allowed at s', valued by
+    the target. Any leading dimensions: for S stacked seeds, (S,) losses."""
+    q = upper(b["s"]).gather(-1, b["u"].unsqueeze(-1)).squeeze(-1)
+    with torch.no_grad():
+        online = upper(b["s2"]).masked_fill(b["mask2"] < 0.5, float("-inf"))
+        u_star = online.argmax(dim=-1, keepdim=True)
+        y = b["r"] + b["discount"] * upper_target(b["s2"]).gather(-1, u_star).squeeze(-1)
+    return F.smooth_l1_loss(q, y, reduction="none").mean(dim=-1)
+
+
+def lower_critic_loss(actor_target: nn.Module, critic: nn.Module, critic_target: nn.Module,
+                      b: dict[str, torch.Tensor]) -> torch.Tensor:  # fmt: skip
+    """DDPG's critic loss on a batch of the lower level (mean squared error to the
+    target actor's bootstrapped value). Any leading dimensions, as :func:`upper_loss`."""
+    with torch.no_grad():
+        s2 = b["s2"]
+        next_q = critic_target(torch.cat([s2, actor_target(s2)], -1))[..., 0]
+        y = b["r"] + b["discount"] * next_q
+    q = critic(torch.cat([b["s"], b["a"]], -1))[..., 0]
+    return F.mse_loss(q, y, reduction="none").mean(dim=-1)
+
+
+class D3QNDDPGSeeds(SeedLearners):
+    """S D3QN-DDPG learners of one configuration, learning together
+    (:class:`rampbench.agents.seed_learners.SeedLearners`): per update one step of each
+    of the three networks for all due seeds."""
+
+    MODULES = ("upper", "upper_target", "actor", "actor_target", "critic", "critic_target")
+    OPTIMIZERS = {"upper_opt": ("upper",), "actor_opt": ("actor",), "critic_opt": ("critic",)}
+    upper: nn.Module
+    upper_target: nn.Module
+    actor: nn.Sequential
+    actor_target: nn.Sequential
+    critic: nn.Module
+    critic_target: nn.Module
+
+    def learn(self, due: list[int]) -> dict[int, dict]:
+        agents, c = self.agents, self.config
+        _, b = self.sample("upper_replay", due, c["batch_size"])
+        _, lb = self.sample("lower_replay", due, c["batch_size"])
+        loss_u = upper_loss(self.upper, self.upper_target, b)
+        critic_loss = lower_critic_loss(self.actor_target, self.critic, self.critic_target,
+                                        lb)  # fmt: skip
+        finite = (torch.isfinite(loss_u) & torch.isfinite(critic_loss)).detach()
+        active = self.active(due) & finite
+        self.step("upper_opt", loss_u, active, clip=c["grad_clip"])
+        self.step("critic_opt", critic_loss, active)
+        with frozen(self.critic):
+            actor_loss = actor_objective(self.actor, self.critic, lb["s"],
+                                         c["preact_penalty"])  # fmt: skip
+        self.step("actor_opt", actor_loss, active)
+        soft_update_seeds_(self.actor_target, self.actor, c["tau"], active)
+        soft_update_seeds_(self.critic_target, self.critic, c["tau"], active)
+        out: dict[int, dict] = {}
+        for k in due:
+            agent = agents[k]
+            if not bool(finite[k]):
+                out[k] = {"error": f"{agent.name}: non-finite loss at update {agent.updates}"}
+                continue
+            agent.updates += 1
+            if agent.updates % c["target_update"] == 0:
+                copy_seeds_(self.upper_target, self.upper, self.active([k]))
+            u, q = float(loss_u[k].detach()), float(critic_loss[k].detach())
+            out[k] = {"loss": u + q, "loss_upper": u, "critic_loss": q,
+                      "actor_loss": float(actor_loss[k].detach())}  # fmt: skip
+        return out
+
+
+D3QNDDPG.batched = D3QNDDPGSeeds

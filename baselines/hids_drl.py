@@ -55,11 +55,13 @@ from rampbench.agents.common import (
     hold_choices,
     linear_epsilon,
     mlp,
+    own_torch_stream,
     relation_features,
     seed_torch,
     soft_update,
 )
 from rampbench.agents.replay import ReplayBuffer
+from rampbench.agents.seed_learners import SeedLearners, soft_update_seeds_
 
 STATE_DIM = 19  # relation_features (12) + ego_features (7)
 
@@ -134,6 +136,7 @@ class HIDSDRL(TorchStateMixin, Method):
         self._greedy_ids: tuple[np.ndarray, float] | None = None  # valued on request
         self._actor_output: float | None = None
         self._steps = 0
+        self.noise_stream = own_torch_stream()  # TD3's smoothing noise
 
     # -- acting ---------------------------------------------------------------------
     def ids_of(self, a: float, limit: float) -> float:
@@ -187,6 +190,13 @@ class HIDSDRL(TorchStateMixin, Method):
 
     # -- learning -------------------------------------------------------------------
     def observe(self, obs, action, reward, next_obs, terminated, truncated, info) -> dict:
+        if self.remember(obs, action, reward, next_obs, terminated, truncated, info):
+            return self.learn()
+        return {}
+
+    def remember(self, obs, action, reward, next_obs, terminated, truncated, info) -> bool:
+        """Add the decision to its IDS segment, store the segment when it ends; whether
+        an update is due (one per stored segment, once learning has started)."""
         seg = self._segment
         assert seg is not None, "act() before observe()"
         shaped = float(reward) + self.speed_shaping(next_obs)
@@ -194,31 +204,27 @@ class HIDSDRL(TorchStateMixin, Method):
         seg["k"] += 1
         done = terminated or truncated
         if seg["k"] < self.config["ids_every"] and not done:
-            return {}
+            return False
         discount = 0.0 if terminated else self.config["gamma"] ** seg["k"]
         self.replay.add(s=seg["s"], a=[seg["a"]], r=seg["r"], s2=hids_state(next_obs),
                         discount=discount)  # fmt: skip
         self._segment = None if done else seg
-        if len(self.replay) >= self.config["learning_starts"]:
-            return self.learn()
-        return {}
+        return len(self.replay) >= self.config["learning_starts"]
+
+    def policy_noise(self, shape: torch.Size) -> torch.Tensor:
+        """TD3's target-policy smoothing noise of one update, from this learner's own
+        torch stream."""
+        c = self.config
+        noise = torch.randn(shape, generator=self.noise_stream) * c["policy_noise"]
+        return noise.clamp(-c["noise_clip"], c["noise_clip"])
 
     def learn(self) -> dict:
         """One TD3 step: twin critics, smoothed target policy, delayed actor update."""
         c = self.config
-        _, _, b = self.replay.sample(c["batch_size"])
-        s, a = torch.from_numpy(b["s"]), torch.from_numpy(b["a"])
-        r, s2 = torch.from_numpy(b["r"]), torch.from_numpy(b["s2"])
-        discount = torch.from_numpy(b["discount"])
-        with torch.no_grad():
-            noise = (torch.randn_like(a) * c["policy_noise"]).clamp(
-                -c["noise_clip"], c["noise_clip"]
-            )
-            a2 = (self.actor_target(s2) + noise).clamp(-1.0, 1.0)
-            q_next = torch.min(*[q(torch.cat([s2, a2], 1)) for q in self.critics_target])
-            y = r + discount * q_next[:, 0]
-        qs = [q(torch.cat([s, a], 1))[:, 0] for q in self.critics]
-        critic_loss = torch.stack([F.mse_loss(q, y) for q in qs]).sum()
+        _, _, sample = self.replay.sample(c["batch_size"])
+        b = {k: torch.from_numpy(v) for k, v in sample.items()}
+        critic_loss = td3_critic_loss(self.actor_target, self.critics, self.critics_target, b,
+                                      self.policy_noise(b["a"].shape))  # fmt: skip
         if not torch.isfinite(critic_loss):
             raise FloatingPointError(f"{self.name}: critic loss {critic_loss.item()}")
         self.critic_opt.zero_grad()
@@ -228,7 +234,8 @@ class HIDSDRL(TorchStateMixin, Method):
         stats = {"loss": float(critic_loss.item())}
         if self.updates % c["policy_delay"] == 0:
             with frozen(self.critics[0]):
-                actor_loss = actor_objective(self.actor, self.critics[0], s, c["preact_penalty"])
+                actor_loss = actor_objective(self.actor, self.critics[0], b["s"],
+                                             c["preact_penalty"])  # fmt: skip
             self.actor_opt.zero_grad()
             actor_loss.backward()
             self.actor_opt.step()
@@ -236,3 +243,71 @@ class HIDSDRL(TorchStateMixin, Method):
             soft_update(self.critics_target, self.critics, c["tau"])
             stats["actor_loss"] = float(actor_loss.item())
         return stats
+
+
+def td3_critic_loss(actor_target: nn.Module, critics: nn.ModuleList,
+                    critics_target: nn.ModuleList, b: dict[str, torch.Tensor],
+                    noise: torch.Tensor) -> torch.Tensor:  # fmt: skip
+    """TD3's critic loss on a batch: both critics' mean squared errors to the clipped
+    double-Q target of the smoothed target policy (``noise``: its clipped noise), summed.
+    Any leading dimensions: for S stacked seeds, (S,) losses."""
+    s, a, s2 = b["s"], b["a"], b["s2"]
+    with torch.no_grad():
+        a2 = (actor_target(s2) + noise).clamp(-1.0, 1.0)
+        q_next = torch.min(*[q(torch.cat([s2, a2], -1)) for q in critics_target])
+        y = b["r"] + b["discount"] * q_next[..., 0]
+    qs = [q(torch.cat([s, a], -1))[..., 0] for q in critics]
+    return torch.stack([F.mse_loss(q, y, reduction="none").mean(dim=-1) for q in qs]).sum(dim=0)
+
+
+class HIDSDRLSeeds(SeedLearners):
+    """S HIDS-DRL learners of one configuration, learning together
+    (:class:`rampbench.agents.seed_learners.SeedLearners`): one TD3 critic step for all
+    due seeds, one actor step for those whose delayed actor update is due; each seed's
+    smoothing noise from its own stream."""
+
+    MODULES = ("actor", "actor_target", "critics", "critics_target")
+    OPTIMIZERS = {"actor_opt": ("actor",), "critic_opt": ("critics",)}
+    actor: nn.Sequential
+    actor_target: nn.Sequential
+    critics: nn.ModuleList
+    critics_target: nn.ModuleList
+
+    def learn(self, due: list[int]) -> dict[int, dict]:
+        agents, c = self.agents, self.config
+        _, b = self.sample("replay", due, c["batch_size"])
+        shape = b["a"].shape[1:]
+        noise = torch.stack([agents[k].policy_noise(shape) if k in due else torch.zeros(shape)
+                             for k in range(self.seeds)])  # fmt: skip
+        critic_loss = td3_critic_loss(self.actor_target, self.critics, self.critics_target, b,
+                                      noise)  # fmt: skip
+        finite = torch.isfinite(critic_loss).detach()
+        active = self.active(due) & finite
+        self.step("critic_opt", critic_loss, active)
+        delayed = []
+        for k in due:
+            if bool(finite[k]):
+                agents[k].updates += 1
+                if agents[k].updates % c["policy_delay"] == 0:
+                    delayed.append(k)
+        actor_loss = None
+        if delayed:
+            on = self.active(delayed)
+            with frozen(self.critics[0]):
+                actor_loss = actor_objective(self.actor, self.critics[0], b["s"],
+                                             c["preact_penalty"])  # fmt: skip
+            self.step("actor_opt", actor_loss, on)
+            soft_update_seeds_(self.actor_target, self.actor, c["tau"], on)
+            soft_update_seeds_(self.critics_target, self.critics, c["tau"], on)
+        out: dict[int, dict] = {}
+        for k in due:
+            if not bool(finite[k]):
+                out[k] = {"error": f"{agents[k].name}: critic loss {float(critic_loss[k])}"}
+                continue
+            out[k] = {"loss": float(critic_loss[k].detach())}
+            if actor_loss is not None and k in delayed:
+                out[k]["actor_loss"] = float(actor_loss[k].detach())
+        return out
+
+
+HIDSDRL.batched = HIDSDRLSeeds

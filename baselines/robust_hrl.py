@@ -39,6 +39,7 @@ from rampbench.agents.common import (
     history_sequence,
     lane_neighbours,
     mlp,
+    own_torch_stream,
     relation_features,
     seed_torch,
     speed_of,
@@ -47,6 +48,7 @@ from rampbench.agents.common import (
 )
 from rampbench.agents.lstm import lstm_last_output
 from rampbench.agents.replay import ReplayBuffer
+from rampbench.agents.seed_learners import SeedLearners, copy_seeds_
 from rampbench.control.planner import LANE_CHANGE, decode, encode
 
 STATE_DIM = 15  # ego speed, ego lane offset to the goal, 3 vehicles x 4; time left
@@ -150,6 +152,7 @@ class RobustHRL(TorchStateMixin, Method):
         self.decisions = 0
         self.updates = 0
         self._last_seq: np.ndarray | None = None
+        self.noise_stream = own_torch_stream()  # the input noise of its updates
 
     # -- acting ---------------------------------------------------------------------
     def _sequence(self, frames) -> np.ndarray:
@@ -227,6 +230,12 @@ class RobustHRL(TorchStateMixin, Method):
         )
 
     def observe(self, obs, action, reward, next_obs, terminated, truncated, info) -> dict:
+        if self.remember(obs, action, reward, next_obs, terminated, truncated, info):
+            return self.learn()
+        return {}
+
+    def remember(self, obs, action, reward, next_obs, terminated, truncated, info) -> bool:
+        """Store the transition; whether a gradient update is due after it."""
         option, waypoint = decode(action)
         assert self._last_seq is not None, "act() before observe()"
         next_seq = self._sequence([*self.history, robust_state(next_obs)])  # act()'s next
@@ -239,47 +248,21 @@ class RobustHRL(TorchStateMixin, Method):
         self.returns.add(reward, terminated or truncated)
         self.decisions += 1
         c = self.config
-        if len(self.replay) >= c["learning_starts"] and self.decisions % c["train_every"] == 0:
-            return self.learn()
-        return {}
+        return len(self.replay) >= c["learning_starts"] and self.decisions % c["train_every"] == 0
 
-    def _planner_q(self, net: nn.Module, seq: torch.Tensor, option: torch.Tensor) -> torch.Tensor:
-        onehot = F.one_hot(option, 2).float()[:, None, :].expand(-1, seq.shape[1], -1)
-        return net(torch.cat([seq, onehot], dim=-1))
+    def input_noise(self, shape: torch.Size) -> torch.Tensor:
+        """The training-time input noise of one update's batch, from this learner's own
+        torch stream."""
+        return self.config["input_noise"] * torch.randn(shape, generator=self.noise_stream)
 
     def learn(self) -> dict:
         """Double-DQN step of both networks on a uniform batch (noisy inputs)."""
         c = self.config
         _, _, b = self.replay.sample(c["batch_size"])
-        noise = c["input_noise"]
-        seq = torch.from_numpy(b["seq"])
-        seq = seq + noise * torch.randn_like(seq)
-        next_seq = torch.from_numpy(b["next_seq"])
-        option = torch.from_numpy(b["option"])
-        waypoint = torch.from_numpy(b["waypoint"])
-        not_done = 1.0 - torch.from_numpy(b["done"])
-        rows = torch.arange(len(option))
-
-        q_o = self.options(seq)[rows, option]
-        q_p = self._planner_q(self.planner, seq, option)[rows, waypoint]
-        with torch.no_grad():
-            next_options = self.options(next_seq)
-            infeasible = torch.zeros_like(next_options, dtype=torch.bool)
-            infeasible[:, LANE_CHANGE] = torch.from_numpy(b["next_change_ok"]) < 0.5
-            o_star = next_options.masked_fill(infeasible, float("-inf")).argmax(dim=1)
-            y_o = (
-                torch.from_numpy(b["reward_option"])
-                + c["gamma"] * not_done * (self.options_target(next_seq)[rows, o_star])
-            )
-            p_star = self._planner_q(self.planner, next_seq, o_star).argmax(dim=1)
-            y_p = (
-                torch.from_numpy(b["reward_planner"])
-                + c["gamma"]
-                * not_done
-                * (self._planner_q(self.planner_target, next_seq, o_star)[rows, p_star])
-            )
-        loss_o = F.smooth_l1_loss(q_o, y_o)
-        loss_p = F.smooth_l1_loss(q_p, y_p)
+        batch = {k: torch.from_numpy(v) for k, v in b.items()}
+        batch["seq"] = batch["seq"] + self.input_noise(batch["seq"].shape)
+        loss_o, loss_p = td_losses(self.options, self.planner, self.options_target,
+                                   self.planner_target, batch, c["gamma"])  # fmt: skip
         loss = loss_o + loss_p
         if not torch.isfinite(loss):
             raise FloatingPointError(f"{self.name}: loss is {loss.item()} at update {self.updates}")
@@ -295,3 +278,82 @@ class RobustHRL(TorchStateMixin, Method):
             hard_update(self.planner_target, self.planner)
         return {"loss": float(loss.item()), "loss_options": float(loss_o.item()),
                 "loss_planner": float(loss_p.item())}  # fmt: skip
+
+
+def planner_q(net: nn.Module, seq: torch.Tensor, option: torch.Tensor) -> torch.Tensor:
+    """The planner's Q (..., 3) of a history (..., T, in) under an option (...,): the
+    option one-hot appended to every frame."""
+    onehot = F.one_hot(option, 2).float().unsqueeze(-2).expand(*seq.shape[:-1], 2)
+    return net(torch.cat([seq, onehot], dim=-1))
+
+
+def td_losses(options: nn.Module, planner: nn.Module, options_target: nn.Module,
+              planner_target: nn.Module, b: dict[str, torch.Tensor],
+              gamma: float) -> tuple[torch.Tensor, torch.Tensor]:  # fmt: skip
+    """Robust-HRL's update rule on a batch (its inputs already noised): the options and
+    planner Huber losses, means over the batch; double-DQN targets, the options' argmax
+    over the feasible options at s', the planner's under that option. Any leading
+    dimensions: for S stacked seeds, (S,) losses."""
+    seq, next_seq = b["seq"], b["next_seq"]
+    option, waypoint = b["option"].unsqueeze(-1), b["waypoint"].unsqueeze(-1)
+    not_done = 1.0 - b["done"]
+    q_o = options(seq).gather(-1, option).squeeze(-1)
+    q_p = planner_q(planner, seq, b["option"]).gather(-1, waypoint).squeeze(-1)
+    with torch.no_grad():
+        next_options = options(next_seq)
+        infeasible = torch.zeros_like(next_options, dtype=torch.bool)
+        infeasible[..., LANE_CHANGE] = b["next_change_ok"] < 0.5
+        o_star = next_options.masked_fill(infeasible, float("-inf")).argmax(dim=-1)
+        next_o = options_target(next_seq).gather(-1, o_star.unsqueeze(-1)).squeeze(-1)
+        y_o = b["reward_option"] + gamma * not_done * next_o
+        p_star = planner_q(planner, next_seq, o_star).argmax(dim=-1, keepdim=True)
+        next_p = planner_q(planner_target, next_seq, o_star).gather(-1, p_star).squeeze(-1)
+        y_p = b["reward_planner"] + gamma * not_done * next_p
+    loss_o = F.smooth_l1_loss(q_o, y_o, reduction="none").mean(dim=-1)
+    loss_p = F.smooth_l1_loss(q_p, y_p, reduction="none").mean(dim=-1)
+    return loss_o, loss_p
+
+
+class RobustHRLSeeds(SeedLearners):
+    """S Robust-HRL learners of one configuration, learning together
+    (:class:`rampbench.agents.seed_learners.SeedLearners`): one forward, backward and
+    Adam step of both networks for all S per update; each seed's input noise from its
+    own stream."""
+
+    MODULES = ("options", "planner", "options_target", "planner_target")
+    OPTIMIZERS = {"optimizer": ("options", "planner")}
+    options: nn.Module
+    planner: nn.Module
+    options_target: nn.Module
+    planner_target: nn.Module
+
+    def learn(self, due: list[int]) -> dict[int, dict]:
+        agents, c = self.agents, self.config
+        _, batch = self.sample("replay", due, c["batch_size"])
+        shape = batch["seq"].shape[1:]
+        noise = [agents[k].input_noise(shape) if k in due else torch.zeros(shape)
+                 for k in range(self.seeds)]  # fmt: skip
+        batch["seq"] = batch["seq"] + torch.stack(noise)
+        loss_o, loss_p = td_losses(self.options, self.planner, self.options_target,
+                                   self.planner_target, batch, c["gamma"])  # fmt: skip
+        loss = loss_o + loss_p
+        finite = torch.isfinite(loss).detach()
+        active = self.active(due) & finite
+        self.step("optimizer", loss, active, clip=c["grad_clip"])
+        out: dict[int, dict] = {}
+        for k in due:
+            agent = agents[k]
+            if not bool(finite[k]):
+                out[k] = {"error": f"{agent.name}: loss is {float(loss[k])} at update "
+                                   f"{agent.updates}"}  # fmt: skip
+                continue
+            agent.updates += 1
+            if agent.updates % c["target_update"] == 0:
+                copy_seeds_(self.options_target, self.options, self.active([k]))
+                copy_seeds_(self.planner_target, self.planner, self.active([k]))
+            out[k] = {"loss": float(loss[k].detach()), "loss_options": float(loss_o[k].detach()),
+                      "loss_planner": float(loss_p[k].detach())}  # fmt: skip
+        return out
+
+
+RobustHRL.batched = RobustHRLSeeds

@@ -26,7 +26,6 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 from rampbench.agents.base import get_method
 from rampbench.config import EnvSettings
@@ -80,7 +79,7 @@ def train_seeds(
                   tensorboard=tensorboard)  # fmt: skip
     errors: list[TrainingError | None] = [None] * len(outs)
     pending = [k for k, out in enumerate(outs) if not (out / "selection.json").exists()]
-    if len(pending) < 2 or get_method(method).batched is None:
+    if len(outs) < 2 or get_method(method).batched is None:
         for k in pending:  # alone, one after the other: the single-seed path
             try:
                 train(method, env_settings, outs[k], seeds[k], progress=hook(k), **common)  # type: ignore[arg-type]
@@ -92,21 +91,24 @@ def train_seeds(
         for k in pending:
             seats[k] = _Seat(Run(method, env_settings, outs[k], seeds[k], progress=hook(k),
                                  **common))  # type: ignore[arg-type]  # fmt: skip
-        _play(seats, errors)
+        if seats:
+            _play(seats, len(outs), errors)
     finally:
         for seat in seats.values():
             seat.run.close()
     return errors
 
 
-def _play(seats: dict[int, _Seat], errors: list[TrainingError | None]) -> None:
-    """Tick by tick until every seat's run is trained or stopped."""
+def _play(seats: dict[int, _Seat], size: int, errors: list[TrainingError | None]) -> None:
+    """Tick by tick until every seat's run is trained or stopped. The batch keeps its
+    ``size`` slots throughout (a seed done, stopped, or finished before a resume leaves
+    its slot idle): a seed's floats then never depend on how many seeds are left with it
+    (torch reduces a batch of one with other kernels than a batch of several), so a
+    batch killed anywhere and resumed writes the files of one never killed."""
     active = list(seats)
-    batch: Any = None
+    agents = [seats[k].run.agent if k in seats else None for k in range(size)]
+    batch = type(next(a for a in agents if a is not None)).batched(agents)
     while active:
-        if batch is None:  # (re)built whenever the batch's seeds change
-            agents = [seats[k].run.agent for k in active]
-            batch = type(agents[0]).batched(agents)
         for k in active:
             seat = seats[k]
             if seat.episode is None:
@@ -117,25 +119,26 @@ def _play(seats: dict[int, _Seat], errors: list[TrainingError | None]) -> None:
                 seat.episode = Episode(run.env, run.agent, run.episode_seed(),
                                        observe=_remember(seat), before_step=seat.record.before_step,
                                        after_step=seat.record.after_step)  # fmt: skip
-        actions = batch.act([seats[k].episode.obs for k in active])  # type: ignore[union-attr]
-        for k, action in zip(active, actions, strict=True):
-            seats[k].episode.step(action)  # type: ignore[union-attr]
-        due = [i for i, k in enumerate(active) if seats[k].due]
+        observations = [seats[k].episode.obs if k in active else None for k in range(size)]  # type: ignore[union-attr]
+        actions = batch.act(observations)
+        for k in active:
+            seats[k].episode.step(actions[k])  # type: ignore[union-attr]
+        due = [k for k in active if seats[k].due]
         stopped: set[int] = set()
         if due:
-            for i, result in batch.learn(due).items():
-                seat = seats[active[i]]
+            for k, result in batch.learn(due).items():
+                seat = seats[k]
                 seat.due = False
                 if "error" in result:
-                    errors[active[i]] = seat.run.diverged(FloatingPointError(result["error"]))
-                    stopped.add(active[i])
+                    errors[k] = seat.run.diverged(FloatingPointError(result["error"]))
+                    stopped.add(k)
                 else:
                     seat.stats.append(result)
-        for i, k in enumerate(active):
+        for k in active:
             seat = seats[k]
             if k in stopped or not seat.episode.done:  # type: ignore[union-attr]
                 continue
-            batch.sync(i)  # the run's validation and files read the learner itself
+            batch.sync(k)  # the run's validation and files read the learner itself
             run = seat.run
             row = seat.record.row(run.env, run.episode_seed(), seat.episode.played())  # type: ignore[union-attr]
             run.record(row, seat.stats, seat.started)
@@ -145,11 +148,8 @@ def _play(seats: dict[int, _Seat], errors: list[TrainingError | None]) -> None:
                 run.select()
                 stopped.add(k)
         if stopped:
-            for i, k in enumerate(active):
-                if k not in stopped:
-                    batch.sync(i)
+            batch.leave(sorted(stopped))
             active = [k for k in active if k not in stopped]
-            batch = None
 
 
 def _remember(seat: _Seat) -> Callable[..., None]:

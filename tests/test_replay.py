@@ -127,3 +127,21 @@ def _buffer_like(buf, state):
     fresh = _buffer(n=0, prioritized=buf.prioritized, capacity=buf.capacity)
     fresh.restore(state)
     return fresh
+
+
+def test_a_copied_buffer_samples_as_the_original():
+    """A deep copy (or a pickle) of a prioritized buffer keeps its sum tree whole: its
+    block sums follow its own leaves, and it samples what the original samples."""
+    import copy
+    import pickle
+
+    for duplicate in (copy.deepcopy, lambda b: pickle.loads(pickle.dumps(b))):
+        buf = _buffer(n=8, capacity=70)
+        other = duplicate(buf)
+        for b in (buf, other):
+            b.update_priorities(np.array([1, 2, 3]), np.array([5.0, 0.0, 9.0]))
+        assert other.tree.total == buf.tree.total == float(other.tree.leaf.sum())
+        index, weights, _ = other.sample(16, 0.4)
+        again, same_weights, _ = buf.sample(16, 0.4)
+        np.testing.assert_array_equal(index, again)
+        np.testing.assert_array_equal(weights, same_weights)

@@ -9,12 +9,14 @@ import numpy as np
 import pytest
 import torch
 
+from rampbench.agents.base import get_method
 from rampbench.agents.per_hrl import PERHRL, HierarchicalQNet, batch_tensors, td_losses
+from rampbench.agents.replay import ReplayBuffer
 from rampbench.config import EnvSettings
 from rampbench.features.observation import feature_dim
 from rampbench.features.stacked import SeedAdam, per_seed_norms, seed_state, stack_modules
 from rampbench.seed_batch import train_seeds
-from rampbench.training import train
+from rampbench.training import build_method, train
 
 ENV = EnvSettings(scenario="cut-in", density="medium")
 FAST = {"learning_starts": 64}
@@ -106,8 +108,14 @@ def _rows(folder) -> list[dict]:
         return [{k: v for k, v in r.items() if k not in WALL} for r in csv.DictReader(fh)]
 
 
-def _weights(folder, name="last_policy.pt") -> dict:
-    return torch.load(folder / name, map_location="cpu", weights_only=False)["net"]
+def _weights(folder, name="last_policy.pt", module="net") -> dict:
+    return torch.load(folder / name, map_location="cpu", weights_only=False)[module]
+
+
+def _all_weights(folder, method: str, name="last_policy.pt") -> dict:
+    """Every policy module's weights, keyed module.parameter."""
+    blob = torch.load(folder / name, map_location="cpu", weights_only=False)
+    return {f"{m}.{k}": v for m in get_method(method).POLICY_MODULES for k, v in blob[m].items()}
 
 
 def test_a_seed_in_a_batch_equals_the_same_seed_alone(tmp_path):
@@ -140,29 +148,126 @@ def test_a_seed_in_a_batch_equals_the_same_seed_alone(tmp_path):
         assert sorted(p.name for p in folder.iterdir()) == sorted(p.name for p in alone.iterdir())
 
 
-def test_the_same_batch_gives_the_same_files_and_a_resume_after_a_kill_too(tmp_path):
+def _filled_learners(method: str, seeds: list[int], config: dict) -> list:
+    """Learners of ``method`` whose buffers hold 200 made-up transitions each."""
+    rng = np.random.default_rng(0)
+    config = {k: v for k, v in config.items() if k in get_method(method).default_config()}
+    agents = [build_method(method, ENV, None, s, config)[0] for s in seeds]
+    for agent in agents:
+        for buffer in (v for v in vars(agent).values() if isinstance(v, ReplayBuffer)):
+            for _ in range(200):
+                row = {}
+                for key, column in buffer.data.items():
+                    shape, kind = column.shape[1:], column.dtype
+                    if kind == np.int64:  # actions: 0 or 1 at every level
+                        row[key] = rng.integers(0, 2, size=shape)
+                    elif key in ("done", "next_change_ok"):
+                        row[key] = np.float32(rng.random() < (0.1 if key == "done" else 0.7))
+                    elif key == "discount":
+                        row[key] = np.float32(0.0 if rng.random() < 0.1 else 0.99)
+                    elif key == "mask2":
+                        row[key] = np.array([1.0, float(rng.random() < 0.7)], np.float32)
+                    else:
+                        row[key] = rng.normal(size=shape).astype(np.float32)
+                buffer.add(**row)
+    return agents
+
+
+@pytest.mark.parametrize("method", ["per-hrl", "robust-hrl", "d3qn-ddpg", "hids-drl"])
+def test_a_batched_learners_first_100_updates_are_each_seeds_own(method):
+    """Every batched learner on the same buffers as its learners alone: 100 updates of
+    three seeds (one of them idle every third update), each update's losses within
+    float32 rounding of the seed's own, and the weights at the end."""
+    # PER-HRL with uniform replay here: its priorities (eqs. 5-6) weigh a sample's two
+    # TD errors by how much each changed since its last visit, a ratio of two small
+    # differences where they barely changed, so a rounding-level difference in the
+    # weights moves a priority, and soon a sampled index (docs/scaling.md); its
+    # prioritized batches are checked in whole episodes above
+    agents = _filled_learners(method, [0, 1, 2], {"prioritized": False})
+    alone = [copy.deepcopy(a) for a in agents]
+    batch = get_method(method).batched(agents)
+    for update in range(100):
+        due = [0, 1] if update % 3 == 0 else [0, 1, 2]
+        together = batch.learn(due)
+        for k in due:
+            single = alone[k].learn()
+            assert together[k].keys() == single.keys()
+            for key, value in single.items():
+                assert together[k][key] == pytest.approx(value, rel=5e-3, abs=1e-4), (update, key)
+    for k, (a, b) in enumerate(zip(alone, agents, strict=True)):
+        batch.sync(k)
+        assert a.updates == b.updates
+        for name in get_method(method).POLICY_MODULES:
+            wa, wb = getattr(a, name).state_dict(), getattr(b, name).state_dict()
+            for x in wa:  # each tensor within 0.5 % of its norm (a weight whose gradient
+                # is zero up to rounding can take Adam steps of either sign: docs/scaling.md)
+                assert float((wa[x] - wb[x]).norm()) <= 5e-3 * float(wa[x].norm()) + 1e-6, x
+        for opt in batch.optimizers:
+            sa, sb = getattr(a, opt).state_dict()["state"], getattr(b, opt).state_dict()["state"]
+            assert all(float(sa[i]["step"]) == float(sb[i]["step"]) for i in sa)
+
+
+@pytest.mark.parametrize(
+    ("method", "config"),
+    [("robust-hrl", {**FAST, "train_every": 1}), ("d3qn-ddpg", {"learning_starts": 32}),
+     ("hids-drl", {"learning_starts": 32, "ids_every": 1})],
+)  # fmt: skip
+def test_a_baseline_seed_in_a_batch_plays_the_episodes_it_plays_alone(tmp_path, method, config):
+    """Every batched baseline in whole episodes, two seeds together against each alone:
+    the same episodes, decisions and updates (each learner acts on the batch's current
+    weights, draws its own noise); the losses of the rows within the first 100-odd
+    updates within float32 rounding. (Later, rounding grows as between any two float
+    computations of a learning run: Adam turns a gradient that is zero up to rounding
+    into a full step of either sign.)"""
+    seeds = [0, 1]
+    kw = {"episodes": 4, "method_config": config, "validate_every": 2, "validate_episodes": 1}
+    batch = [tmp_path / "batch" / f"seed{s}" for s in seeds]
+    assert train_seeds(method, ENV, batch, seeds, **kw) == [None, None]
+    for s, folder in zip(seeds, batch, strict=True):
+        alone = train(method, ENV, tmp_path / "alone" / f"seed{s}", s, **kw)
+        a, b = _rows(alone), _rows(folder)
+        assert sum(int(r["updates"]) for r in a) >= 100
+        updates = 0
+        for ra, rb in zip(a, b, strict=True):
+            for key in ("seed", "outcome", "decisions", "updates", "lane_changes"):
+                assert ra[key] == rb[key], key
+            if ra["loss"] != "nan" and updates < 100:
+                assert float(ra["loss"]) == pytest.approx(float(rb["loss"]), rel=5e-3, abs=1e-6)
+            updates += int(ra["updates"])
+        assert _all_weights(alone, method).keys() == _all_weights(folder, method).keys()
+        assert sorted(p.name for p in folder.iterdir()) == sorted(p.name for p in alone.iterdir())
+
+
+@pytest.mark.parametrize(
+    ("method", "config"), [("per-hrl", FAST), ("hids-drl", {"learning_starts": 32})]
+)
+def test_the_same_batch_gives_the_same_files_and_a_resume_after_a_kill_too(
+    tmp_path, method, config
+):
     """Two runs of one batch write identical files (wall times apart); a batch stopped
-    part-way (its seeds at different episodes) and resumed gives them as well."""
+    part-way (its seeds at different episodes, one of them left alone in the batch after
+    the resume) and resumed gives them as well (HIDS-DRL:
+    its learners' own torch streams are in their checkpoints)."""
     seeds = [4, 5]
-    kw = {"episodes": 4, "method_config": FAST, "checkpoint_every": 1}
+    kw = {"episodes": 4, "method_config": config, "checkpoint_every": 1}
     first = [tmp_path / "a" / f"seed{s}" for s in seeds]
     second = [tmp_path / "b" / f"seed{s}" for s in seeds]
     killed = [tmp_path / "c" / f"seed{s}" for s in seeds]
-    train_seeds("per-hrl", ENV, first, seeds, **kw)
-    train_seeds("per-hrl", ENV, second, seeds, **kw)
+    train_seeds(method, ENV, first, seeds, **kw)
+    train_seeds(method, ENV, second, seeds, **kw)
 
     def kill(k: int, done: int, total: int, row: dict) -> None:
         if k == 0 and done == 2:
             raise KeyboardInterrupt  # seed 4 after its 2nd episode, seed 5 wherever it is
 
     with pytest.raises(KeyboardInterrupt):
-        train_seeds("per-hrl", ENV, killed, seeds, progress=kill, **kw)
+        train_seeds(method, ENV, killed, seeds, progress=kill, **kw)
     assert not (killed[0] / "selection.json").exists()
-    train_seeds("per-hrl", ENV, killed, seeds, resume=True, **kw)
+    train_seeds(method, ENV, killed, seeds, resume=True, **kw)
     for a, b, c in zip(first, second, killed, strict=True):
         assert _rows(a) == _rows(b) == _rows(c)
         for name in ("last_policy.pt", "policy.pt"):
-            wa, wb, wc = _weights(a, name), _weights(b, name), _weights(c, name)
+            wa, wb, wc = (_all_weights(x, method, name) for x in (a, b, c))
             assert all(torch.equal(wa[k], wb[k]) and torch.equal(wa[k], wc[k]) for k in wa)
 
 

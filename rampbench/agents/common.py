@@ -139,6 +139,16 @@ def seed_torch(seed: int, threads: int) -> None:
     torch.utils.deterministic.fill_uninitialized_memory = False  # type: ignore[attr-defined]
 
 
+def own_torch_stream() -> torch.Generator:
+    """A learner's own torch random stream (the noise its updates draw), started where
+    torch's global stream stands now, after the learner's networks were initialised
+    from it: alone, a learner draws the numbers it drew from the global stream; in a
+    seed batch each learner draws its own (one global stream cannot be S seeds')."""
+    stream = torch.Generator()
+    stream.set_state(torch.get_rng_state())
+    return stream
+
+
 def torch_save(obj, path, event: str = "file") -> None:
     """``torch.save`` through Python's file I/O: a full disk raises ``OSError`` (torch's
     own writer raises an opaque ``RuntimeError``), and a failed write leaves nothing
@@ -272,10 +282,11 @@ PREACT_PENALTY = 1e-3
 def actor_objective(actor: nn.Sequential, critic: nn.Module, s: torch.Tensor,
                     penalty: float) -> torch.Tensor:  # fmt: skip
     """DDPG / TD3's actor loss, −Q(s, π(s)), plus ``penalty`` times the mean square of
-    the actor's pre-tanh output (``actor`` ends in ``nn.Tanh``)."""
+    the actor's pre-tanh output (``actor`` ends in ``nn.Tanh``); means over the batch
+    (..., B, in): for S stacked seeds, (S,) losses."""
     pre = actor[:-1](s)
-    q = critic(torch.cat([s, torch.tanh(pre)], 1))
-    return -q.mean() + penalty * pre.pow(2).mean()
+    q = critic(torch.cat([s, torch.tanh(pre)], -1))
+    return -q.mean(dim=(-2, -1)) + penalty * pre.pow(2).mean(dim=(-2, -1))
 
 
 def gap_is_dangerous(obs: dict, min_ttc_s: float = 3.0, min_gap_m: float = 5.0) -> bool:
@@ -320,7 +331,8 @@ class TorchStateMixin:
     A method lists the modules its policy needs (``POLICY_MODULES``), which target
     networks follow which module (``TARGETS``: target -> source) and its plain state
     (``STATE_ATTRS``: counters, ε, ...). Modules, optimizers and buffers are found among
-    its attributes; random states (numpy generator, torch) are always included.
+    its attributes; random states (numpy generator, torch's global stream and a
+    learner's own torch streams) are always included.
     """
 
     POLICY_MODULES: tuple[str, ...] = ()
@@ -351,6 +363,7 @@ class TorchStateMixin:
         state.update({k: getattr(self, k) for k in self.STATE_ATTRS})
         state["rng"] = self.rng.bit_generator.state  # type: ignore[attr-defined]
         state["torch_rng"] = torch.get_rng_state()
+        state.update({k: g.get_state() for k, g in self._owned(torch.Generator).items()})
         return state
 
     def restore_checkpoint(self, state: dict) -> None:
@@ -366,3 +379,5 @@ class TorchStateMixin:
             setattr(self, k, state[k])
         self.rng.bit_generator.state = state["rng"]  # type: ignore[attr-defined]
         torch.set_rng_state(state["torch_rng"])
+        for k, g in self._owned(torch.Generator).items():
+            g.set_state(state[k])

@@ -23,6 +23,8 @@ from __future__ import annotations
 import torch
 from torch import nn
 
+from rampbench.features.stacked import SeedLSTM
+
 
 class _LastOutput(torch.autograd.Function):
     """(B, T, in) sequence -> (B, H) last hidden state of a one-layer LSTM, zero start.
@@ -91,9 +93,11 @@ class _LastOutput(torch.autograd.Function):
         return grad_seq, grad_w_ih, grad_w_hh, grad_b, grad_b.clone()
 
 
-def lstm_last_output(lstm: nn.LSTM, seq: torch.Tensor) -> torch.Tensor:
+def lstm_last_output(lstm: nn.LSTM | SeedLSTM, seq: torch.Tensor) -> torch.Tensor:
     """``lstm(seq)[0][:, -1]`` for a one-layer, batch-first ``nn.LSTM`` from a zero
     state; (B, T, in) -> (B, hidden)."""
+    if isinstance(lstm, SeedLSTM):  # S seeds stacked: (S, B, T, in) -> (S, B, hidden)
+        return lstm(seq)[0][..., -1, :]
     if lstm.num_layers != 1 or not lstm.batch_first or lstm.bidirectional or not lstm.bias:
         raise ValueError("lstm_last_output: a one-layer, batch-first LSTM with biases")
     if lstm.proj_size:

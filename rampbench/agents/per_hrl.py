@@ -39,10 +39,10 @@ from rampbench.agents.common import (
     upper_mask,
 )
 from rampbench.agents.replay import ReplayBuffer
+from rampbench.agents.seed_learners import SeedLearners, copy_seeds_
 from rampbench.control.planner import LANE_CHANGE, LOWER_ACTIONS, UPPER_ACTIONS, decode, encode
 from rampbench.features.encoder import Encoder
 from rampbench.features.observation import feature_dim, featurize
-from rampbench.features.stacked import SeedAdam, per_seed_norms, seed_state, stack_modules
 
 N_UPPER, N_LOWER = len(UPPER_ACTIONS), len(LOWER_ACTIONS)
 
@@ -315,66 +315,43 @@ def reward_plus(b: dict[str, torch.Tensor], gamma: float, not_done: torch.Tensor
     return b["reward"] + gamma * not_done * next_value
 
 
-class PERHRLSeeds:
-    """S PER-HRL learners of one configuration, learning together: their networks
-    stacked (:mod:`rampbench.features.stacked`), one forward, backward and Adam step for
-    all S per update, and their greedy choices in one forward; everything else — replay
-    and priorities, ε, histories, random streams, counters — stays each learner's own.
-    :meth:`sync` writes a seed's weights and optimizer state back into its learner (for
-    its validation, policy files and checkpoint, which are the single-seed ones)."""
+class PERHRLSeeds(SeedLearners):
+    """S PER-HRL learners of one configuration, learning together
+    (:class:`rampbench.agents.seed_learners.SeedLearners`): one forward, backward and
+    Adam step for all S per update, and their greedy choices in one forward."""
 
-    def __init__(self, agents: list[PERHRL]) -> None:
-        self.agents = agents
-        c = agents[0].config
-        self.net = stack_modules([a.net for a in agents])
-        self.target = stack_modules([a.target for a in agents])
-        self.optimizer = SeedAdam(list(self.net.parameters()), c["lr"], len(agents))
-        for k, agent in enumerate(agents):
-            self.optimizer.load_seed_state(k, agent.optimizer.state_dict())
+    MODULES = ("net", "target")
+    OPTIMIZERS = {"optimizer": ("net",)}
+    net: HierarchicalQNet
+    target: HierarchicalQNet
 
-    def act(self, observations: list[dict], deterministic: bool = False) -> list[int]:
-        """Each learner's action on its observation (ε-greedy unless ``deterministic``)."""
-        pairs = zip(self.agents, observations, strict=True)
-        actions = [a.explore(o, deterministic) for a, o in pairs]
-        if all(x is not None for x in actions):
-            return [int(x) for x in actions]  # type: ignore[arg-type]
-        seqs = np.stack([a._last_seq for a in self.agents])  # type: ignore[misc]
+    def act(self, observations: list[dict | None], deterministic: bool = False) -> list:
+        """Each learner's action on its observation (ε-greedy unless ``deterministic``),
+        None for an idle slot."""
+        slots = [k for k, o in enumerate(observations) if o is not None]
+        actions: list = [None] * self.seeds
+        for k in slots:
+            actions[k] = self.agents[k].explore(observations[k], deterministic)
+        greedy = [k for k in slots if actions[k] is None]
+        if not greedy:
+            return actions
+        seq = self.agents[greedy[0]]._last_seq
+        seqs = np.stack([self.agents[k]._last_seq if k in greedy else seq
+                         for k in range(self.seeds)])  # fmt: skip
         with torch.no_grad():
             q_upper, q_lower = self.net(torch.from_numpy(seqs)[:, None])
-        return [
-            x if x is not None else a.greedy(o, q_upper[k, 0], q_lower[k, 0])
-            for k, (a, o, x) in enumerate(zip(self.agents, observations, actions, strict=True))
-        ]
+        for k in greedy:
+            actions[k] = self.agents[k].greedy(observations[k], q_upper[k, 0], q_lower[k, 0])
+        return actions
 
     def learn(self, due: list[int]) -> dict[int, dict]:
-        """One update of each learner in ``due`` (the others' weights stay); per seed,
-        its statistics, or ``{"error": ...}`` where its loss was not finite (that seed
-        must stop; its weights are not stepped)."""
-        agents, c = self.agents, self.agents[0].config
-        samples: list[tuple | None] = [None] * len(agents)
-        for k in due:
-            samples[k] = agents[k].replay.sample(c["batch_size"], agents[k].beta)
-        filler = next(x for x in samples if x is not None)
-        stacked_b = {
-            key: np.stack([(x or filler)[2][key] for x in samples]) for key in filler[2]
-        }  # fmt: skip
-        weights = np.stack([(x or filler)[1] for x in samples])
-        batch = batch_tensors(stacked_b, weights)
+        agents, c = self.agents, self.config
+        samples, batch = self.sample("replay", due, c["batch_size"], beta=True)
         loss_u, loss_l, td_u, td_l = td_losses(self.net, self.target, batch, c["gamma"])
         loss = loss_u + loss_l  # (S,)
         finite = torch.isfinite(loss).detach()
-        active = torch.zeros(len(agents), dtype=torch.bool)
-        active[due] = True
-        active &= finite
-        self.optimizer.zero_grad()
-        torch.where(active, loss, torch.zeros_like(loss)).sum().backward()
-        params = list(self.net.parameters())
-        grads = [p.grad for p in params if p.grad is not None]
-        norms = per_seed_norms(grads)
-        coef = (c["grad_clip"] / (norms + 1e-6)).clamp(max=1.0)
-        for g in grads:
-            g.mul_(coef.view(-1, *([1] * (g.dim() - 1))))
-        self.optimizer.step(active)
+        active = self.active(due) & finite
+        self.step("optimizer", loss, active, clip=c["grad_clip"])
         out: dict[int, dict] = {}
         for k in due:
             agent = agents[k]
@@ -384,22 +361,11 @@ class PERHRLSeeds:
                 continue
             agent.updates += 1
             if agent.updates % c["target_update"] == 0:
-                with torch.no_grad():
-                    for t, p in zip(self.target.parameters(), params, strict=True):
-                        t[k].copy_(p[k])
-            index = samples[k][0]  # type: ignore[index]
-            agent.replay.update_td(index, td_u[k].numpy(), td_l[k].numpy())
+                copy_seeds_(self.target, self.net, self.active([k]))
+            agent.replay.update_td(samples[k][0], td_u[k].numpy(), td_l[k].numpy())  # type: ignore[index]
             out[k] = {"loss": float(loss[k].detach()), "loss_upper": float(loss_u[k].detach()),
                       "loss_lower": float(loss_l[k].detach())}  # fmt: skip
         return out
-
-    def sync(self, k: int) -> None:
-        """Seed ``k``'s learner gets its weights, target and optimizer state."""
-        agent = self.agents[k]
-        agent.net.load_state_dict(seed_state(self.net, k))
-        agent.target.load_state_dict(seed_state(self.target, k))
-        template = agent.optimizer.state_dict()
-        agent.optimizer.load_state_dict(self.optimizer.seed_state_dict(k, template))
 
 
 PERHRL.batched = PERHRLSeeds

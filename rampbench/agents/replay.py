@@ -40,7 +40,6 @@ class SumTree:
         self.size = self.n_blocks * self.k
         self.blocks = np.zeros(self.n_blocks)
         self.leaf = np.zeros(self.size)
-        self._grid = self.leaf.reshape(self.n_blocks, self.k)  # row b = leaves of block b
         # Running sums inside a block come from one small matrix product (BLAS), which is
         # several times cheaper than numpy's cumsum along short rows; the last running
         # sum is the block total and is never compared, so it is left out.
@@ -52,6 +51,13 @@ class SumTree:
     @property
     def total(self) -> float:
         return float(self.blocks.sum())
+
+    @property
+    def _grid(self) -> np.ndarray:
+        """Row b = the leaves of block b (a view made on demand: a view kept as an
+        attribute would stop being one in a copy of the tree — ``copy.deepcopy`` or a
+        pickle copies it as an array of its own)."""
+        return self.leaf.reshape(self.n_blocks, self.k)
 
     def update(self, index: np.ndarray, value: np.ndarray) -> None:
         """Set leaves ``index`` to ``value`` (duplicates: the last one wins)."""
