@@ -12,6 +12,7 @@ from pathlib import Path
 
 from rampbench import metrics, shared_parts
 from rampbench.report.folders import Evaluation, Run, training_minutes
+from rampbench.report.paired import paired_markdown
 from rampbench.report.provenance import provenance, reference_provenance
 from rampbench.report.statistics import (
     STATS,
@@ -259,6 +260,7 @@ def tables_markdown(runs: list[Run], references: list[Evaluation], root: Path) -
                 f" {fmt(r['p_full_better'], 2)} |"
             )
     lines += ["", *conditions_markdown(runs, references)]
+    lines += paired_markdown(runs, references)
     return "\n".join(lines) + "\n"
 
 

@@ -1,0 +1,159 @@
+"""Paired comparisons on common episodes: every trained row against the best constant
+policy and the privileged driver of its condition, and the full method against each of
+its variants, on the episode seeds both were evaluated on.
+
+A comparison of A with B reads each one's success (1 or 0) per training seed and common
+episode; its difference is the mean over the episodes of A's seed-mean minus B's. Its
+95 % interval is a two-level percentile bootstrap: the training seeds of each trained
+side resampled (each side its own), and the common episodes resampled once for both,
+so the episode-to-episode variation that both sides share cancels, and the seed
+variation stays. The detectable difference at n seeds is what a two-sided test at 5 %
+finds with 80 % power when each side's per-seed success rates vary as they do here:
+2.8 · sqrt(s_A² / n + s_B² / n) (a reference has no seeds: s = 0); it sizes the seed
+count a comparison needs.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from rampbench.report.folders import Evaluation, Run, condition_of
+from rampbench.scenarios.conditions import condition_names
+
+RESAMPLES = 2000
+Z_POWER = 1.96 + 0.84  # two-sided 5 %, 80 % power
+
+
+Outcomes = dict[int, dict[int, float]]  # training seed (-1: a reference) -> episode seed -> success
+
+
+def outcome_table(runs: list[Run], references: list[Evaluation]) -> dict[tuple, Outcomes]:
+    """(scenario, condition, method) -> its successes per training seed and episode
+    seed."""
+    out: dict[tuple, Outcomes] = {}
+    for r in runs:
+        own = condition_of(r.config.get("env_settings", {}))
+        for condition, rows in ((own, r.eval), *r.conditions.items()):
+            if rows:
+                seeds = out.setdefault((r.scenario, condition, r.label), {})
+                seeds[r.seed] = _successes(rows)
+    for ev in references:
+        if ev.settings.get("sensing", "kalman") != "kalman":
+            continue
+        variant = ev.settings.get("variant") or ""
+        name = f"{ev.settings['method']}+{variant}" if variant else ev.settings["method"]
+        out[(ev.settings["scenario"], ev.condition, name)] = {-1: _successes(ev.rows)}
+    return out
+
+
+def _successes(rows: list[dict]) -> dict[int, float]:
+    return {int(x["seed"]): float(x["outcome"] == "success") for x in rows}
+
+
+def paired_difference(a: np.ndarray, b: np.ndarray, seed: int = 0) -> tuple[float, float, float]:
+    """(difference, lo, hi) in points of success of A (seeds × episodes) over B, on the
+    same episodes (columns), with the two-level bootstrap's 95 % interval."""
+    rng = np.random.default_rng(seed)
+    diff = 100.0 * float(a.mean() - b.mean())
+    n_e = a.shape[1]
+    draws = np.empty(RESAMPLES)
+    for k in range(RESAMPLES):
+        episodes = rng.integers(0, n_e, n_e)
+        rows_a = rng.integers(0, len(a), len(a)) if len(a) > 1 else np.zeros(1, int)
+        rows_b = rng.integers(0, len(b), len(b)) if len(b) > 1 else np.zeros(1, int)
+        draws[k] = a[rows_a][:, episodes].mean() - b[rows_b][:, episodes].mean()
+    lo, hi = np.percentile(100.0 * draws, [2.5, 97.5])
+    return diff, float(lo), float(hi)
+
+
+def detectable_difference(a: np.ndarray, b: np.ndarray, n: int) -> float:
+    """The smallest difference (points) a comparison at ``n`` seeds a side detects (5 %,
+    80 % power), from the per-seed success rates' spread here; NaN where no trained
+    side has two seeds."""
+    spreads = [float(np.std(x.mean(axis=1), ddof=1)) if len(x) > 1 else 0.0 for x in (a, b)]
+    trained = [len(x) > 1 for x in (a, b)]
+    if not any(trained):
+        return math.nan
+    return 100.0 * Z_POWER * math.sqrt(sum(s * s for s in spreads) / n)
+
+
+def _matrix(outcomes: Outcomes, episodes: list[int]) -> np.ndarray:
+    return np.array([[by_episode[e] for e in episodes] for _, by_episode in
+                     sorted(outcomes.items())])  # fmt: skip
+
+
+def comparisons(table: dict[tuple, Outcomes], scenario: str, condition: str) -> list[dict]:
+    """The condition's comparisons: each trained row against the best constant policy
+    and the privileged driver, and each full method against its variants."""
+    here = {m: o for (s, c, m), o in table.items() if s == scenario and c == condition}
+    trained = sorted(m for m, o in here.items() if -1 not in o)
+    constants = [m for m in here if m.startswith("constant+")]
+    pairs: list[tuple[str, str]] = []
+    if constants:
+        best = max(constants, key=lambda m: np.mean(list(here[m][-1].values())))
+        pairs += [(m, best) for m in trained]
+    if "privileged" in here:
+        pairs += [(m, "privileged") for m in trained]
+    pairs += [(full, m) for m in trained if "+" in m
+              for full in [m.split("+")[0]] if full in here]  # fmt: skip
+    out = []
+    for a, b in pairs:
+        common = sorted(set.intersection(*(set(x) for x in (*here[a].values(), *here[b].values()))))
+        if not common:
+            continue
+        ma, mb = _matrix(here[a], common), _matrix(here[b], common)
+        diff, lo, hi = paired_difference(ma, mb)
+        seeds = "/".join("ref" if -1 in here[m] else str(len(here[m])) for m in (a, b))
+        out.append({"a": a, "b": b, "seeds": seeds, "episodes": len(common),
+                    "diff": diff, "lo": lo, "hi": hi,
+                    "mdd3": detectable_difference(ma, mb, 3),
+                    "mdd10": detectable_difference(ma, mb, 10)})  # fmt: skip
+    return out
+
+
+def paired_markdown(runs: list[Run], references: list[Evaluation]) -> list[str]:
+    """The section: per scenario and condition with a trained row, its comparisons."""
+    table = outcome_table(runs, references)
+    order = {name: k for k, name in enumerate(condition_names())}
+    keys = sorted({(s, c) for (s, c, m), o in table.items() if -1 not in o and c in order},
+                  key=lambda k: (k[0], order[k[1]]))  # fmt: skip
+    if not keys:
+        return []
+    out = [
+        "## Paired comparisons on common episodes",
+        "",
+        "A − B: the mean over the episode seeds both were evaluated on of A's success "
+        "(mean over its training seeds) minus B's, in points, with a 95 % two-level "
+        "bootstrap interval (training seeds of each trained side, and the common episodes "
+        "for both, resampled; 2 000 draws). B is the condition's best constant policy, the "
+        "privileged driver, or a variant of the full method. Detectable: the smallest "
+        "difference a comparison with 3 / 10 seeds a side finds (two-sided 5 %, 80 % "
+        "power) when the per-seed success rates vary as much as they do here. No "
+        "correction for multiple comparisons.",
+        "",
+    ]
+    for scenario, condition in keys:
+        rows = comparisons(table, scenario, condition)
+        if not rows:
+            continue
+        out += [
+            f"### {scenario}, {condition}",
+            "",
+            "| A − B | seeds | common episodes | difference, points [95 % CI] |"
+            " detectable at 3 / 10 seeds |",
+            "|---|---|---|---|---|",
+        ]
+        for r in rows:
+            out.append(
+                f"| {r['a']} − {r['b']} | {r['seeds']} | {r['episodes']} |"
+                f" {r['diff']:+.1f} [{r['lo']:+.1f}, {r['hi']:+.1f}] |"
+                f" {_points(r['mdd3'])} / {_points(r['mdd10'])} |"
+            )
+        out.append("")
+    return out
+
+
+def _points(value: float) -> str:
+    return "–" if math.isnan(value) else f"{value:.1f}"
