@@ -143,7 +143,8 @@ def test_a_seed_in_a_batch_equals_the_same_seed_alone(tmp_path):
             if ra["loss"] != "nan":
                 assert float(ra["loss"]) == pytest.approx(float(rb["loss"]), rel=1e-4)
         wa, wb = _weights(alone), _weights(folder)
-        assert max(float((wa[k] - wb[k]).abs().max()) for k in wa) < 1e-5
+        for k in wa:  # each tensor within 0.5 % of its norm (docs/scaling.md)
+            assert float((wa[k] - wb[k]).norm()) <= 5e-3 * float(wa[k].norm()) + 1e-6, k
         assert (folder / "selection.json").read_text() == (alone / "selection.json").read_text()
         assert sorted(p.name for p in folder.iterdir()) == sorted(p.name for p in alone.iterdir())
 

@@ -132,39 +132,36 @@ def per_seed_norms(grads: list[torch.Tensor]) -> torch.Tensor:
 class SeedAdam:
     """Adam over stacked parameters, each seed its own optimizer: its own step count
     (bias corrections) and moments, stepping only where ``active``. The update is
-    torch's Adam (no weight decay, no amsgrad), elementwise."""
+    torch's fused Adam kernel (no weight decay, no amsgrad) — the kernel of a single
+    seed's optimizer (``rampbench.agents.common.adam``) — called once for every active
+    seed's slices of every parameter, each slice with its seed's step count."""
 
     def __init__(self, params: list[nn.Parameter], lr: float, seeds: int,
                  betas: tuple[float, float] = (0.9, 0.999), eps: float = 1e-8) -> None:  # fmt: skip
         self.params, self.lr, self.betas, self.eps = params, lr, betas, eps
-        self.steps = torch.zeros(seeds, dtype=torch.float64)
+        self.steps = torch.zeros(seeds, dtype=torch.float32)
         self.exp_avg = [torch.zeros_like(p) for p in params]
         self.exp_avg_sq = [torch.zeros_like(p) for p in params]
 
     @torch.no_grad()
     def step(self, active: torch.Tensor | None = None) -> None:
-        b1, b2 = self.betas
-        on = torch.ones_like(self.steps, dtype=torch.bool) if active is None else active
-        self.steps += on.to(self.steps.dtype)
-        steps = self.steps.clamp(min=1.0)
-        step_size = (self.lr / (1.0 - b1**steps)).to(torch.float32)  # (S,)
-        bc2_sqrt = (1.0 - b2**steps).sqrt().to(torch.float32)
-        for p, m, v in zip(self.params, self.exp_avg, self.exp_avg_sq, strict=True):
-            g = p.grad
-            if g is None:
-                continue
-            shape = (-1, *([1] * (p.dim() - 1)))
-            mask = on.view(shape)
-            new_m = torch.lerp(m, g, 1.0 - b1)
-            new_v = v * b2 + (1.0 - b2) * g * g
-            denom = new_v.sqrt() / bc2_sqrt.view(shape) + self.eps
-            new_p = p - step_size.view(shape) * new_m / denom
-            if active is None:
-                m.copy_(new_m), v.copy_(new_v), p.copy_(new_p)
-            else:
-                m.copy_(torch.where(mask, new_m, m))
-                v.copy_(torch.where(mask, new_v, v))
-                p.copy_(torch.where(mask, new_p, p))
+        seeds = range(len(self.steps)) if active is None else active.nonzero().flatten().tolist()
+        params, grads, avgs, squares, steps = [], [], [], [], []
+        for k in seeds:
+            self.steps[k] += 1.0
+            for p, m, v in zip(self.params, self.exp_avg, self.exp_avg_sq, strict=True):
+                if p.grad is None:
+                    continue
+                params.append(p.data[k])
+                grads.append(p.grad[k])
+                avgs.append(m[k])
+                squares.append(v[k])
+                steps.append(self.steps[k])  # the seed's count, read by the kernel
+        if params:
+            b1, b2 = self.betas
+            torch._fused_adam_(params, grads, avgs, squares, [], steps, amsgrad=False,
+                               lr=self.lr, beta1=b1, beta2=b2, weight_decay=0.0,
+                               eps=self.eps, maximize=False)  # fmt: skip
 
     def zero_grad(self) -> None:
         for p in self.params:
