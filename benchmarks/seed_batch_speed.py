@@ -5,10 +5,14 @@ seed trained alone; the learning cost is their difference. Each repeat measures 
 in turn, so the machine's drift reaches them alike.
 
 The runs learn from their 64th transition (``learning_starts`` 64), at the method's own
-update-to-data ratio, with no validation; ``--episodes`` training episodes per seed.
+update-to-data ratio, with no validation; ``--episodes`` training episodes per seed are
+timed, past each run's first.
 
-    python benchmarks/seed_batch_speed.py [--method per-hrl] [--seeds 10] [--episodes 6]
-        [--repeats 3] [--scenario cut-in] [--out results/bench.md]
+    python benchmarks/seed_batch_speed.py [--methods per-hrl,robust-hrl,...] [--seeds 10]
+        [--episodes 6] [--repeats 3] [--scenario cut-in] [--out results/bench.md]
+
+The learning cost per seed and decision and the whole training loop's CPU time per seed
+are both given alone and in the batch, with their ratios.
 """
 
 from __future__ import annotations
@@ -45,13 +49,25 @@ def trained(method: str, env: EnvSettings, seeds: list[int], episodes: int) -> t
     return seconds, decisions
 
 
-def bare(env: EnvSettings, seeds: list[int], episodes: int) -> tuple[float, int]:
-    """(CPU seconds, decisions) of a random policy on the same training episodes."""
+def trained_past_first(method: str, env: EnvSettings, seeds: list[int],
+                       episodes: int) -> tuple[float, int]:  # fmt: skip
+    """(CPU seconds, decisions) of training episodes 1 to ``episodes`` of ``seeds``
+    together: a run of ``episodes`` + 1 minus a run of one episode, so that what every
+    run pays once (its folder, environment, learner, the first episode before learning)
+    cancels out, as it does over a paper-budget run."""
+    t_long, n_long = trained(method, env, seeds, episodes + 1)
+    t_short, n_short = trained(method, env, seeds, 1)
+    return t_long - t_short, n_long - n_short
+
+
+def bare(env: EnvSettings, seeds: list[int], episodes: int, first: int = 1) -> tuple[float, int]:
+    """(CPU seconds, decisions) of a random policy on the same training episodes
+    (``first`` to ``episodes``, as :func:`trained_past_first` times)."""
     sim = make_env(env, "hierarchical")
     rng = np.random.default_rng(0)
     decisions, t0 = 0, time.process_time()
     for seed in seeds:
-        for episode in range(episodes):
+        for episode in range(first, episodes + 1):
             _, info = sim.reset(seed=train_seed(seed, episode))
             done = False
             while not done:
@@ -62,9 +78,37 @@ def bare(env: EnvSettings, seeds: list[int], episodes: int) -> tuple[float, int]
     return time.process_time() - t0, decisions
 
 
+def measure(method: str, env: EnvSettings, seeds: int, episodes: int, repeats: int) -> dict:
+    """Per repeat: bare stepping, learning alone and in the batch (CPU ms per seed and
+    decision), the whole loop's per-seed time alone and in the batch, and the ratios."""
+    batch_seeds = list(range(seeds))
+    rows: dict[str, list[float]] = {
+        k: [] for k in ("bare", "alone", "batch", "ratio", "loop_alone", "loop_batch", "loop_ratio")
+    }
+    trained(method, env, batch_seeds[:2], 1)  # the process's first-call costs (imports,
+    # compiled kernels from the cache, torch's first products), paid before any timing
+    for _ in range(repeats):  # in turn, so that drift reaches both alike
+        t_alone, n_alone = trained_past_first(method, env, [0], episodes)
+        b_alone, nb_alone = bare(env, [0], episodes)
+        t_batch, n_batch = trained_past_first(method, env, batch_seeds, episodes)
+        b_batch, nb_batch = bare(env, batch_seeds, episodes)
+        rows["bare"].append(1e3 * (b_alone + b_batch) / (nb_alone + nb_batch))
+        loop_alone, loop_batch = 1e3 * t_alone / n_alone, 1e3 * t_batch / n_batch
+        alone_ms = loop_alone - 1e3 * b_alone / nb_alone
+        batch_ms = loop_batch - 1e3 * b_batch / nb_batch
+        rows["alone"].append(alone_ms)
+        rows["batch"].append(batch_ms)
+        rows["ratio"].append(alone_ms / batch_ms)
+        rows["loop_alone"].append(loop_alone)
+        rows["loop_batch"].append(loop_batch)
+        rows["loop_ratio"].append(loop_alone / loop_batch)
+        print(method, {k: round(v[-1], 2) for k, v in rows.items()}, flush=True)
+    return rows
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--method", default="per-hrl")
+    parser.add_argument("--methods", default="per-hrl,robust-hrl,d3qn-ddpg,hids-drl")
     parser.add_argument("--seeds", type=int, default=10, help="seeds in the batch")
     parser.add_argument("--episodes", type=int, default=6)
     parser.add_argument("--repeats", type=int, default=3)
@@ -72,36 +116,31 @@ def main() -> None:
     parser.add_argument("--out", default=None)
     args = parser.parse_args()
     env = EnvSettings(scenario=args.scenario)
-    batch_seeds = list(range(args.seeds))
-    rows: dict[str, list[float]] = {k: [] for k in ("bare", "alone", "batch", "ratio")}
-    for _ in range(args.repeats):  # in turn, so that drift reaches both alike
-        t_alone, n_alone = trained(args.method, env, [0], args.episodes)
-        b_alone, nb_alone = bare(env, [0], args.episodes)
-        t_batch, n_batch = trained(args.method, env, batch_seeds, args.episodes)
-        b_batch, nb_batch = bare(env, batch_seeds, args.episodes)
-        bare_ms = 1e3 * (b_alone + b_batch) / (nb_alone + nb_batch)
-        alone_ms = 1e3 * t_alone / n_alone - 1e3 * b_alone / nb_alone
-        batch_ms = 1e3 * t_batch / n_batch - 1e3 * b_batch / nb_batch
-        rows["bare"].append(bare_ms)
-        rows["alone"].append(alone_ms)
-        rows["batch"].append(batch_ms)
-        rows["ratio"].append(alone_ms / batch_ms)
-        print({k: round(v[-1], 2) for k, v in rows.items()}, flush=True)
-    emit([
-        f"## Seed batches: {args.method}, {args.seeds} seeds together vs one alone"
+    methods = [m.strip() for m in args.methods.split(",") if m.strip()]
+    lines = [
+        f"## Seed batches: {args.seeds} seeds together vs one alone"
         " (`benchmarks/seed_batch_speed.py`)",
         "",
-        f"{args.scenario}, the mixture; {args.episodes} training episodes per seed,"
-        f" learning from the 64th transition; CPU ms per seed and decision, median"
-        f" (min-max) of {args.repeats} repeats, the two measured in turn; learning = the"
-        " training loop minus bare stepping (a random policy, the same episodes)",
+        f"{args.scenario}, the mixture; training episodes 1 to {args.episodes} of each seed"
+        " (a run of one episode subtracted from a longer one: what a run pays once"
+        " cancels), learning from the 64th transition at each method's own update-to-data ratio;"
+        f" CPU ms per seed and decision, median (min-max) of {args.repeats} repeats, alone"
+        " and batched measured in turn; learning = the training loop minus bare stepping"
+        " (a random policy, the same episodes); the loop = the whole training loop per"
+        " seed and decision",
         "",
-        "| bare stepping | learning, alone | learning, in the batch | alone / batch |",
-        "|---|---|---|---|",
-        f"| {spread(rows['bare'])} | {spread(rows['alone'])} | {spread(rows['batch'])} |"
-        f" {spread(rows['ratio'])} |",
-        "",
-    ], args.out)  # fmt: skip
+        "| method | bare stepping | learning, alone | learning, batched | alone / batched |"
+        " loop, alone | loop, batched | alone / batched |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for method in methods:
+        r = measure(method, env, args.seeds, args.episodes, args.repeats)
+        lines.append(
+            f"| {method} | {spread(r['bare'])} | {spread(r['alone'])} | {spread(r['batch'])} |"
+            f" {spread(r['ratio'], 2)} | {spread(r['loop_alone'])} | {spread(r['loop_batch'])} |"
+            f" {spread(r['loop_ratio'], 2)} |"
+        )
+    emit([*lines, ""], args.out)
 
 
 if __name__ == "__main__":
