@@ -404,47 +404,57 @@ def describe(job: Job) -> dict:
 RAY_HINT = "the Ray backend needs Ray: pip install 'rampbench[ray]'"
 
 
-def _pack(folder: Path, skip: tuple[str, ...] = ()) -> bytes:
-    """A folder as tar.gz bytes (``skip``: file names to leave out)."""
+def _pack(root: Path, folders: list[Path], skip: tuple[str, ...] = ()) -> bytes:
+    """Folders under ``root`` as tar.gz bytes, named relative to it (``skip``: file names
+    to leave out)."""
     import io
     import tarfile
 
     buf = io.BytesIO()
     with tarfile.open(fileobj=buf, mode="w:gz") as tar:
-        if folder.exists():
+        for folder in folders:
+            if not folder.exists():
+                continue
             for path in sorted(folder.rglob("*")):
                 if path.is_file() and path.name not in skip and not path.name.endswith(".tmp"):
-                    tar.add(path, arcname=path.relative_to(folder).as_posix())
+                    tar.add(path, arcname=path.relative_to(root).as_posix())
     return buf.getvalue()
 
 
-def _unpack(data: bytes, folder: Path) -> None:
+def _unpack(data: bytes, root: Path) -> None:
     import io
     import tarfile
 
-    folder.mkdir(parents=True, exist_ok=True)
+    root.mkdir(parents=True, exist_ok=True)
     with tarfile.open(fileobj=io.BytesIO(data), mode="r:gz") as tar:
-        tar.extractall(folder, filter="data")
+        tar.extractall(root, filter="data")
 
 
-def _state_folder(job: Job, root: Path) -> Path:
-    """What a job needs to start from: its own folder, or the run it evaluates."""
-    return job.run_folder(root) if isinstance(job, ConditionJob) else job.folder(root)
+def _result_folders(job: Job, root: Path) -> list[Path]:
+    """The folders a job writes: a seed batch's, one per seed."""
+    if isinstance(job, SeedBatchJob):
+        return [m.folder(root) for m in job.members]
+    return [job.folder(root)]
+
+
+def _state_folders(job: Job, root: Path) -> list[Path]:
+    """What a job needs to start from: its own folders, or the run it evaluates."""
+    return [job.run_folder(root)] if isinstance(job, ConditionJob) else _result_folders(job, root)
 
 
 def ray_task(job: Job, state: bytes) -> tuple[JobResult, bytes]:
-    """One job on a Ray worker: in a scratch folder seeded with the job folder's state
-    (so an unfinished run resumes), returning the finished folder (no checkpoint)."""
+    """One job on a Ray worker: in a scratch root seeded with the job's folders' state
+    (so an unfinished run resumes), returning its finished folders (no checkpoint)."""
     import tempfile
 
     with tempfile.TemporaryDirectory(prefix="rampbench-") as scratch:
         root = Path(scratch)
         if state:
-            _unpack(state, _state_folder(job, root))
+            _unpack(state, root)
         result = run_job(job, str(root))
         if not result.ok:
             raise RuntimeError(f"{job.label()}: {result.message}")  # Ray retries, then reports
-        return result, _pack(job.folder(root), skip=("checkpoint.pt",))
+        return result, _pack(root, _result_folders(job, root), skip=("checkpoint.pt",))
 
 
 def run_ray(
@@ -474,13 +484,13 @@ def run_ray(
                 on_result(r)
             continue
         skip = ("checkpoint.pt",) if isinstance(job, ConditionJob) else ()
-        refs[task.remote(job, _pack(_state_folder(job, root), skip=skip))] = job
+        refs[task.remote(job, _pack(root, _state_folders(job, root), skip=skip))] = job
     while refs:
         ready, _ = ray.wait(list(refs), num_returns=1)
         job = refs.pop(ready[0])
         try:
-            result, folder = ray.get(ready[0])
-            _unpack(folder, job.folder(root))
+            result, folders = ray.get(ready[0])
+            _unpack(folders, root)
         except Exception as exc:  # noqa: BLE001 - reported, never dropped
             message = str(exc).strip().splitlines()[-1] if str(exc).strip() else repr(exc)
             result = JobResult(job, False, False, 0.0, message)

@@ -47,3 +47,19 @@ def test_ray_smoke_grid_equals_local(local_ray, tmp_path):
     assert result.ok, result.message
     assert (condition.folder(tmp_path / "ray") / "eval_episodes.csv").exists()
     assert not (tmp_path / "ray" / run / "checkpoint.pt").exists()
+
+
+def test_a_seed_batch_on_ray_brings_back_every_seeds_run(local_ray, tmp_path):
+    """A seed batch is one Ray task: every seed's run folder comes back (none left on the
+    worker), each equal to the local pool's."""
+    from rampbench.jobs import seed_batches
+
+    [batch] = seed_batches(training_grid(["cut-in"], ["per-hrl"], [""], [0, 1], "smoke"), 2)
+    [local] = run_local([batch], tmp_path / "local", workers=1)
+    [remote] = run_ray([batch], tmp_path / "ray", max_retries=0)
+    assert local.ok and remote.ok, remote.message
+    for member in batch.members:
+        run = member.folder(tmp_path / "ray").relative_to(tmp_path / "ray")
+        assert (tmp_path / "ray" / run / "DONE").exists()
+        for name in ("train_episodes.csv", "eval_episodes.csv"):
+            assert _rows(tmp_path / "ray" / run / name) == _rows(tmp_path / "local" / run / name)
