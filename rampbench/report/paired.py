@@ -36,20 +36,27 @@ def outcome_table(runs: list[Run], references: list[Evaluation]) -> dict[tuple, 
     for r in runs:
         own = condition_of(r.config.get("env_settings", {}))
         for condition, rows in ((own, r.eval), *r.conditions.items()):
-            if rows:
+            if rows and (successes := _successes(rows)):
                 seeds = out.setdefault((r.scenario, condition, r.label), {})
-                seeds[r.seed] = _successes(rows)
+                seeds[r.seed] = successes
     for ev in references:
         if ev.settings.get("sensing", "kalman") != "kalman":
             continue
         variant = ev.settings.get("variant") or ""
         name = f"{ev.settings['method']}+{variant}" if variant else ev.settings["method"]
-        out[(ev.settings["scenario"], ev.condition, name)] = {-1: _successes(ev.rows)}
+        if successes := _successes(ev.rows):
+            out[(ev.settings["scenario"], ev.condition, name)] = {-1: successes}
     return out
 
 
 def _successes(rows: list[dict]) -> dict[int, float]:
-    return {int(x["seed"]): float(x["outcome"] == "success") for x in rows}
+    """Episode seed -> success; rows that do not name their seed (older files) cannot be
+    paired and are left out."""
+    return {
+        int(x["seed"]): float(x["outcome"] == "success")
+        for x in rows
+        if x.get("seed") not in (None, "")
+    }
 
 
 def paired_difference(a: np.ndarray, b: np.ndarray, seed: int = 0) -> tuple[float, float, float]:
