@@ -192,9 +192,9 @@ class PERHRL(TorchStateMixin, Method):
         with torch.no_grad():
             q_upper, q_lower = self.net(torch.from_numpy(self._last_seq)[None])
         action = self.greedy(obs, q_upper[0], q_lower[0])
-        weights = self.net.encoder.last_attention  # (T, heads, 1, 1 + N) of this sequence
+        weights = self.net.encoder.last_attention  # (1, T, heads, 1, 1 + N): this sequence
         if weights is not None:  # the current step's, ego node's query; node j is row j - 1
-            self._attention = weights[-1, :, 0, 1:].mean(dim=0).numpy().copy()
+            self._attention = weights[..., -1, :, 0, 1:].mean(dim=-2).reshape(-1).numpy().copy()
         return action
 
     def explore(self, obs, deterministic: bool) -> int | None:
