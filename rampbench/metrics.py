@@ -347,52 +347,56 @@ def actor_pinned(low: float, high: float) -> bool:
     return not math.isnan(low) and (high <= -PINNED or low >= PINNED)
 
 
+def _finite(values) -> np.ndarray:
+    return np.asarray([v for v in values if not math.isnan(v)], dtype=float)
+
+
 def bootstrap_ci(
     values, level: float = 0.95, resamples: int = 10_000, seed: int = 0
 ) -> tuple[float, float]:
-    """Percentile bootstrap CI of the mean (fixed seed: tables regenerate identically)."""
-    arr = np.asarray([v for v in values if not math.isnan(v)], dtype=float)
+    """Percentile bootstrap CI of the mean, ``scipy.stats.bootstrap`` (fixed seed: tables
+    regenerate identically)."""
+    from scipy.stats import bootstrap
+
+    arr = _finite(values)
     if len(arr) == 0:
         return math.nan, math.nan
-    if len(arr) == 1:
+    if np.ptp(arr) == 0:  # one value, or all alike: every resample's mean is that value
         return float(arr[0]), float(arr[0])
-    rng = np.random.default_rng(seed)
-    means = arr[rng.integers(0, len(arr), size=(resamples, len(arr)))].mean(axis=1)
-    lo, hi = np.quantile(means, [(1 - level) / 2, (1 + level) / 2])
-    return float(lo), float(hi)
+    result = bootstrap((arr,), np.mean, confidence_level=level, n_resamples=resamples,
+                       method="percentile", rng=np.random.default_rng(seed))  # fmt: skip
+    return float(result.confidence_interval.low), float(result.confidence_interval.high)
 
 
 def proportion_ci(successes: float, n: float, level: float = 0.95) -> tuple[float, float]:
-    """Wilson score interval of a rate, in % (for one run's outcome rates)."""
+    """Wilson score interval of a rate, in % (``scipy.stats.binomtest``; for one run's
+    outcome rates). ``successes`` is rounded to a count (a rate times n)."""
     if n <= 0:
         return math.nan, math.nan
-    from scipy.stats import norm
+    from scipy.stats import binomtest
 
-    z = float(norm.ppf((1 + level) / 2))
-    p = successes / n
-    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    k, trials = int(round(successes)), int(round(n))
+    ci = binomtest(k, trials).proportion_ci(confidence_level=level, method="wilson")
     # exact at 0 and n successes (rounding would put the bound just inside (0, 100))
-    lo = 0.0 if successes <= 0 else max(0.0, 100.0 * (centre - half))
-    hi = 100.0 if successes >= n else min(100.0, 100.0 * (centre + half))
+    lo = 0.0 if k <= 0 else max(0.0, 100.0 * float(ci.low))
+    hi = 100.0 if k >= trials else min(100.0, 100.0 * float(ci.high))
     return lo, hi
 
 
 def iqm(values) -> float:
-    """Interquartile mean: the mean of the middle 50 % (rliable)."""
-    arr = np.sort(np.asarray([v for v in values if not math.isnan(v)], dtype=float))
-    if len(arr) == 0:
-        return math.nan
-    lo, hi = int(math.floor(0.25 * len(arr))), int(math.ceil(0.75 * len(arr)))
-    return float(arr[lo:hi].mean()) if hi > lo else float(arr.mean())
+    """Interquartile mean, rliable's: ``scipy.stats.trim_mean`` cutting 25 % each side."""
+    from scipy.stats import trim_mean
+
+    arr = _finite(values)
+    return float(trim_mean(arr, 0.25)) if len(arr) else math.nan
 
 
 def probability_of_improvement(x, y) -> float:
-    """P(X > Y) + 0.5 P(X = Y) over all pairs: the Mann-Whitney statistic / (n m)."""
-    a = np.asarray([v for v in x if not math.isnan(v)], dtype=float)
-    b = np.asarray([v for v in y if not math.isnan(v)], dtype=float)
+    """P(X > Y) + 0.5 P(X = Y) over all pairs: the Mann-Whitney U of X over Y / (n m)
+    (``scipy.stats.mannwhitneyu``, as rliable computes it)."""
+    from scipy.stats import mannwhitneyu
+
+    a, b = _finite(x), _finite(y)
     if len(a) == 0 or len(b) == 0:
         return math.nan
-    greater = (a[:, None] > b[None, :]).mean()
-    ties = (a[:, None] == b[None, :]).mean()
-    return float(greater + 0.5 * ties)
+    return float(mannwhitneyu(a, b, alternative="greater").statistic / (len(a) * len(b)))

@@ -194,3 +194,23 @@ def test_lane_wide_speed_impact_by_hand():
     far = dict(others, x=np.where(others["vid"] == 3, others["x"] - 100.0, others["x"]))
     without_c = ((16 + 30) / 2 - (20 + 30) / 2) * 3.6  # C now 250 m behind: out of reach
     assert m.lane_wide_impact_per_change(ego, far, events) == [pytest.approx(without_c)]
+
+
+def test_statistics_give_the_textbook_answers():
+    """The library calls behind the tables, on cases with known answers."""
+    # Wilson score interval, 8 of 10 at 95 %: 0.4902 .. 0.9433 (Wilson 1927; Newcombe 1998)
+    lo, hi = m.proportion_ci(8, 10)
+    assert abs(lo - 49.02) < 0.01 and abs(hi - 94.33) < 0.01
+    # IQM of 0..99: the mean of 25..74
+    assert m.iqm(range(100)) == 49.5
+    assert m.iqm([1.0, 100.0, 2.0, 3.0]) == 2.5  # the outer quarters cut
+    # every pair of X above Y: 1; below: 0; all tied: 0.5
+    assert m.probability_of_improvement([5, 6], [1, 2, 3]) == 1.0
+    assert m.probability_of_improvement([1], [5, 6]) == 0.0
+    assert m.probability_of_improvement([2, 2], [2]) == 0.5
+    # percentile bootstrap of the mean: inside the data's range, narrower with more data
+    wide = m.bootstrap_ci([0.0, 1.0] * 5)
+    narrow = m.bootstrap_ci([0.0, 1.0] * 500)
+    assert 0.0 < wide[0] < 0.5 < wide[1] < 1.0 and narrow[1] - narrow[0] < wide[1] - wide[0]
+    assert abs((narrow[1] - narrow[0]) / 2 - 1.96 * 0.5 / 1000**0.5) < 0.005
+    assert m.bootstrap_ci([7.0, 7.0]) == (7.0, 7.0)
