@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from rampbench.report.paired import detectable_difference, paired_difference
+from rampbench.report.paired import detectable_difference, holm, paired_difference, seed_test
 
 
 def test_a_method_against_itself_differs_by_nothing():
@@ -43,3 +43,18 @@ def test_the_detectable_difference_is_the_power_formula():
     assert detectable_difference(a, ref, 3) == pytest.approx(100 * 2.8 * s / math.sqrt(3))
     assert detectable_difference(a, a, 10) == pytest.approx(100 * 2.8 * s * math.sqrt(2 / 10))
     assert math.isnan(detectable_difference(ref, ref, 3))
+
+
+def test_seed_tests_and_holm_give_the_textbook_answers():
+    """Seeds as units: 90/80/70 % against a reference at 50 %: t = 5.20, 2 df, p = 0.0351;
+    against seeds at 50/60/40 %: Welch t = 3.67, 4 df, p = 0.0213. Holm on (0.01, 0.04,
+    0.03): 0.03, 0.06, 0.06 (the step-down's running maximum)."""
+    a = np.array([[1.0] * 9 + [0.0], [1.0] * 8 + [0.0] * 2, [1.0] * 7 + [0.0] * 3])
+    ref = np.array([[1.0] * 5 + [0.0] * 5])
+    b = np.array([[1.0] * 5 + [0.0] * 5, [1.0] * 6 + [0.0] * 4, [1.0] * 4 + [0.0] * 6])
+    assert seed_test(a, ref) == pytest.approx(0.0351, abs=1e-4)
+    assert seed_test(a, b) == pytest.approx(0.0213, abs=1e-4)
+    assert math.isnan(seed_test(ref, ref)) and math.isnan(seed_test(a[:1], a[:1]))
+    assert holm([0.01, 0.04, 0.03]) == pytest.approx([0.03, 0.06, 0.06])
+    adjusted = holm([0.01, math.nan, 0.04])
+    assert adjusted[0] == pytest.approx(0.02) and math.isnan(adjusted[1])

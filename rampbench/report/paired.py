@@ -11,6 +11,13 @@ variation stays. The detectable difference at n seeds is what a two-sided test a
 finds with 80 % power when each side's per-seed success rates vary as they do here:
 2.8 · sqrt(s_A² / n + s_B² / n) (a reference has no seeds: s = 0); it sizes the seed
 count a comparison needs.
+
+Its p-value takes the training seeds as the units (the seed-to-seed variation is what
+decides whether a method is better, not the episode count): on the common episodes,
+Welch's t-test of A's per-seed success rates against B's when both are trained, and a
+one-sample t-test of A's per-seed rates against the reference's rate when B is one
+(``scipy.stats``). The p-values of one table (a scenario and condition) are adjusted by
+Holm's step-down method (``statsmodels``), which holds the family-wise error at 5 %.
 """
 
 from __future__ import annotations
@@ -18,6 +25,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from scipy import stats
 
 from rampbench.report.folders import Evaluation, Run, condition_of
 from rampbench.scenarios.conditions import condition_names
@@ -86,6 +94,38 @@ def detectable_difference(a: np.ndarray, b: np.ndarray, n: int) -> float:
     return 100.0 * Z_POWER * math.sqrt(sum(s * s for s in spreads) / n)
 
 
+def seed_test(a: np.ndarray, b: np.ndarray) -> float:
+    """Two-sided p-value of A − B (seeds × common episodes each) with the training seeds
+    as units; NaN where it is undefined (no side with two seeds, or no spread)."""
+    rate_a, rate_b = a.mean(axis=1), b.mean(axis=1)
+    if len(rate_a) < 2 and len(rate_b) < 2:
+        return math.nan
+    if np.ptp(rate_a) == 0 and np.ptp(rate_b) == 0:
+        return math.nan  # every seed alike: a t statistic has no variance to divide by
+    # a side without spread (a reference, or seeds that agree): Welch's test reduces
+    # exactly to the other side's one-sample test against its value
+    if np.ptp(rate_b) == 0:
+        p = stats.ttest_1samp(rate_a, rate_b[0]).pvalue
+    elif np.ptp(rate_a) == 0:
+        p = stats.ttest_1samp(rate_b, rate_a[0]).pvalue
+    else:
+        p = stats.ttest_ind(rate_a, rate_b, equal_var=False).pvalue
+    return float(p)
+
+
+def holm(p_values: list[float]) -> list[float]:
+    """Holm-adjusted p-values (``statsmodels``); NaN stays NaN and is not counted."""
+    from statsmodels.stats.multitest import multipletests
+
+    known = [k for k, p in enumerate(p_values) if not math.isnan(p)]
+    out = [math.nan] * len(p_values)
+    if known:
+        adjusted = multipletests([p_values[k] for k in known], method="holm")[1]
+        for k, q in zip(known, adjusted, strict=True):
+            out[k] = float(q)
+    return out
+
+
 def _matrix(outcomes: Outcomes, episodes: list[int]) -> np.ndarray:
     return np.array([[by_episode[e] for e in episodes] for _, by_episode in
                      sorted(outcomes.items())])  # fmt: skip
@@ -105,7 +145,7 @@ def comparisons(table: dict[tuple, Outcomes], scenario: str, condition: str) -> 
         pairs += [(m, "privileged") for m in trained]
     pairs += [(full, m) for m in trained if "+" in m
               for full in [m.split("+")[0]] if full in here]  # fmt: skip
-    out = []
+    out: list[dict] = []
     for a, b in pairs:
         common = sorted(set.intersection(*(set(x) for x in (*here[a].values(), *here[b].values()))))
         if not common:
@@ -114,9 +154,11 @@ def comparisons(table: dict[tuple, Outcomes], scenario: str, condition: str) -> 
         diff, lo, hi = paired_difference(ma, mb)
         seeds = "/".join("ref" if -1 in here[m] else str(len(here[m])) for m in (a, b))
         out.append({"a": a, "b": b, "seeds": seeds, "episodes": len(common),
-                    "diff": diff, "lo": lo, "hi": hi,
+                    "diff": diff, "lo": lo, "hi": hi, "p": seed_test(ma, mb),
                     "mdd3": detectable_difference(ma, mb, 3),
                     "mdd10": detectable_difference(ma, mb, 10)})  # fmt: skip
+    for r, q in zip(out, holm([float(r["p"]) for r in out]), strict=True):
+        r["p_holm"] = q
     return out
 
 
@@ -137,8 +179,10 @@ def paired_markdown(runs: list[Run], references: list[Evaluation]) -> list[str]:
         "for both, resampled; 2 000 draws). B is the condition's best constant policy, the "
         "privileged driver, or a variant of the full method. Detectable: the smallest "
         "difference a comparison with 3 / 10 seeds a side finds (two-sided 5 %, 80 % "
-        "power) when the per-seed success rates vary as much as they do here. No "
-        "correction for multiple comparisons.",
+        "power) when the per-seed success rates vary as much as they do here. p: "
+        "two-sided, the training seeds as units (Welch's t-test of per-seed rates; "
+        "against a reference, a one-sample t-test), Holm-adjusted over the table's "
+        "comparisons; – where undefined (every seed alike).",
         "",
     ]
     for scenario, condition in keys:
@@ -149,17 +193,23 @@ def paired_markdown(runs: list[Run], references: list[Evaluation]) -> list[str]:
             f"### {scenario}, {condition}",
             "",
             "| A − B | seeds | common episodes | difference, points [95 % CI] |"
-            " detectable at 3 / 10 seeds |",
-            "|---|---|---|---|---|",
+            " p (Holm) | detectable at 3 / 10 seeds |",
+            "|---|---|---|---|---|---|",
         ]
         for r in rows:
             out.append(
                 f"| {r['a']} − {r['b']} | {r['seeds']} | {r['episodes']} |"
                 f" {r['diff']:+.1f} [{r['lo']:+.1f}, {r['hi']:+.1f}] |"
-                f" {_points(r['mdd3'])} / {_points(r['mdd10'])} |"
+                f" {_p(r['p_holm'])} | {_points(r['mdd3'])} / {_points(r['mdd10'])} |"
             )
         out.append("")
     return out
+
+
+def _p(value: float) -> str:
+    if math.isnan(value):
+        return "–"
+    return "< 0.001" if value < 0.001 else f"{value:.3f}"
 
 
 def _points(value: float) -> str:
