@@ -17,6 +17,7 @@ from pathlib import Path
 
 from rampbench.files import write_text
 from rampbench.report import tuning
+from rampbench.report.aggregates import performance_profiles
 from rampbench.report.figures import (
     episode_gifs,
     fig2_safety_field,
@@ -110,6 +111,7 @@ def write_report(root: Path, out_dir: Path, formats: set[str], videos: bool = Fa
     if fig5 is not None:
         written.append(fig5)
     written.append(fig2_safety_field(figures / "fig2_safety_field.png"))
+    written += performance_profiles(runs, figures)
     if videos:
         written += episode_gifs(runs, figures)
     return written

@@ -11,6 +11,7 @@ import math
 from pathlib import Path
 
 from rampbench import metrics, shared_parts
+from rampbench.report.aggregates import aggregates_markdown
 from rampbench.report.folders import Evaluation, Run, training_minutes
 from rampbench.report.paired import paired_markdown
 from rampbench.report.provenance import provenance, reference_provenance
@@ -261,6 +262,7 @@ def tables_markdown(runs: list[Run], references: list[Evaluation], root: Path) -
             )
     lines += ["", *conditions_markdown(runs, references)]
     lines += paired_markdown(runs, references)
+    lines += aggregates_markdown(runs)
     return "\n".join(lines) + "\n"
 
 
