@@ -14,6 +14,9 @@ section regenerates byte for byte.
 
 from __future__ import annotations
 
+import warnings
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -42,23 +45,27 @@ def score_matrices(runs: list[Run], scenario: str) -> tuple[list[str], dict[str,
     return tasks, {k: np.array(v) for k, v in per_label.items() if len(v) >= 2}
 
 
-def _estimates(scores: dict, func) -> tuple[dict, dict]:
-    """rliable's interval estimates, reproducible: its stratified bootstrap draws from
-    numpy's global generator (rliable 1.2 passes ``random_state`` on, but its
-    ``update_indices`` calls ``np.random.choice``), so the global state is seeded for the
-    call and put back after it."""
-    import warnings
-
-    from rliable import library as rly
-
+@contextmanager
+def _seeded_global_generator() -> Iterator[None]:
+    """rliable reproducible: its stratified bootstrap draws from numpy's global generator
+    (rliable 1.2 passes ``random_state`` on, but its ``update_indices`` calls
+    ``np.random.choice``), so the global state is seeded for the call and put back after
+    it; arch's notice that ``random_state`` is deprecated is silenced with it."""
     saved = np.random.get_state()
     np.random.seed(RANDOM_STATE)
     try:
-        with warnings.catch_warnings():  # arch's notice that random_state is deprecated
+        with warnings.catch_warnings():
             warnings.simplefilter("ignore", FutureWarning)
-            return rly.get_interval_estimates(scores, func, reps=RESAMPLES)
+            yield
     finally:
         np.random.set_state(saved)
+
+
+def _estimates(scores: dict, func) -> tuple[dict, dict]:
+    from rliable import library as rly
+
+    with _seeded_global_generator():
+        return rly.get_interval_estimates(scores, func, reps=RESAMPLES)
 
 
 def aggregate_estimates(scores: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
@@ -145,12 +152,8 @@ def performance_profiles(runs: list[Run], figures: Path) -> list[Path]:
         tasks, scores = score_matrices(runs, scenario)
         if not scores:
             continue
-        saved = np.random.get_state()  # as in _estimates: rliable draws from the global state
-        np.random.seed(RANDOM_STATE)
-        try:
+        with _seeded_global_generator():
             profiles, bands = rly.create_performance_profile(scores, taus, reps=RESAMPLES)
-        finally:
-            np.random.set_state(saved)
         plt = pyplot()
         fig, ax = plt.subplots(figsize=(6.0, 3.6))
         for label in sorted(scores):
