@@ -66,13 +66,17 @@ def test_the_readme_method_example_drives_an_episode():
 
 
 def test_the_readme_headline_is_the_committed_report():
-    """The README's headline block is results/paper/headline.md as `rampbench report`
+    """The README's headline block is the headline.md of the results root the README
+    names (`rampbench report --root ROOT --readme README.md`) as `rampbench report`
     writes it (tests/test_report.py checks that file regenerates from the folders)."""
+    import re
     from pathlib import Path
 
     from rampbench.report.tables import splice_headline
 
     root = Path(__file__).parents[1]
     readme = (root / "README.md").read_text(encoding="utf-8")
-    headline = (root / "results" / "paper" / "headline.md").read_text(encoding="utf-8")
+    named = re.search(r"rampbench report --root (\S+) --readme README\.md", readme)
+    assert named, "the README names the root its headline comes from"
+    headline = (root / named.group(1) / "headline.md").read_text(encoding="utf-8")
     assert splice_headline(readme, headline) == readme
