@@ -2,12 +2,11 @@
 
 from pathlib import Path
 
-# The paper grid at its 3 seeds is 54 MB: 42 run folders (policies 33 MB, a Robust-HRL
-# one alone 2.7 MB; training rows 13 MB), the reference evaluations, the report's
-# figures and videos. Evaluations keep only the traces the report draws
-# (runs.kept_traces); what else lands in results/ has to fit beside the grid. The
-# traffic-4 pilot (9 runs, 260 reference evaluations, 81 condition evaluations) adds
-# 22 MB, most of it rows; 80 MB is the grid issue's limit for results/ as a whole.
+# The traffic-2 grid at its 3 seeds was 54 MB: 42 run folders (policies 33 MB, a
+# Robust-HRL one alone 2.7 MB; training rows 13 MB), the reference evaluations, the
+# report's figures and videos. The traffic-4 pilot (9 runs, 260 reference evaluations, 81
+# condition evaluations) is 22 MB, most of it rows. Evaluations keep only the traces the
+# report draws (runs.kept_traces); 80 MB is the grid issue's limit for results/.
 BUDGET_MB = 80.0
 
 

@@ -98,10 +98,8 @@ def seed_test(a: np.ndarray, b: np.ndarray) -> float:
     """Two-sided p-value of A − B (seeds × common episodes each) with the training seeds
     as units; NaN where it is undefined (no side with two seeds, or no spread)."""
     rate_a, rate_b = a.mean(axis=1), b.mean(axis=1)
-    if len(rate_a) < 2 and len(rate_b) < 2:
-        return math.nan
-    if np.ptp(rate_a) == 0 and np.ptp(rate_b) == 0:
-        return math.nan  # every seed alike: a t statistic has no variance to divide by
+    if np.ptp(rate_a) == 0 and np.ptp(rate_b) == 0:  # one seed a side, or all alike
+        return math.nan  # a t statistic has no variance to divide by
     # a side without spread (a reference, or seeds that agree): Welch's test reduces
     # exactly to the other side's one-sample test against its value
     if np.ptp(rate_b) == 0:
