@@ -46,10 +46,10 @@ from rampbench.agents.common import (
     time_left,
     upper_mask,
 )
-from rampbench.agents.lstm import lstm_last_output
 from rampbench.agents.replay import ReplayBuffer
 from rampbench.agents.seed_learners import SeedLearners, copy_seeds_
 from rampbench.control.planner import LANE_CHANGE, decode, encode
+from rampbench.features.lstm import lstm_last_output
 
 STATE_DIM = 15  # ego speed, ego lane offset to the goal, 3 vehicles x 4; time left
 

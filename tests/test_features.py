@@ -154,6 +154,46 @@ def test_gat_equals_the_direct_form_of_the_layer():
     torch.testing.assert_close(ego[:, 0], direct[:, 0])
 
 
+@pytest.mark.parametrize("seeds", [None, 3])
+def test_the_ego_kernel_gives_the_torch_forms_values_and_gradients(seeds):
+    """The encoder's one-query attention (``attention_kernel``) against the layer's torch
+    form (all queries), one network and S stacked, with a padded step (no valid node)."""
+    from rampbench.features.stacked import stack_modules
+
+    torch.manual_seed(3)
+    layers = [GraphAttention(14, 32, heads=2) for _ in range(seeds or 1)]
+    layer = stack_modules(layers) if seeds else layers[0]
+    lead = (seeds, 8, 4) if seeds else (8, 4)
+    x = torch.randn(*lead, 17, 14, requires_grad=True)
+    mask = (torch.rand(*lead, 17) > 0.4).float()
+    mask[..., 0] = 1.0
+    mask[..., 1, :] = 0.0  # an episode's padding: no node at all
+    ego, ego_attn = layer(x, mask, queries=1)
+    full, attn = layer(x, mask)
+    torch.testing.assert_close(ego[..., 0, :], full[..., 0, :])
+    torch.testing.assert_close(ego_attn[..., 0, :], attn[..., 0, :])
+    assert torch.all(ego_attn[..., 1, :, :, :] == 0) and torch.all(ego[..., 1, :, :] == 0)
+    weights = torch.randn_like(ego)
+    wrt = [x, *layer.parameters()]
+    got = torch.autograd.grad((ego * weights).sum(), wrt)
+    want = torch.autograd.grad((full[..., :1, :] * weights).sum(), wrt)
+    for g, w in zip(got, want, strict=True):
+        torch.testing.assert_close(g, w, rtol=1e-4, atol=1e-5)
+
+
+def test_the_ego_kernel_computes_a_row_alike_in_any_batch():
+    """A row reads no other row: a seed's rows give the same bits alone and among others
+    (what lets a seed compute alike alone and in a seed batch)."""
+    from rampbench.features.attention_kernel import EgoAttention
+
+    torch.manual_seed(4)
+    q, k = torch.randn(12, 2, 32), torch.randn(12, 17, 2, 32)
+    a, mask = torch.randn(3, 2, 32), (torch.rand(12, 17) > 0.3).float()
+    out, attn = EgoAttention.apply(q, k, a, mask, 0.2)  # 3 seeds of 4 rows
+    alone, alone_attn = EgoAttention.apply(q[4:8], k[4:8], a[1:2], mask[4:8], 0.2)
+    assert torch.equal(out[4:8], alone) and torch.equal(attn[4:8], alone_attn)
+
+
 def test_gat_attention_depends_on_the_query():
     """Unlike GAT's static attention, two queries may rank the same neighbours
     differently: the ranking of the ego depends on what the neighbours are relative to it."""

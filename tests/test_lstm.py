@@ -1,4 +1,4 @@
-"""The written-out LSTM (``rampbench.agents.lstm``) against ``nn.LSTM``."""
+"""The written-out LSTM (``rampbench.features.lstm``) against ``nn.LSTM``."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import pytest
 import torch
 from torch import nn
 
-from rampbench.agents.lstm import _LastOutput, lstm_last_output
+from rampbench.features.lstm import _LastOutput, lstm_last_output
 
 
 def _lstm(n_in: int, hidden: int, seed: int) -> nn.LSTM:
@@ -35,8 +35,9 @@ def test_value_and_gradients_equal_nn_lstm(steps):
 def test_passes_torchs_gradient_check():
     """Backward against finite differences of forward, for every input of the Function."""
     lstm = _lstm(3, 4, 0)
-    seq = torch.randn(2, 3, 3, dtype=torch.float64, requires_grad=True)
-    params = tuple(p.detach().clone().requires_grad_(True) for p in lstm.parameters())
+    seq = torch.randn(2, 2, 3, 3, dtype=torch.float64, requires_grad=True)  # 2 seeds
+    params = tuple(torch.stack([p.detach(), p.detach() + 0.1]).requires_grad_(True)
+                   for p in lstm.parameters())  # fmt: skip
     assert torch.autograd.gradcheck(_LastOutput.apply, (seq, *params))
 
 
@@ -67,3 +68,27 @@ def test_refuses_lstms_it_does_not_compute(kwargs):
     lstm = nn.LSTM(3, 4, **{"batch_first": True, **kwargs})
     with pytest.raises(ValueError):
         lstm_last_output(lstm, torch.zeros(1, 2, 3))
+
+
+def test_stacked_seeds_give_each_seeds_own_value_and_gradients():
+    """S LSTMs stacked (a seed batch) compute what each computes alone."""
+    from rampbench.features.stacked import stack_modules
+
+    class Net(nn.Module):
+        def __init__(self, seed: int) -> None:
+            super().__init__()
+            self.lstm = _lstm(5, 8, seed)
+
+    nets = [Net(seed) for seed in range(3)]
+    stacked = stack_modules(nets).lstm
+    seq = torch.randn(3, 4, 6, 3, 5, dtype=torch.float64)  # seeds, 4 x 6 sequences of 3
+    out = lstm_last_output(stacked, seq)
+    assert out.shape == (3, 4, 6, 8)
+    weights = torch.randn_like(out)
+    grads = torch.autograd.grad((weights * out).sum(), list(stacked.parameters()))
+    for k, net in enumerate(nets):
+        alone = net.lstm(seq[k].reshape(24, 3, 5))[0][:, -1].view(4, 6, 8)
+        torch.testing.assert_close(out[k], alone, rtol=0, atol=1e-12)
+        own = torch.autograd.grad((weights[k] * alone).sum(), list(net.lstm.parameters()))
+        for g, o in zip(grads, own, strict=True):
+            torch.testing.assert_close(g[k], o, rtol=0, atol=1e-12)

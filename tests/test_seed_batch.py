@@ -4,6 +4,7 @@ seed alone, determinism, a kill and a resume, a seed that stops early."""
 
 import copy
 import csv
+import json
 
 import numpy as np
 import pytest
@@ -145,7 +146,10 @@ def test_a_seed_in_a_batch_equals_the_same_seed_alone(tmp_path):
         wa, wb = _weights(alone), _weights(folder)
         for k in wa:  # each tensor within 0.5 % of its norm (docs/scaling.md)
             assert float((wa[k] - wb[k]).norm()) <= 5e-3 * float(wa[k].norm()) + 1e-6, k
-        assert (folder / "selection.json").read_text() == (alone / "selection.json").read_text()
+        chosen = [json.loads((f / "selection.json").read_text()) for f in (folder, alone)]
+        for c in chosen:  # the weights' digest: float rounding apart, as the weights
+            c.pop("policy_sha256")
+        assert chosen[0] == chosen[1]
         assert sorted(p.name for p in folder.iterdir()) == sorted(p.name for p in alone.iterdir())
 
 

@@ -141,19 +141,27 @@ def clip_grad_norms_(params: list[nn.Parameter], max_norm: float) -> None:
 @torch.no_grad()
 def copy_seeds_(target: nn.Module, source: nn.Module, active: torch.Tensor) -> None:
     """The hard target update of the active seeds: their target weights <- online."""
-    for t, s in zip(target.parameters(), source.parameters(), strict=True):
-        t.copy_(torch.where(active.view(-1, *([1] * (t.dim() - 1))), s, t))
+    targets, sources = _seed_views(target, source, active)
+    torch._foreach_copy_(targets, sources)
 
 
 @torch.no_grad()
 def soft_update_seeds_(target: nn.Module, source: nn.Module, tau: float,
                        active: torch.Tensor) -> None:  # fmt: skip
     """Polyak averaging of the active seeds' targets, the operations of
-    :func:`rampbench.agents.common.soft_update` (so a seed's values are its own)."""
-    for t, s in zip(target.parameters(), source.parameters(), strict=True):
-        new = t * (1.0 - tau)
-        new.add_(s, alpha=tau)
-        t.copy_(torch.where(active.view(-1, *([1] * (t.dim() - 1))), new, t))
+    :func:`rampbench.agents.common.soft_update` on their slices in place (so a seed's
+    values are its own, and an idle seed's weights are not read or written)."""
+    targets, sources = _seed_views(target, source, active)
+    torch._foreach_mul_(targets, 1.0 - tau)
+    torch._foreach_add_(targets, sources, alpha=tau)
+
+
+def _seed_views(target: nn.Module, source: nn.Module,
+                active: torch.Tensor) -> tuple[list[torch.Tensor], list[torch.Tensor]]:  # fmt: skip
+    """The active seeds' slices of every stacked parameter of ``target`` and ``source``."""
+    seeds = active.nonzero().flatten().tolist()
+    pairs = list(zip(target.parameters(), source.parameters(), strict=True))
+    return [t[k] for t, _ in pairs for k in seeds], [s[k] for _, s in pairs for k in seeds]
 
 
 def seed_floats(values: torch.Tensor) -> list[float]:

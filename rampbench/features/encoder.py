@@ -11,6 +11,7 @@ import torch
 from torch import nn
 
 from rampbench.features.gat import GraphAttention
+from rampbench.features.lstm import lstm_last_output
 from rampbench.features.observation import EGO_DIM, FIELD_DIM, NODE_DIM, layout
 
 
@@ -74,8 +75,7 @@ class Encoder(nn.Module):
 
     def temporal(self, steps: torch.Tensor) -> torch.Tensor:
         """(..., T, hidden) step features -> (..., hidden): the LSTM's last output."""
-        out, _ = self.lstm(steps)
-        return out[..., -1, :]
+        return lstm_last_output(self.lstm, steps)
 
     def forward_shifted(
         self, seq: torch.Tensor, next_seq: torch.Tensor

@@ -15,6 +15,7 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
+from rampbench.features.attention_kernel import EgoAttention
 from rampbench.features.stacked import seed_view
 
 
@@ -48,6 +49,8 @@ class GraphAttention(nn.Module):
         *lead, m, _ = x.shape
         q = m if queries is None else queries
         h, d = self.heads, self.out_dim
+        if q == 1 and x.dtype == torch.float32:
+            return self._ego(x, mask)
         # The pair tensor (the layer's largest) is built node-major, (..., Q, M, H, D), so
         # that no operand needs a transposed copy; only the scores turn head-major.
         keys = self.key(x).view(*lead, m, h, d)  # (..., M, H, D)
@@ -61,3 +64,15 @@ class GraphAttention(nn.Module):
         attn = torch.nan_to_num(attn, nan=0.0)  # rows of padded nodes: nothing to attend to
         out = attn @ keys.transpose(-3, -2)  # (..., H, Q, D)
         return F.elu(out.transpose(-3, -2).reshape(*lead, q, h * d)), attn
+
+    def _ego(self, x: torch.Tensor, mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """:meth:`forward` for the ego's query alone, in one compiled pass
+        (:mod:`rampbench.features.attention_kernel`): the same values, no pair tensor."""
+        *lead, m, _ = x.shape
+        h, d = self.heads, self.out_dim
+        rows = x[..., 0, :].numel() // x.shape[-1]
+        keys = self.key(x).reshape(rows, m, h, d)
+        qs = self.query(x[..., :1, :]).reshape(rows, h, d)
+        attend = self.attend if self.attend.dim() == 3 else self.attend.unsqueeze(0)
+        out, attn = EgoAttention.apply(qs, keys, attend, mask.reshape(rows, m).float(), self.slope)
+        return F.elu(out.view(*lead, 1, h * d)), attn.view(*lead, h, 1, m)

@@ -35,17 +35,38 @@ class SeedLinear(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         s = x.shape[0]
-        flat = x.reshape(s, -1, self.in_features)
-        if self.bias is None:
-            out = torch.bmm(flat, self.weight.transpose(1, 2))
-        else:
-            out = torch.baddbmm(self.bias.unsqueeze(1), flat, self.weight.transpose(1, 2))
+        out = _SeedAffine.apply(x.reshape(s, -1, self.in_features), self.weight, self.bias)
         return out.view(*x.shape[:-1], self.out_features)
 
 
+class _SeedAffine(torch.autograd.Function):
+    """(S, N, in) @ weights (S, out, in)^T + bias (S, out), each seed's own product.
+
+    Autograd's gradient of the product comes out as (S, in, out) and is then copied
+    transposed into the weight's layout, a strided copy that cost as much as the
+    product; here the weight gradient is computed in its own layout (grad^T @ x)."""
+
+    @staticmethod
+    def forward(ctx, x, weight, bias):  # type: ignore[override]
+        ctx.save_for_backward(x, weight)
+        ctx.has_bias = bias is not None
+        if bias is None:
+            return torch.bmm(x, weight.transpose(1, 2))
+        return torch.baddbmm(bias.unsqueeze(1), x, weight.transpose(1, 2))
+
+    @staticmethod
+    def backward(ctx, grad):  # type: ignore[override]
+        x, weight = ctx.saved_tensors
+        grad_x = torch.bmm(grad, weight) if ctx.needs_input_grad[0] else None
+        grad_w = torch.bmm(grad.transpose(1, 2), x) if ctx.needs_input_grad[1] else None
+        grad_b = grad.sum(1) if ctx.has_bias and ctx.needs_input_grad[2] else None
+        return grad_x, grad_w, grad_b
+
+
 class SeedLSTM(nn.Module):
-    """S one-layer, batch-first LSTMs from a zero state, ``nn.LSTM``'s gates and names:
-    (S, B, T, in) -> ((S, B, T, hidden) outputs, None)."""
+    """S one-layer, batch-first LSTMs, ``nn.LSTM``'s parameter names; what reads it is
+    :func:`rampbench.features.lstm.lstm_last_output` (the last output from a zero state,
+    the one use of an LSTM here), (S, ..., T, in) -> (S, ..., hidden)."""
 
     def __init__(self, seeds: int, input_size: int, hidden_size: int) -> None:
         super().__init__()
@@ -55,24 +76,6 @@ class SeedLSTM(nn.Module):
         self.weight_hh_l0 = nn.Parameter(torch.empty(seeds, h4, hidden_size))
         self.bias_ih_l0 = nn.Parameter(torch.empty(seeds, h4))
         self.bias_hh_l0 = nn.Parameter(torch.empty(seeds, h4))
-
-    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, None]:
-        s, b, t, n_in = x.shape
-        hid = self.hidden_size
-        bias = (self.bias_ih_l0 + self.bias_hh_l0).unsqueeze(1)
-        w_ih = self.weight_ih_l0.transpose(1, 2)
-        projected = torch.baddbmm(bias, x.reshape(s, b * t, n_in), w_ih).view(s, b, t, 4 * hid)
-        w_hh = self.weight_hh_l0.transpose(1, 2)
-        h = c = None
-        outputs = []
-        for k in range(t):
-            z = projected[:, :, k] if h is None else torch.baddbmm(projected[:, :, k], h, w_hh)
-            i, f, g, o = z.split(hid, dim=-1)
-            i, f, o, g = torch.sigmoid(i), torch.sigmoid(f), torch.sigmoid(o), torch.tanh(g)
-            c = i * g if c is None else f * c + i * g
-            h = o * torch.tanh(c)
-            outputs.append(h)
-        return torch.stack(outputs, dim=2), None
 
 
 def stack_modules(modules: list[nn.Module]) -> nn.Module:
@@ -98,6 +101,7 @@ def _stack_into(target: nn.Module, sources: list[nn.Module]) -> None:
         else:
             _stack_into(child, parts)
             continue
+        layer.to(next(child.parameters()).dtype)
         with torch.no_grad():
             for key, value in layer.named_parameters():
                 value.copy_(torch.stack([dict(p.named_parameters())[key] for p in parts]))
