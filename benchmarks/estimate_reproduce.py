@@ -13,6 +13,14 @@ every job of the target profile's grid, takes
   run's: the same learning cost per episode would price the paper profile by the quick
   profile's short, mostly random episodes.
 
+Training is priced per seed batch (``--seed-batch``, 10 by default, as ``make reproduce``
+trains): a run's ``config.json`` names the batch it trained in (``seed_batch``), and its
+episode times are the batch's wall time, every seed of the batch stepping in each tick,
+so a batched run's seconds per decision over the batch size is a seed's share. A batch
+job costs its seeds' shares (measured: its slowest seed's training wall time, its
+evaluations in turn); a configuration timed only at another batch size is priced from
+that size, and the notes say so.
+
 Jobs are then packed onto ``--workers`` workers longest first (the local pool takes the
 next job when a worker frees up) and the makespan reported. Times were measured on the
 machine that ran them, under whatever else shared its cores: the machine can change
@@ -41,7 +49,7 @@ from pathlib import Path
 from _common import emit  # benchmarks run as scripts: python benchmarks/NAME.py
 
 from rampbench.config import PROFILES
-from rampbench.jobs import ConditionJob, EvalJob, reproduce_grid
+from rampbench.jobs import ConditionJob, EvalJob, SeedBatchJob, reproduce_grid, seed_batches
 from rampbench.report import load_evaluations, load_runs
 from rampbench.report.folders import training_seconds
 
@@ -60,9 +68,15 @@ def _at(commit: object, commits: tuple[str, ...] | None) -> bool:
     return commits is None or any(str(commit).startswith(c) for c in commits)
 
 
+def batch_size(config: dict) -> int:
+    """How many seeds a run trained with (itself included)."""
+    return len(config.get("seed_batch") or [config.get("seed")])
+
+
 def _per_decision_costs(roots: list[Path], commits: tuple[str, ...] | None = None):
-    """(scenario, label) -> training s/decision, greedy s/decision; measured jobs. Only
-    runs trained and evaluations made at ``commits`` (None: all)."""
+    """(scenario, label) and (scenario, label, batch size) -> training s/decision per seed,
+    (scenario, label) -> greedy s/decision; measured jobs. Only runs trained and
+    evaluations made at ``commits`` (None: all)."""
     train: dict[tuple, list[float]] = {}
     greedy: dict[tuple, list[float]] = {}
     measured: dict[tuple, float] = {}
@@ -80,13 +94,21 @@ def _per_decision_costs(roots: list[Path], commits: tuple[str, ...] | None = Non
             if not _at(run.config.get("git_commit"), commits):
                 continue
             key = (run.scenario, run.label)
-            # runs too short to start learning say nothing about its cost
-            add(train, key, _per_decision([r for r in run.train if float(r["updates"]) > 0]))
+            size = batch_size(run.config)
+            # runs too short to start learning say nothing about its cost; a batched
+            # run's episode times are its batch's: a seed's share is 1 / size of them
+            learning = _per_decision([r for r in run.train if float(r["updates"]) > 0])
+            share = None if learning is None else learning / size
+            add(train, (*key, size), share, pooled=False)
+            add(train, key, share)
             summary = json.loads((run.path / "eval_summary.json").read_text(encoding="utf-8"))
             if summary.get("wall_time_s") and run.eval:
                 add(greedy, key, _per_decision(run.eval, summary["wall_time_s"]), pooled=False)
-                total = training_seconds(run.train) + summary["wall_time_s"]
-                measured[(*key, run.config.get("profile"), run.seed)] = total
+                measured[(*key, run.config.get("profile"), run.seed)] = (
+                    training_seconds(run.train),
+                    summary["wall_time_s"],
+                    size,
+                )
             else:  # evaluations without a wall time: the acting-only training episodes
                 acting = [r for r in run.train if float(r["updates"]) == 0]
                 add(greedy, key, _per_decision(acting))
@@ -112,8 +134,17 @@ def _configuration(job) -> str:
 def _price(job, costs, n: float, p, notes: list[str], strict: bool = False) -> float | None:
     """Seconds of one grid job from per-decision ``costs``; None without a timing.
     ``n``: the scenario's decisions per episode. ``strict``: from the job's own method
-    or configuration only (no ablation priced as its full method, no scenario median)."""
+    or configuration only (no ablation priced as its full method, no scenario median).
+    A seed batch: its seeds' shares, or its measured wall time when every seed of it
+    was timed in a batch of its size."""
     train, greedy, measured = costs
+    if isinstance(job, SeedBatchJob):
+        size = len(job.members)
+        found = [measured.get((m.scenario, _configuration(m), p.name, m.seed)) for m in job.members]
+        if all(f is not None and f[2] == size for f in found):
+            return max(f[0] for f in found) + sum(f[1] for f in found)  # type: ignore[index]
+        prices = [_price_seed(m, costs, n, p, notes, strict, size) for m in job.members]
+        return None if any(x is None for x in prices) else sum(prices)  # type: ignore[misc]
     if isinstance(job, EvalJob):
         per = (greedy.get((job.scenario, job.method, job.condition))
                or greedy.get((job.scenario, job.method, "medium"))
@@ -127,8 +158,15 @@ def _price(job, costs, n: float, p, notes: list[str], strict: bool = False) -> f
         )
         return statistics.median(per) * job.episodes * n if per else None
     done = measured.get((job.scenario, label, p.name, job.seed))
-    if done is not None:
-        return done
+    if done is not None and done[2] == 1:
+        return done[0] + done[1]
+    return _price_seed(job, costs, n, p, notes, strict, 1)
+
+
+def _price_seed(job, costs, n: float, p, notes: list[str], strict: bool, size: int) -> float | None:
+    """Seconds of one seed's training and greedy episodes in a batch of ``size``."""
+    train, greedy, _ = costs
+    label = _configuration(job)
     key = (job.scenario, label)
     if not strict and key not in greedy and job.variant and (job.scenario, job.method) in greedy:
         # an untimed ablation priced as its full method (each removes a part: at most
@@ -139,8 +177,15 @@ def _price(job, costs, n: float, p, notes: list[str], strict: bool = False) -> f
         key = (job.scenario, job.method)
     if key not in greedy:
         return None
-    key_train = key
-    if key not in train:
+    key_train: tuple = (*key, size)
+    if key_train not in train and key in train:
+        sizes = sorted({k[2] for k in train if len(k) == 3 and k[:2] == key})
+        note = (f"{label} on {job.scenario}: not timed in batches of {size}; priced from "
+                f"batches of {', '.join(map(str, sizes))}")  # fmt: skip
+        if note not in notes:
+            notes.append(note)
+        key_train = key
+    if key_train not in train:
         if strict or (job.scenario, "*") not in train:
             return None
         note = f"{label} on {job.scenario}: no learning episode timed; the scenario's median"
@@ -153,7 +198,7 @@ def _price(job, costs, n: float, p, notes: list[str], strict: bool = False) -> f
 
 
 def price_grid(
-    profile: str, roots: list[Path], commits: tuple[str, ...] | None = None
+    profile: str, roots: list[Path], commits: tuple[str, ...] | None = None, seed_batch: int = 10
 ) -> tuple[list[tuple], list[str], dict]:
     """(job, seconds) of every job of the profile's grid that has a timing, notes, and
     the training s/decision it priced from. With ``commits``, jobs are priced from the
@@ -166,14 +211,15 @@ def price_grid(
     priced: list[tuple] = []
     notes: list[str] = []
     outside: list[float] = []  # seconds of the jobs priced outside ``commits``
-    for job in reproduce_grid(profile):
+    for job in seed_batches(reproduce_grid(profile), seed_batch):
+        scenario = job.members[0].scenario if isinstance(job, SeedBatchJob) else job.scenario
         s = None
-        if job.scenario in per_episode:
+        if scenario in per_episode:
             # at ``commits``, only the job's own configuration: a cross-configuration
             # guess there would hide that the job was never timed on that machine
-            s = _price(job, selected, per_episode[job.scenario], p, notes, strict=bool(commits))
+            s = _price(job, selected, per_episode[scenario], p, notes, strict=bool(commits))
             if s is None and everything is not selected:
-                s = _price(job, everything, per_episode[job.scenario], p, notes)
+                s = _price(job, everything, per_episode[scenario], p, notes)
                 if s is not None:
                     outside.append(s)
         if s is None:
@@ -191,10 +237,14 @@ def price_grid(
 
 
 def estimate(
-    profile: str, roots: list[Path], workers: int, commits: tuple[str, ...] | None = None
+    profile: str,
+    roots: list[Path],
+    workers: int,
+    commits: tuple[str, ...] | None = None,
+    seed_batch: int = 10,
 ) -> tuple[float, list[str]]:
     """Makespan of the profile's grid on ``workers`` (longest job first), and notes."""
-    priced, notes, _ = price_grid(profile, roots, commits)
+    priced, notes, _ = price_grid(profile, roots, commits, seed_batch)
     return makespan(priced, workers, notes)
 
 
@@ -217,7 +267,7 @@ def cost_table(priced: list[tuple], train: dict) -> list[str]:
     in the timed runs (learning episodes, ``train``) and its share of the grid."""
     hours: dict[str, float] = {}
     for job, s in priced:
-        name = _configuration(job)
+        name = _configuration(job.members[0] if isinstance(job, SeedBatchJob) else job)
         hours[name] = hours.get(name, 0.0) + s / 3600
     total = sum(hours.values()) or 1.0
     lines = [
@@ -304,10 +354,11 @@ def main() -> None:
         help="comma-separated commits: price jobs from the runs and evaluations made there"
         " (one session's on one machine; jobs untimed there from the rest, and said so)",
     )
+    parser.add_argument("--seed-batch", type=int, default=10, help="seeds trained together")
     parser.add_argument("--out", default=None)
     args = parser.parse_args()
     commits = tuple(c for c in args.timed_at.split(",") if c) or None
-    priced, notes, train = price_grid(args.profile, args.roots, commits)
+    priced, notes, train = price_grid(args.profile, args.roots, commits, args.seed_batch)
     wall, notes = makespan(priced, args.workers, notes)
     notes += measured_reproduce(args.profile, args.roots)
     if args.bare_episodes:
@@ -317,7 +368,7 @@ def main() -> None:
         " (`benchmarks/estimate_reproduce.py`)",
         "",
         f"from the timed runs under {', '.join(f'`{r.as_posix()}`' for r in args.roots)};"
-        f" {args.workers} workers, longest job first",
+        f" {args.workers} workers, longest job first; seed batches of {args.seed_batch}",
         "",
         f"- estimated wall time: **{wall / 3600:.1f} h**",
         *[f"- {n}" for n in notes],

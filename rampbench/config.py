@@ -105,6 +105,12 @@ class Profile(BaseModel):
     condition_episodes: int = 0  # per trained run and named condition (0: none)
     # overrides of every learning method's config in this profile's runs
     method_config: dict[str, Any] = Field(default_factory=dict)
+    # PER-HRL variants trained beside the grid's configurations, on these seeds
+    extra_variants: tuple[str, ...] = ()
+    extra_seeds: tuple[int, ...] = ()
+    # the seeds below this keep their weights in the results root (rampbench slim; the
+    # others keep their sha256); None: every seed
+    weights_seeds: int | None = None
 
 
 PROFILES = {
@@ -128,8 +134,13 @@ PROFILES = {
         "seed 0; chosen on validation, not evaluation, seeds",
     ),
     "paper": Profile(
-        name="paper", train_episodes=1500, eval_episodes=200, seeds=(0, 1, 2),
-        validate_every=100, validate_episodes=20, condition_episodes=100,
-        description="the paper's budget: 1 500 training episodes per run, 3 seeds",
+        name="paper", train_episodes=1500, eval_episodes=200, seeds=tuple(range(10)),
+        # 50 validation episodes: at 20, one episode moved the score by 5 points and the
+        # pilot's best validations tied at 95 % (docs/results.md, "The grid")
+        validate_every=100, validate_episodes=50, condition_episodes=200,
+        extra_variants=("no-v2v", "no-kalman", "no-per"), extra_seeds=tuple(range(5)),
+        weights_seeds=3,
+        description="the paper's budget, the grid that decides: 1 500 training episodes "
+        "per run, 10 seeds (no-v2v, no-kalman, no-per: 5), 200 episodes per condition",
     ),
 }  # fmt: skip

@@ -18,6 +18,10 @@ row of ``train_episodes.csv`` or ``validation.csv`` / ``eval_episodes.csv``), ``
 
 from __future__ import annotations
 
+import csv
+import gzip
+import hashlib
+import io
 import json
 import math
 import os
@@ -121,3 +125,48 @@ def json_text(data: Any, sort_keys: bool = False) -> str:
 def write_json(path: Path, data: Any, sort_keys: bool = False, event: str = "json") -> None:
     """Write ``data`` as JSON, atomically (:func:`json_text`)."""
     write_text(path, json_text(data, sort_keys), event)
+
+
+def file_sha256(path: Path) -> str:
+    """The hex sha256 of a file's bytes."""
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+# -- rows kept compressed -----------------------------------------------------------------
+# A finished run's or evaluation's rows may be kept gzip-compressed (``rampbench slim``:
+# a results root of 170 runs, each with 1 500 training rows and 2 000 evaluation rows,
+# would not stay small otherwise); every reader takes either form.
+
+
+def rows_file(path: Path) -> Path | None:
+    """The file holding the rows of ``path`` (a ``.csv``): itself, or its ``.csv.gz``
+    twin; None when neither exists."""
+    if path.exists():
+        return path
+    packed = path.with_name(path.name + ".gz")
+    return packed if packed.exists() else None
+
+
+def read_csv_rows(path: Path) -> list[dict[str, str]]:
+    """The rows of ``path`` (or of its ``.gz`` twin), as ``csv.DictReader`` gives them;
+    no rows when neither exists."""
+    found = rows_file(path)
+    if found is None:
+        return []
+    if found.suffix == ".gz":
+        text = gzip.decompress(found.read_bytes()).decode("utf-8")
+    else:
+        text = found.read_text(encoding="utf-8")
+    return list(csv.DictReader(io.StringIO(text, newline="")))
+
+
+def compress_rows(path: Path) -> bool:
+    """Replace ``path`` by ``path.gz`` (the same bytes, gzip level 9 with no name or time
+    in the header, so the same rows give the same file); False when there is no
+    ``path``."""
+    if not path.exists():
+        return False
+    packed = gzip.compress(path.read_bytes(), compresslevel=9, mtime=0)
+    write_bytes(path.with_name(path.name + ".gz"), packed)
+    path.unlink()
+    return True

@@ -14,6 +14,8 @@ running one job at a time with one torch thread.
 from __future__ import annotations
 
 import json
+import os
+import sys
 import time
 import traceback
 from collections.abc import Callable, Iterable
@@ -228,8 +230,9 @@ def reference_grid(
 def reproduce_grid(profile: str, reference_episodes: int | None = None) -> list[Job]:
     """What ``rampbench reproduce`` runs for a profile: the reference evaluations, then
     every learning method (PER-HRL first) and PER-HRL's paper ablations on both
-    scenarios, seed by seed (so a grid stopped part-way has whole tables for its first
-    seeds), then every trained run evaluated under each named traffic condition.
+    scenarios, and the profile's extra PER-HRL variants on their seeds, seed by seed
+    (so a grid stopped part-way has whole tables for its first seeds), then every
+    trained run evaluated under each named traffic condition.
     Condition jobs need their run finished: run them as a second phase
     (:func:`phases`)."""
     from rampbench.agents import available_methods
@@ -244,9 +247,12 @@ def reproduce_grid(profile: str, reference_episodes: int | None = None) -> list[
     jobs: list[Job] = list(reference_grid(SCENARIOS, references, n_reference))
     learners.sort(key=lambda m: (m != "per-hrl", m))
     configurations = [(m, "") for m in learners] + [("per-hrl", v) for v in PAPER_ABLATIONS]
+    extras = [("per-hrl", v) for v in p.extra_variants]
     trained = []
-    for seed in p.seeds:
-        for method, variant in configurations:
+    for seed in sorted(set(p.seeds) | set(p.extra_seeds)):
+        chosen = (configurations if seed in p.seeds else []) + (
+            extras if seed in p.extra_seeds else [])  # fmt: skip
+        for method, variant in chosen:
             for scenario in SCENARIOS:
                 trained.append(TrainJob(scenario, method, variant, seed, p.train_episodes,
                                         p.eval_episodes, profile))  # fmt: skip
@@ -257,14 +263,19 @@ def reproduce_grid(profile: str, reference_episodes: int | None = None) -> list[
 def condition_grid(trained: Iterable[TrainJob], profile: str) -> list[ConditionJob]:
     """Every trained run evaluated under each named condition (the profile's episodes;
     none when it has none)."""
-    p = PROFILES[profile]
-    if not p.condition_episodes:
-        return []
+    episodes = PROFILES[profile].condition_episodes
     return [
-        ConditionJob(j.scenario, j.method, j.variant, j.seed, c, p.condition_episodes)
+        ConditionJob(j.scenario, j.method, j.variant, j.seed, c, episodes)
         for j in trained
-        for c in REFERENCE_CONDITIONS[1:]
+        for c in run_conditions(profile)
     ]
+
+
+def run_conditions(profile: str) -> list[str]:
+    """The named conditions each trained run of ``profile`` is evaluated under: every
+    one but the mixture (its own evaluation), when the profile has condition episodes."""
+    known = PROFILES.get(profile)
+    return list(REFERENCE_CONDITIONS[1:]) if known and known.condition_episodes else []
 
 
 def phases(jobs: list[Job]) -> list[list[Job]]:
@@ -383,7 +394,9 @@ def run_local(
             if on_result:
                 on_result(r)
         return results
-    with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
+    spawn, me = get_context("spawn"), os.getpid()
+    with ProcessPoolExecutor(max_workers=workers, mp_context=spawn, initializer=die_with_parent,
+                             initargs=(me,)) as pool:  # fmt: skip
         futures = {pool.submit(run_job, j, str(root)): j for j in pending}
         for fut in as_completed(futures):
             try:
@@ -394,6 +407,23 @@ def run_local(
             if on_result:
                 on_result(r)
     return results
+
+
+def die_with_parent(parent: int) -> None:
+    """A pool worker's first act: end when the process that started it ends. A worker
+    outlives a killed parent otherwise, and goes on training its job's run folders while
+    a resumed grid trains them again: two writers of one run. Linux's parent-death
+    signal (SIGTERM; every write is atomic and a run resumes from its checkpoint);
+    elsewhere nothing."""
+    if sys.platform != "linux":
+        return
+    import ctypes
+    import signal
+
+    pr_set_pdeathsig = 1
+    ctypes.CDLL(None, use_errno=True).prctl(pr_set_pdeathsig, int(signal.SIGTERM), 0, 0, 0)
+    if os.getppid() != parent:  # the parent ended before the signal was armed
+        os._exit(1)
 
 
 def describe(job: Job) -> dict:

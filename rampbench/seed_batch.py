@@ -90,7 +90,7 @@ def train_seeds(
     try:
         for k in pending:
             seats[k] = _Seat(Run(method, env_settings, outs[k], seeds[k], progress=hook(k),
-                                 **common))  # type: ignore[arg-type]  # fmt: skip
+                                 seed_batch=list(seeds), **common))  # type: ignore[arg-type]  # fmt: skip
         if seats:
             _play(seats, len(outs), errors)
     finally:

@@ -45,7 +45,7 @@ from rampbench.agents.base import Method, get_method
 from rampbench.agents.common import torch_save
 from rampbench.config import EVAL_SEED_START, VALIDATION_SEED_START, EnvSettings
 from rampbench.evaluation import git_commit, make_env, run_episode
-from rampbench.files import append_row, write_bytes, write_json, write_text
+from rampbench.files import append_row, file_sha256, write_bytes, write_json, write_text
 from rampbench.scenarios import ENV_IDS
 from rampbench.variants import method_overrides, resolve
 
@@ -233,7 +233,11 @@ class Run:
         validate_every: int,
         validate_episodes: int,
         tensorboard: Path | None,
+        seed_batch: list[int] | None = None,
     ) -> None:
+        """``seed_batch``: the seeds trained together with this one, in their slots
+        (None: alone), recorded because a batch rounds floats as a batch: what
+        ``rampbench verify`` retrains to reproduce the run."""
         out.mkdir(parents=True, exist_ok=True)
         self.out, self.seed, self.episodes = out, seed, episodes
         self.checkpoint_every, self.progress = checkpoint_every, progress
@@ -263,6 +267,7 @@ class Run:
             "env_config": env.config,
             "env_id": ENV_IDS[env_settings.scenario],
             "checkpoint_every": checkpoint_every,
+            "seed_batch": list(seed_batch or [seed]),
             "validation": {
                 "every": validate_every,
                 "episodes": validate_episodes if validate_every else 0,
@@ -292,8 +297,9 @@ class Run:
             # started it and lists every resume with the commit that carried it on
             recorded = json.loads((out / "config.json").read_text())
             recorded.setdefault("resumes", []).append(
-                {"episode": start, "git_commit": config["git_commit"]}
-            )
+                {"episode": start, "git_commit": config["git_commit"],
+                 "seed_batch": config["seed_batch"]}
+            )  # fmt: skip
             write_json(out / "config.json", recorded, sort_keys=True)
         self.episode = start
         self.rows = _Rows(out / "train_episodes.csv", keep=lambda r: int(r["episode"]) < start)
@@ -370,7 +376,10 @@ class Run:
             out / "selection.json",
             {"policy": "best validation" if best is not None else "last",
              "episode": best["episode"] if best is not None else self.episodes,
-             "validation": best},
+             "validation": best,
+             # the weights' digest stays when a lean results root drops the weights
+             # (rampbench slim), so a retraining can still be checked against them
+             "policy_sha256": file_sha256(out / "policy.pt")},
             sort_keys=True,
         )  # fmt: skip
         # after selection.json: until then a resume may still need it

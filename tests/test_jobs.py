@@ -1,5 +1,9 @@
 """The job grid: runs, skips what is complete, survives a failing job."""
 
+from pathlib import Path
+
+import pytest
+
 from rampbench.jobs import EvalJob, TrainJob, run_local, training_grid
 
 
@@ -109,3 +113,46 @@ def test_a_seed_batch_job_trains_its_seeds_together_and_completes(tmp_path):
     for seed in (0, 1):
         assert (tmp_path / "runs" / "cut-in" / "per-hrl" / f"seed{seed}" / "DONE").exists()
     assert jobs[0].complete(tmp_path)
+
+
+def test_a_pool_worker_ends_with_the_process_that_started_it(tmp_path):
+    """A worker whose parent is killed must not go on writing its job's run folders
+    (a resumed grid would train them too): it gets SIGTERM when its parent ends."""
+    import os
+    import subprocess
+    import sys
+    import time
+
+    if sys.platform != "linux":
+        pytest.skip("the parent-death signal is Linux's")
+    code = (
+        "import multiprocessing as mp, os, time\n"
+        "from rampbench.jobs import die_with_parent\n"
+        "def child(parent):\n"
+        "    die_with_parent(parent)\n"
+        "    time.sleep(60)\n"
+        "if __name__ == '__main__':\n"
+        "    p = mp.get_context('fork').Process(target=child, args=(os.getpid(),))\n"
+        "    p.start()\n"
+        "    time.sleep(1.0)\n"  # the child has armed its signal
+        "    print(p.pid, flush=True)\n"
+        "    os._exit(0)\n"
+    )
+    parent = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                            timeout=60, check=True)  # fmt: skip
+    worker = int(parent.stdout.split()[0])
+
+    def alive() -> bool:
+        try:
+            state = Path(f"/proc/{worker}/status").read_text()
+        except FileNotFoundError:
+            return False
+        return "\nState:\tZ" not in state  # a zombie has ended
+
+    deadline = time.monotonic() + 10
+    while alive() and time.monotonic() < deadline:
+        time.sleep(0.1)
+    running = alive()
+    if running:
+        os.kill(worker, 9)
+    assert not running

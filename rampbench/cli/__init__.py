@@ -6,14 +6,15 @@ one line to stderr and exit with code 2; nothing existing is overwritten.
 The package, by concern: :mod:`.app` (the app, its one-line errors and the shared
 pieces), :mod:`.reporting` (``list``, ``report``), :mod:`.evaluating` (``evaluate``,
 ``render``, ``diagnose``), :mod:`.training` (``train``, ``ablate``, ``tune``,
-``reproduce``). Importing it registers every command.
+``reproduce``), :mod:`.verifying` (``verify``, ``slim``). Importing it registers every
+command.
 """
 
 from __future__ import annotations
 
 import sys
 
-from rampbench.cli import evaluating, reporting, training  # noqa: F401  (register the commands)
+from rampbench.cli import evaluating, reporting, training, verifying  # noqa: F401  (register)
 from rampbench.cli.app import app, err
 from rampbench.cli.reporting import report
 from rampbench.cli.training import reproduce, train

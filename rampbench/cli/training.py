@@ -288,7 +288,9 @@ def reproduce(
     seed_batch: SeedBatchOption = 10,
 ) -> None:
     """Everything: reference evaluations, every learning method and the paper's
-    ablations on both scenarios over the profile's seeds, then the report."""
+    ablations on both scenarios over the profile's seeds (and its extra variants), then
+    the report; runs of the seeds past the profile's ``weights_seeds`` keep their
+    weights' digest instead of the weights."""
     import time as _time
 
     from rampbench.config import PROFILES
@@ -305,6 +307,12 @@ def reproduce(
     for part in phases(seed_batches(reproduce_grid(profile, reference_episodes), seed_batch)):
         results += run_grid(part, out_dir, workers, backend, address)
     report(root=out_dir, out_dir=out_dir, formats="md,csv,tex")
+    keep = PROFILES[profile].weights_seeds
+    if keep is not None:  # the other seeds keep their weights' sha256 (rampbench verify)
+        from rampbench.verification import slim_root
+
+        slimmed, _ = slim_root(out_dir, keep)
+        err.print(f"left out the weights of {len(slimmed)} runs of seed {keep} and above")
     wall = _time.perf_counter() - start
     # every invocation on this root, so that a grid resumed over several sessions still
     # adds up to its measured wall time

@@ -1,0 +1,156 @@
+"""A run checked against a retraining of it, and a results root kept lean.
+
+A run is a function of the code, its ``config.json`` and the seeds it was trained with:
+training is deterministic, and a seed batch rounds floats as a batch
+(``docs/scaling.md``, "Seed batches"), so the record names the batch
+(``seed_batch``). :func:`verify_run` trains that batch again in a scratch folder, by the
+path every run takes, and compares what the run recorded: every training row (wall
+times aside), the validations, the selection and the selected weights' sha256. That
+check is what lets a results root keep the weights of a few seeds only
+(:func:`slim_root`): for the others the digest in ``selection.json`` stands for them;
+rows are kept gzip-compressed there.
+"""
+
+from __future__ import annotations
+
+import json
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+from rampbench.config import EnvSettings
+from rampbench.evaluation import git_commit
+from rampbench.files import compress_rows, file_sha256, read_csv_rows, write_json
+from rampbench.jobs import run_conditions
+
+# what depends on the machine and its load, not on the code and the configuration
+WALL_TIMES = frozenset({"wall_time_s", "episode_time_s"})
+WEIGHTS = ("policy.pt", "last_policy.pt")
+
+
+@dataclass(frozen=True)
+class Check:
+    """One recorded file against its retraining."""
+
+    name: str
+    same: bool
+    detail: str = ""
+
+
+def verify_run(folder: Path, scratch: Path | None = None) -> list[Check]:
+    """Retrain the run in ``folder`` (with the seeds of its batch) and compare; one
+    :class:`Check` per recorded file. ``scratch``: where the retraining goes (a
+    temporary folder, removed after)."""
+    from rampbench.seed_batch import train_seeds  # training's imports only when used
+
+    config = json.loads((folder / "config.json").read_text())
+    seed = int(config["seed"])
+    batch = [int(s) for s in config.get("seed_batch", [seed])]
+    validation = config["validation"]
+    with tempfile.TemporaryDirectory(dir=scratch) as tmp:
+        outs = [Path(tmp) / f"seed{s}" for s in batch]
+        errors = train_seeds(
+            config["method"], EnvSettings(**config["env_settings"]), outs, batch,
+            episodes=int(config["episodes"]), variant=config["variant"] or None,
+            profile=config["profile"], checkpoint_every=int(config["checkpoint_every"]),
+            method_config=config["method_config"], validate_every=int(validation["every"]),
+            validate_episodes=int(validation["episodes"]),
+        )  # fmt: skip
+        again = outs[batch.index(seed)]
+        error = errors[batch.index(seed)]
+        if error is not None:
+            return [Check("training", False, f"the retraining stopped: {error}")]
+        checks = [
+            _rows(folder, again, "train_episodes.csv"),
+            _rows(folder, again, "validation.csv"),
+            _selection(folder, again),
+            _weights(folder, again),
+        ]
+    trained_at, now = config.get("git_commit", ""), git_commit()
+    if trained_at != now or config.get("resumes"):
+        resumed = [r.get("git_commit", "") for r in config.get("resumes", [])]
+        checks.append(Check("code", trained_at == now and all(c == now for c in resumed),
+                            f"trained at {trained_at or '?'}"
+                            + (f", resumed at {', '.join(resumed)}" if resumed else "")
+                            + f"; retrained at {now or '?'}"))  # fmt: skip
+    return checks
+
+
+def _rows(folder: Path, again: Path, name: str) -> Check:
+    recorded, retrained = read_csv_rows(folder / name), read_csv_rows(again / name)
+    if len(recorded) != len(retrained):
+        return Check(name, False, f"{len(recorded)} rows recorded, {len(retrained)} retrained")
+    for k, (a, b) in enumerate(zip(recorded, retrained, strict=True)):
+        for column in a.keys() | b.keys():
+            if column not in WALL_TIMES and a.get(column) != b.get(column):
+                return Check(name, False, f"row {k}, {column}: recorded {a.get(column)!r}, "
+                                          f"retrained {b.get(column)!r}")  # fmt: skip
+    return Check(name, True, f"{len(recorded)} rows")
+
+
+def _selection(folder: Path, again: Path) -> Check:
+    recorded = json.loads((folder / "selection.json").read_text())
+    retrained = json.loads((again / "selection.json").read_text())
+    recorded.pop("policy_sha256", None)  # compared with the weights
+    retrained.pop("policy_sha256", None)
+    if recorded != retrained:
+        return Check("selection.json", False, f"recorded {recorded}, retrained {retrained}")
+    return Check("selection.json", True, f"episode {recorded['episode']}")
+
+
+def recorded_digest(folder: Path) -> str | None:
+    """The sha256 of the run's selected weights: of ``policy.pt``, or the one its
+    ``selection.json`` keeps when the weights were left out (None: neither)."""
+    if (folder / "policy.pt").exists():
+        return file_sha256(folder / "policy.pt")
+    return json.loads((folder / "selection.json").read_text()).get("policy_sha256")
+
+
+def _weights(folder: Path, again: Path) -> Check:
+    recorded, retrained = recorded_digest(folder), file_sha256(again / "policy.pt")
+    if recorded is None:
+        return Check("policy.pt", False, "neither the weights nor their digest are recorded")
+    if recorded != retrained:
+        return Check(
+            "policy.pt", False, f"sha256 recorded {recorded[:12]}, retrained {retrained[:12]}"
+        )
+    return Check("policy.pt", True, f"sha256 {recorded[:12]}")
+
+
+def slim_root(root: Path, keep_seeds: int) -> tuple[list[Path], list[tuple[Path, str]]]:
+    """Keep a results root small: every finished run under ``root/runs`` (its
+    evaluation and every named condition's made) keeps its training and evaluation rows
+    gzip-compressed, and leaves out its weights when its seed is ``keep_seeds`` or more
+    (their digest stays in ``selection.json``); every finished reference evaluation
+    keeps its rows compressed. The report and ``verify`` read either form. Returns (the
+    runs slimmed, the runs kept as they are, with why)."""
+    slimmed: list[Path] = []
+    kept: list[tuple[Path, str]] = []
+    for config_path in sorted((root / "runs").glob("*/*/seed*/config.json")):
+        run, config = config_path.parent, json.loads(config_path.read_text())
+        missing = [c for c in run_conditions(config["profile"])
+                   if not (run / "conditions" / c / "eval_summary.json").exists()]  # fmt: skip
+        if not (run / "DONE").exists():
+            kept.append((run, "not finished"))
+            continue
+        if missing:
+            kept.append((run, f"conditions to evaluate: {', '.join(missing)}"))
+            continue
+        changed = False
+        if int(config["seed"]) >= keep_seeds and any((run / n).exists() for n in WEIGHTS):
+            selection = json.loads((run / "selection.json").read_text())
+            if "policy_sha256" not in selection:  # a run trained before digests were kept
+                selection["policy_sha256"] = file_sha256(run / "policy.pt")
+                write_json(run / "selection.json", selection, sort_keys=True)
+            for name in WEIGHTS:
+                (run / name).unlink(missing_ok=True)
+            changed = True
+        rows = [run / "train_episodes.csv", run / "eval_episodes.csv",
+                *(c.with_name("eval_episodes.csv")
+                  for c in sorted((run / "conditions").glob("*/eval_summary.json")))]  # fmt: skip
+        changed = any([compress_rows(path) for path in rows]) or changed
+        if changed:
+            slimmed.append(run)
+    for summary in sorted((root / "reference").glob("*/*/*/eval_summary.json")):
+        compress_rows(summary.with_name("eval_episodes.csv"))
+    return slimmed, kept

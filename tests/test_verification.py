@@ -1,0 +1,95 @@
+"""A run against its retraining (``rampbench verify``) and lean results roots
+(``rampbench slim``)."""
+
+from __future__ import annotations
+
+import csv
+import json
+
+from typer.testing import CliRunner
+
+from rampbench.cli import app
+from rampbench.config import EnvSettings
+from rampbench.runs import complete_runs
+from rampbench.verification import recorded_digest, slim_root, verify_run
+
+
+def _batch(root):
+    """Two seeds of HIDS-DRL (the cheapest learner) trained as one batch, validated and
+    evaluated: root/runs/cut-in/hids-drl/seed{0,1}."""
+    folders = [root / "runs" / "cut-in" / "hids-drl" / f"seed{s}" for s in (0, 1)]
+    results = complete_runs("hids-drl", EnvSettings(scenario="cut-in"), folders, [0, 1],
+                            eval_episodes=1, episodes=3, validate_every=2,
+                            validate_episodes=1, method_config={"learning_starts": 16})  # fmt: skip
+    assert not any(isinstance(r, Exception) for r in results)
+    return folders
+
+
+def _report(root, out):
+    """The report's tables from ``root`` (written into ``out``)."""
+    from rampbench.report import write_report
+
+    write_report(root, out, {"md", "csv"})
+    return {name: (out / name).read_text() for name in ("tables.md", "runs.md", "tables.csv")}
+
+
+def test_a_batch_seed_verifies_and_a_changed_row_or_digest_does_not(tmp_path):
+    seed0, seed1 = _batch(tmp_path)
+    config = json.loads((seed1 / "config.json").read_text())
+    assert config["seed_batch"] == [0, 1]  # the batch is part of the record
+    checks = {c.name: c for c in verify_run(seed1)}
+    assert all(c.same for c in checks.values()), checks
+    assert set(checks) >= {"train_episodes.csv", "validation.csv", "selection.json", "policy.pt"}
+
+    # a recorded row changed (not a wall time): the retraining tells
+    path = seed1 / "train_episodes.csv"
+    with open(path, newline="", encoding="utf-8") as fh:
+        rows = list(csv.DictReader(fh))
+    rows[2]["reward"] = str(float(rows[2]["reward"]) + 1.0)
+    rows[1]["wall_time_s"] = "12345"  # the machine's, never compared
+    with open(path, "w", newline="", encoding="utf-8") as fh:
+        writer = csv.DictWriter(fh, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    checks = {c.name: c for c in verify_run(seed1)}
+    assert not checks["train_episodes.csv"].same
+    assert "row 2, reward" in checks["train_episodes.csv"].detail
+    assert checks["policy.pt"].same and checks["selection.json"].same
+
+
+def test_slim_keeps_the_first_seeds_weights_and_the_others_digests(tmp_path):
+    seed0, seed1 = _batch(tmp_path)
+    digest = recorded_digest(seed1)
+    before = _report(tmp_path, tmp_path / "before")
+    slimmed, kept = slim_root(tmp_path, keep_seeds=1)
+    assert slimmed == [seed0, seed1] and kept == []  # both runs' rows compressed
+    assert (seed0 / "policy.pt").exists() and not (seed1 / "policy.pt").exists()
+    assert recorded_digest(seed1) == digest  # selection.json's
+    for run in (seed0, seed1):
+        assert (run / "train_episodes.csv.gz").exists() and not (
+            run / "train_episodes.csv"
+        ).exists()
+        assert (run / "eval_episodes.csv.gz").exists()
+    assert _report(tmp_path, tmp_path / "after") == before  # the report reads either form
+    assert slim_root(tmp_path, keep_seeds=1) == ([], [])  # nothing left to do
+
+    runner = CliRunner()
+    ok = runner.invoke(app, ["verify", "--run", str(seed1)])
+    assert ok.exit_code == 0, ok.output
+    assert "policy.pt: same" in ok.output
+
+    selection = json.loads((seed1 / "selection.json").read_text())
+    selection["policy_sha256"] = "0" * 64
+    (seed1 / "selection.json").write_text(json.dumps(selection))
+    bad = runner.invoke(app, ["verify", "--run", str(seed1)])
+    assert bad.exit_code == 1 and "policy.pt: DIFFERS" in bad.output
+
+
+def test_slim_keeps_the_weights_a_condition_still_needs(tmp_path):
+    seed0, seed1 = _batch(tmp_path)
+    config = json.loads((seed1 / "config.json").read_text())
+    config["profile"] = "paper"  # a profile whose runs are evaluated under every condition
+    (seed1 / "config.json").write_text(json.dumps(config))
+    slimmed, kept = slim_root(tmp_path, keep_seeds=1)
+    assert slimmed == [seed0] and kept[0][0] == seed1 and "conditions to evaluate" in kept[0][1]
+    assert (seed1 / "policy.pt").exists() and (seed1 / "train_episodes.csv").exists()
