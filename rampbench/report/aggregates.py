@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from rampbench.report import frames
 from rampbench.report.folders import Run, condition_of
 from rampbench.scenarios.conditions import condition_names
 
@@ -116,24 +117,24 @@ def aggregates_markdown(runs: list[Run]) -> list[str]:
         out += [
             f"### {scenario}: {len(tasks)} conditions",
             "",
-            "| configuration | runs | mean success % [95 % CI] | IQM success % [95 % CI] |",
-            "|---|---|---|---|",
         ]
+        cells = []
         for label in sorted(scores):
             (m, m_lo, m_hi), (q, q_lo, q_hi) = 100 * estimates[label]
-            out.append(
-                f"| {label} | {len(scores[label])} | {m:.1f} [{m_lo:.1f}, {m_hi:.1f}] |"
-                f" {q:.1f} [{q_lo:.1f}, {q_hi:.1f}] |"
-            )
+            cells.append([label, str(len(scores[label])), f"{m:.1f} [{m_lo:.1f}, {m_hi:.1f}]",
+                          f"{q:.1f} [{q_lo:.1f}, {q_hi:.1f}]"])  # fmt: skip
+        columns = ["configuration", "runs", "mean success % [95 % CI]", "IQM success % [95 % CI]"]
+        out += frames.markdown(frames.table(columns, cells))
         pairs = {
             f"{label.split('+')[0]} > {label}": (scores[label.split("+")[0]], scores[label])
             for label in sorted(scores)
             if "+" in label and label.split("+")[0] in scores
         }
         if pairs:
-            out += ["", "| comparison | P(improvement) [95 % CI] |", "|---|---|"]
-            for name, (p, lo, hi) in improvement_estimates(pairs).items():
-                out.append(f"| {name} | {p:.2f} [{lo:.2f}, {hi:.2f}] |")
+            cells = [[name, f"{p:.2f} [{lo:.2f}, {hi:.2f}]"]
+                     for name, (p, lo, hi) in improvement_estimates(pairs).items()]  # fmt: skip
+            out += ["", *frames.markdown(frames.table(["comparison", "P(improvement) [95 % CI]"],
+                                                      cells))]  # fmt: skip
         out.append("")
     return out
 

@@ -1,15 +1,16 @@
 """Reading evaluation folders (``eval_episodes.csv`` + ``eval_summary.json``) and run
-folders (config, training and validation rows, selection, evaluation).
+folders (config, training and validation rows, selection, evaluation); rows kept
+compressed (``.csv.gz``, ``rampbench slim``) read alike.
 """
 
 from __future__ import annotations
 
-import csv
 import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from rampbench.files import read_csv_rows, rows_file
 from rampbench.scenarios.conditions import condition_names
 
 # the tables' order: the previous version's conditions first (as they were), then the
@@ -58,12 +59,8 @@ def load_evaluations(root: Path) -> list[Evaluation]:
     """Every complete evaluation folder below ``root`` (both files present)."""
     found = []
     for summary in sorted(root.rglob("eval_summary.json")):
-        episodes = summary.with_name("eval_episodes.csv")
-        if not episodes.exists():
-            continue
+        rows = read_rows(summary.with_name("eval_episodes.csv"))
         settings = json.loads(summary.read_text(encoding="utf-8"))
-        with open(episodes, newline="", encoding="utf-8") as fh:
-            rows = [{k: number(v) for k, v in r.items()} for r in csv.DictReader(fh)]
         if rows:
             found.append(Evaluation(summary.parent, settings, rows))
     return found
@@ -97,10 +94,8 @@ class Run:
 
 
 def read_rows(path: Path) -> list[dict]:
-    if not path.exists():
-        return []
-    with open(path, newline="", encoding="utf-8") as fh:
-        return [{k: number(v) for k, v in r.items()} for r in csv.DictReader(fh)]
+    """A CSV's rows (or its compressed twin's, ``files.read_csv_rows``), numbers parsed."""
+    return [{k: number(v) for k, v in r.items()} for r in read_csv_rows(path)]
 
 
 def load_runs(root: Path) -> list[Run]:
@@ -109,7 +104,7 @@ def load_runs(root: Path) -> list[Run]:
     runs = []
     for config_path in sorted(root.rglob("config.json")):
         folder = config_path.parent
-        if not (folder / "train_episodes.csv").exists():
+        if rows_file(folder / "train_episodes.csv") is None:
             continue
         done = (folder / "DONE").exists()
         runs.append(

@@ -1,6 +1,7 @@
 """Paired comparisons on common episodes: every trained row against the best constant
-policy and the privileged driver of its condition, and the full method against each of
-its variants, on the episode seeds both were evaluated on.
+policy and the privileged driver of its condition, the full method against each of its
+variants, and PER-HRL against each baseline, on the episode seeds both were evaluated
+on.
 
 A comparison of A with B reads each one's success (1 or 0) per training seed and common
 episode; its difference is the mean over the episodes of A's seed-mean minus B's. Its
@@ -27,6 +28,7 @@ import math
 import numpy as np
 from scipy import stats
 
+from rampbench.report import frames
 from rampbench.report.folders import Evaluation, Run, condition_of
 from rampbench.scenarios.conditions import condition_names
 
@@ -143,6 +145,8 @@ def comparisons(table: dict[tuple, Outcomes], scenario: str, condition: str) -> 
         pairs += [(m, "privileged") for m in trained]
     pairs += [(full, m) for m in trained if "+" in m
               for full in [m.split("+")[0]] if full in here]  # fmt: skip
+    if "per-hrl" in here:  # the method against each baseline
+        pairs += [("per-hrl", m) for m in trained if m != "per-hrl" and "+" not in m]
     out: list[dict] = []
     for a, b in pairs:
         common = sorted(set.intersection(*(set(x) for x in (*here[a].values(), *here[b].values()))))
@@ -160,13 +164,20 @@ def comparisons(table: dict[tuple, Outcomes], scenario: str, condition: str) -> 
     return out
 
 
-def paired_markdown(runs: list[Run], references: list[Evaluation]) -> list[str]:
-    """The section: per scenario and condition with a trained row, its comparisons."""
+def paired_tables(runs: list[Run], references: list[Evaluation]) -> dict[tuple, list[dict]]:
+    """(scenario, condition) -> its comparisons, for every named condition with a
+    trained row, in the report's order."""
     table = outcome_table(runs, references)
     order = {name: k for k, name in enumerate(condition_names())}
     keys = sorted({(s, c) for (s, c, m), o in table.items() if -1 not in o and c in order},
                   key=lambda k: (k[0], order[k[1]]))  # fmt: skip
-    if not keys:
+    return {key: rows for key in keys if (rows := comparisons(table, *key))}
+
+
+def paired_markdown(tables: dict[tuple, list[dict]]) -> list[str]:
+    """The section: per scenario and condition with a trained row, its comparisons
+    (:func:`paired_tables`)."""
+    if not tables:
         return []
     out = [
         "## Paired comparisons on common episodes",
@@ -183,28 +194,25 @@ def paired_markdown(runs: list[Run], references: list[Evaluation]) -> list[str]:
         "comparisons; – where undefined (every seed alike).",
         "",
     ]
-    for scenario, condition in keys:
-        rows = comparisons(table, scenario, condition)
-        if not rows:
-            continue
+    for (scenario, condition), rows in tables.items():
         out += [
             f"### {scenario}, {condition}",
             "",
-            "| A − B | seeds | common episodes | difference, points [95 % CI] |"
-            " p (Holm) | detectable at 3 / 10 seeds |",
-            "|---|---|---|---|---|---|",
         ]
-        for r in rows:
-            out.append(
-                f"| {r['a']} − {r['b']} | {r['seeds']} | {r['episodes']} |"
-                f" {r['diff']:+.1f} [{r['lo']:+.1f}, {r['hi']:+.1f}] |"
-                f" {_p(r['p_holm'])} | {_points(r['mdd3'])} / {_points(r['mdd10'])} |"
-            )
-        out.append("")
+        columns = ["A − B", "seeds", "common episodes", "difference, points [95 % CI]",
+                   "p (Holm)", "detectable at 3 / 10 seeds"]  # fmt: skip
+        cells = [
+            [f"{r['a']} − {r['b']}", r["seeds"], str(r["episodes"]),
+             f"{r['diff']:+.1f} [{r['lo']:+.1f}, {r['hi']:+.1f}]", p_value_text(r["p_holm"]),
+             f"{_points(r['mdd3'])} / {_points(r['mdd10'])}"]
+            for r in rows
+        ]  # fmt: skip
+        out += [*frames.markdown(frames.table(columns, cells)), ""]
     return out
 
 
-def _p(value: float) -> str:
+def p_value_text(value: float) -> str:
+    """A p-value as the tables print it: – where undefined, < 0.001, else 3 decimals."""
     if math.isnan(value):
         return "–"
     return "< 0.001" if value < 0.001 else f"{value:.3f}"

@@ -28,7 +28,7 @@ def reference_provenance(evaluations: list[Evaluation], root: Path) -> list[str]
 def provenance(runs: list[Run], references: list[Evaluation], root: Path) -> list[str]:
     """What the tables are made of: profile, seeds, episodes, versions, commits, and how
     many runs of the profile's grid are complete."""
-    from rampbench.jobs import expected_runs
+    from rampbench.jobs import expected_runs, run_conditions
 
     done = [r for r in runs if r.eval]
     profiles = sorted({str(r.config.get("profile", "?")) for r in runs}) or ["none"]
@@ -61,6 +61,7 @@ def provenance(runs: list[Run], references: list[Evaluation], root: Path) -> lis
     expected = [expected_runs(p) for p in profiles if p in ("smoke", "quick", "paper")]
     of = f" of the {sum(expected)} in the {'/'.join(profiles)} grid" if expected else ""
     n_conditions = sum(len(r.conditions) for r in done)
+    wanted_conditions = sum(len(run_conditions(str(r.config.get("profile")))) for r in done)
     condition_eps = sorted({int(c["episodes"]) for c in condition_summaries})
 
     def join(xs) -> str:
@@ -71,8 +72,8 @@ def provenance(runs: list[Run], references: list[Evaluation], root: Path) -> lis
         f"reference evaluations in `reference/`).",
         "",
         f"- Profile: {join(profiles)}; complete runs: {len(done)}{of}; their evaluations "
-        f"under the obstacle variant and low / high density: {n_conditions} of "
-        f"{3 * len(done)}.",
+        f"under the named conditions: {n_conditions}"
+        + (f" of {wanted_conditions}." if wanted_conditions else " (the profile asks for none)."),
         f"- Training: {join(train_eps)} episodes per run; seeds {join(seeds)}.",
         f"- Evaluation: {join(eval_eps)} greedy episodes per run on held-out seeds from "
         f"10000; under the conditions: {join(condition_eps)}; references: {join(ref_eps)} "

@@ -220,3 +220,10 @@ def interval(row: dict, key: str) -> tuple[float, float, float]:
     if row["kind"] == "trained" and len(vals) > 1:
         return (mean, *metrics.bootstrap_ci(vals))
     return mean, math.nan, math.nan
+
+
+def best_constant(rows: list[dict]) -> dict | None:
+    """Of ``rows`` (one scenario and condition), the constant policy with the highest
+    mean success: the floor that never looks at traffic (None: none evaluated)."""
+    constants = [r for r in rows if r["method"].startswith("constant+")]
+    return max(constants, key=lambda r: interval(r, "success")[0], default=None)

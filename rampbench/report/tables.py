@@ -4,20 +4,24 @@ ordering and formatting: the same folders give byte-identical files).
 
 from __future__ import annotations
 
-import csv
-import io
 import json
 import math
 from pathlib import Path
 
+import pandas as pd
+
 from rampbench import metrics, shared_parts
+from rampbench.report import frames
 from rampbench.report.aggregates import aggregates_markdown
+from rampbench.report.findings import findings_markdown
 from rampbench.report.folders import Evaluation, Run, training_minutes
-from rampbench.report.paired import paired_markdown
+from rampbench.report.learning import THRESHOLD, learning_rows
+from rampbench.report.paired import paired_markdown, paired_tables
 from rampbench.report.provenance import provenance, reference_provenance
 from rampbench.report.statistics import (
     STATS,
     TABLES,
+    best_constant,
     condition_rows,
     extended_rows,
     interval,
@@ -57,32 +61,26 @@ def reference_markdown(evaluations: list[Evaluation], root: Path) -> str:
         "Success % with its 95 % Wilson interval; ΔV is the mean over episodes with a "
         "completed lane change (how many in brackets); rates over all episodes.",
         "",
-        "| scenario | condition | method | episodes | success % [95 % CI] | collision % |"
-        " timeout % | off-road % | ΔV km/h (n) | mean speed km/h | lane changes |"
-        " time to goal s | min TTC s | max jerk m/s³ |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
-    for r in rows:
-        lines.append(
-            f"| {r['scenario']} | {r['condition']} | {r['method']} | {r['episodes']} |"
-            f" {fmt(r['success_pct'])} [{fmt(r['success_ci95_lo'])}, "
-            f"{fmt(r['success_ci95_hi'])}] | {fmt(r['collision_pct'])} |"
-            f" {fmt(r['timeout_pct'])} | {fmt(r['off_road_pct'])} |"
-            f" {fmt(r['speed_impact_kmh'])} ({r['episodes_with_dv']}) |"
-            f" {fmt(r['mean_speed_kmh'])} | {fmt(r['lane_changes_per_episode'], 2)} |"
-            f" {fmt(r['time_to_goal_s'])} | {fmt(r['min_ttc_s'], 2)} |"
-            f" {fmt(r['max_abs_jerk'])} |"
-        )
+    columns = ["scenario", "condition", "method", "episodes", "success % [95 % CI]",
+               "collision %", "timeout %", "off-road %", "ΔV km/h (n)", "mean speed km/h",
+               "lane changes", "time to goal s", "min TTC s", "max jerk m/s³"]  # fmt: skip
+    cells = [
+        [r["scenario"], r["condition"], r["method"], str(r["episodes"]),
+         f"{fmt(r['success_pct'])} [{fmt(r['success_ci95_lo'])}, {fmt(r['success_ci95_hi'])}]",
+         fmt(r["collision_pct"]), fmt(r["timeout_pct"]), fmt(r["off_road_pct"]),
+         f"{fmt(r['speed_impact_kmh'])} ({r['episodes_with_dv']})", fmt(r["mean_speed_kmh"]),
+         fmt(r["lane_changes_per_episode"], 2), fmt(r["time_to_goal_s"]),
+         fmt(r["min_ttc_s"], 2), fmt(r["max_abs_jerk"])]
+        for r in rows
+    ]  # fmt: skip
+    lines += frames.markdown(frames.table(columns, cells))
     return "\n".join(lines) + "\n"
 
 
 def reference_csv(evaluations: list[Evaluation]) -> str:
-    buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=list(COLUMNS), lineterminator="\n")
-    w.writeheader()
-    for r in reference_rows(evaluations):
-        w.writerow({k: (f"{v:.4f}" if isinstance(v, float) else v) for k, v in r.items()})
-    return buf.getvalue()
+    frame = pd.DataFrame(reference_rows(evaluations), columns=list(COLUMNS))
+    return frames.csv_text(frame)
 
 
 def runs_markdown(runs: list[Run], root: Path) -> str:
@@ -99,12 +97,12 @@ def runs_markdown(runs: list[Run], root: Path) -> str:
         "evaluation not), as measured on the machine that ran it. Selected: the training "
         "episode whose validated weights became `policy.pt`.",
         "",
-        "| scenario | method | seed | profile | trained episodes | training min |"
-        " last-100 training success % | best validation success % (selected episode) |"
-        " eval episodes | success % [95 % CI] | collision % | timeout % | off-road % |"
-        " ΔV km/h (n) | mean speed km/h |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
+    columns = ["scenario", "method", "seed", "profile", "trained episodes", "training min",
+               "last-100 training success %", "best validation success % (selected episode)",
+               "eval episodes", "success % [95 % CI]", "collision %", "timeout %",
+               "off-road %", "ΔV km/h (n)", "mean speed km/h"]  # fmt: skip
+    body: list[list[str]] = []
     for r in sorted(runs, key=lambda r: (r.scenario, label_order(r.label), r.seed)):
         last = r.train[-100:]
         train_succ = 100.0 * sum(x["outcome"] == "success" for x in last) / max(1, len(last))
@@ -127,8 +125,41 @@ def runs_markdown(runs: list[Run], root: Path) -> str:
             ]  # fmt: skip
         else:
             cells += ["–"] * 7
-        lines.append("| " + " | ".join(cells) + " |")
-    return "\n".join(lines) + "\n"
+        body.append(cells)
+    lines += frames.markdown(frames.table(columns, body))
+    return "\n".join(lines + learning_markdown(runs)) + "\n"
+
+
+def learning_markdown(runs: list[Run]) -> list[str]:
+    """The learning-efficiency section of ``runs.md`` (:mod:`rampbench.report.learning`);
+    nothing without validated runs."""
+    rows = learning_rows(runs)
+    if not rows:
+        return []
+    t = f"{THRESHOLD:g} %"
+    lines = [
+        "",
+        "## Learning efficiency (validation curves)",
+        "",
+        f"Episodes to {t}: the training episode of a run's first validation at {t} "
+        "success or more (median over the runs that reached it; how many did). Validation "
+        "AUC: the area under the validation success curve over the budget (0 % at episode "
+        "0, linear between validations) divided by the budget, i.e. the mean validation "
+        "success over training; mean over seeds (min–max). At 100 %: the validations that "
+        "scored every episode, of all, and the runs whose selected (best) one did: where "
+        "many do, selection chooses among ties.",
+        "",
+    ]
+    columns = ["scenario", "configuration", "runs", f"episodes to {t} (reached)",
+               "validation AUC %", "validations at 100 %", "selected at 100 %"]  # fmt: skip
+    cells = [
+        [r["scenario"], r["label"], str(r["runs"]),
+         f"{fmt(r['episodes_to_threshold'], 0)} ({r['reached']} / {r['runs']})",
+         f"{fmt(r['auc'])} ({fmt(r['auc_min'])}–{fmt(r['auc_max'])})",
+         f"{r['validations_full']} / {r['validations']}", f"{r['selected_full']} / {r['runs']}"]
+        for r in rows
+    ]  # fmt: skip
+    return lines + frames.markdown(frames.table(columns, cells))
 
 
 def selection_cell(run: Run) -> str:
@@ -212,19 +243,18 @@ def tables_markdown(runs: list[Run], references: list[Evaluation], root: Path) -
             "",
             f"## Table {table}: {scenario} {kind}",
             "",
-            "| method | n | success % (ours) | success % (paper) | ΔV km/h (ours) |"
-            " ΔV km/h (paper) | collision % | timeout % | unsafe starts % of changes |"
-            " episodes with an unsafe start % | start gap m |",
-            "|---|---|---|---|---|---|---|---|---|---|---|",
         ]
-        for r in [r for r in rows if r["table"] == table]:
-            lines.append(
-                f"| {method_cell(r)} | {n_cell(r)} | {cell(r, 'success')} |"
-                f" {fmt(r['paper_success'])} | {cell(r, 'dv')}{dv_n(r)} |"
-                f" {fmt(r['paper_dv'])} | {cell(r, 'collision')} | {cell(r, 'timeout')} |"
-                f" {cell(r, 'unsafe_changes')} | {cell(r, 'unsafe_episodes')} |"
-                f" {cell(r, 'start_gap')} |"
-            )
+        columns = ["method", "n", "success % (ours)", "success % (paper)", "ΔV km/h (ours)",
+                   "ΔV km/h (paper)", "collision %", "timeout %", "unsafe starts % of changes",
+                   "episodes with an unsafe start %", "start gap m"]  # fmt: skip
+        cells = [
+            [method_cell(r), n_cell(r), cell(r, "success"), fmt(r["paper_success"]),
+             cell(r, "dv") + dv_n(r), fmt(r["paper_dv"]), cell(r, "collision"),
+             cell(r, "timeout"), cell(r, "unsafe_changes"), cell(r, "unsafe_episodes"),
+             cell(r, "start_gap")]
+            for r in rows if r["table"] == table
+        ]  # fmt: skip
+        lines += frames.markdown(frames.table(columns, cells))
     ext = extended_rows(runs, references)
     for scenario in sorted({r["scenario"] for r in ext}):
         lines += [
@@ -239,29 +269,28 @@ def tables_markdown(runs: list[Run], references: list[Evaluation], root: Path) -
             "traffic 3; – before). Time to goal over successful episodes; min TTC capped at "
             "20 s.",
             "",
-            "| method | n | episodes | success % | IQM success % | collision % | timeout % |"
-            " off-road % | ΔV km/h (n) | ΔV observed km/h | ΔV lane-wide km/h |"
-            " merge deficit km/h |"
-            " mean speed km/h | lane changes | time to goal s | min TTC s | max jerk m/s³ |"
-            " unsafe starts % of changes | episodes with an unsafe start % | start gap m |"
-            " P(PER-HRL better) |",
-            "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
         ]
-        for r in [r for r in ext if r["scenario"] == scenario]:
-            lines.append(
-                f"| {method_cell(r)} | {n_cell(r)} | {r['episodes']} | {cell(r, 'success')} |"
-                f" {fmt(r['iqm_success'])} | {cell(r, 'collision')} |"
-                f" {cell(r, 'timeout')} | {cell(r, 'off_road')} |"
-                f" {cell(r, 'dv')}{dv_n(r)} | {cell(r, 'dv_observed')} | {cell(r, 'dv_lane')} |"
-                f" {cell(r, 'merge_deficit')} |"
-                f" {cell(r, 'mean_speed')} | {cell(r, 'lane_changes', 2)} |"
-                f" {cell(r, 'time_to_goal')} | {cell(r, 'min_ttc', 2)} |"
-                f" {cell(r, 'max_jerk')} | {cell(r, 'unsafe_changes')} |"
-                f" {cell(r, 'unsafe_episodes')} | {cell(r, 'start_gap')} |"
-                f" {fmt(r['p_full_better'], 2)} |"
-            )
+        columns = ["method", "n", "episodes", "success %", "IQM success %", "collision %",
+                   "timeout %", "off-road %", "ΔV km/h (n)", "ΔV observed km/h",
+                   "ΔV lane-wide km/h", "merge deficit km/h", "mean speed km/h",
+                   "lane changes", "time to goal s", "min TTC s", "max jerk m/s³",
+                   "unsafe starts % of changes", "episodes with an unsafe start %",
+                   "start gap m", "P(PER-HRL better)"]  # fmt: skip
+        cells = [
+            [method_cell(r), n_cell(r), str(r["episodes"]), cell(r, "success"),
+             fmt(r["iqm_success"]), cell(r, "collision"), cell(r, "timeout"),
+             cell(r, "off_road"), cell(r, "dv") + dv_n(r), cell(r, "dv_observed"),
+             cell(r, "dv_lane"), cell(r, "merge_deficit"), cell(r, "mean_speed"),
+             cell(r, "lane_changes", 2), cell(r, "time_to_goal"), cell(r, "min_ttc", 2),
+             cell(r, "max_jerk"), cell(r, "unsafe_changes"), cell(r, "unsafe_episodes"),
+             cell(r, "start_gap"), fmt(r["p_full_better"], 2)]
+            for r in ext if r["scenario"] == scenario
+        ]  # fmt: skip
+        lines += frames.markdown(frames.table(columns, cells))
     lines += ["", *conditions_markdown(runs, references)]
-    lines += paired_markdown(runs, references)
+    comparisons = paired_tables(runs, references)
+    lines += paired_markdown(comparisons)
+    lines += findings_markdown(comparisons, runs)
     lines += aggregates_markdown(runs)
     return "\n".join(lines) + "\n"
 
@@ -271,42 +300,81 @@ HEADLINE_END = "<!-- headline end -->"
 
 
 def headline_markdown(runs: list[Run], references: list[Evaluation]) -> str:
-    """Tables I and II side by side, success and ΔV only, with the paper's values and
-    how many of the grid's runs they rest on: the README's headline (``headline.md``)."""
+    """The README's headline (``headline.md``): per scenario, success on the benchmark's
+    mixture and on the paper's condition (medium density, Tables I and II) with its ΔV
+    and the paper's values, for every method beside the best constant policy (the
+    floor that never looks at traffic) and the privileged driver (the ceiling), and
+    how many of the grid's runs each row rests on."""
     table_rows = tables_rows(runs, references)
-    rows = {(r["table"], r["method"]): r for r in table_rows}
+    paper = {(r["table"], r["method"]): r for r in table_rows}
+    by_condition = {(r["scenario"], r["condition"], r["method"]): r
+                    for r in condition_rows(runs, references)}  # fmt: skip
     methods = [r["method"] for r in table_rows if r["table"] == "I"]
+    trained = [m for m in methods if paper[("I", m)]["kind"] != "reference"]
+    floors = [m for m in methods if m not in trained]
     done = [r for r in runs if r.eval and "+" not in r.label]
-    medium = [e for e in references if e.condition == "medium"]
     parts = sorted({shared_parts.of_run(r.config) for r in done}
-                   | {shared_parts.of_evaluation(e.settings) for e in medium})  # fmt: skip
-    episodes = sorted({len(r.eval) for r in done} | {len(e.rows) for e in medium})
-    lines = [
-        "| method | n | cut-in success % | (paper) | cut-in ΔV km/h | (paper) |"
-        " cut-out success % | (paper) | cut-out ΔV km/h | (paper) |",
-        "|---|---|---|---|---|---|---|---|---|---|",
-    ]
-    for method in methods:
-        cut_in, cut_out = rows[("I", method)], rows[("II", method)]
-        counts = (n_cell(cut_in), n_cell(cut_out))  # seeds per scenario, or "ref"
+                   | {shared_parts.of_evaluation(e.settings) for e in references})  # fmt: skip
+    episodes = sorted({len(r.eval) for r in done} | {len(e.rows) for e in references})
+    scenarios = (("I", "cut-in"), ("II", "cut-out"))
+
+    def floor(scenario: str, condition: str) -> dict | None:
+        return best_constant([r for (s, c, _), r in by_condition.items()
+                              if s == scenario and c == condition])  # fmt: skip
+
+    def success(scenario: str, condition: str, method: str) -> str:
+        row = by_condition.get((scenario, condition, method))
+        return "–" if row is None else cell(row, "success")
+
+    columns = ["method", "n"]
+    for _, scenario in scenarios:
+        columns += [f"{scenario} mixture success %", f"{scenario} success %",
+                    f"{scenario} success % (paper)", f"{scenario} ΔV km/h",
+                    f"{scenario} ΔV km/h (paper)"]  # fmt: skip
+    body: list[list[str]] = []
+    for method in [*trained, "best constant", "privileged", *floors]:
+        cells, counts = [], []
+        for table, scenario in scenarios:
+            if method == "best constant":
+                mix, medium = floor(scenario, MIXTURE), floor(scenario, "medium")
+                cells += [_named(mix), _named(medium), "–", "–", "–"]
+                counts.append("ref" if mix or medium else "–")
+                continue
+            row = paper.get((table, method)) or by_condition.get((scenario, "medium", method))
+            cells += [success(scenario, MIXTURE, method),
+                      "–" if row is None else cell(row, "success"),
+                      fmt(row["paper_success"]) if row and "paper_success" in row else "–",
+                      "–" if row is None else cell(row, "dv"),
+                      fmt(row["paper_dv"]) if row and "paper_dv" in row else "–"]  # fmt: skip
+            counts.append("–" if row is None else n_cell(row))
         n = "ref" if "ref" in counts else counts[0] if len(set(counts)) == 1 else " / ".join(counts)
-        lines.append(
-            f"| {method} | {n} | {cell(cut_in, 'success')} | {fmt(cut_in['paper_success'])} |"
-            f" {cell(cut_in, 'dv')} | {fmt(cut_in['paper_dv'])} |"
-            f" {cell(cut_out, 'success')} | {fmt(cut_out['paper_success'])} |"
-            f" {cell(cut_out, 'dv')} | {fmt(cut_out['paper_dv'])} |"
-        )
+        body.append([method, n, *cells])
     seeds = sorted({r.seed for r in done})
-    lines += [
+    lines = [
+        *frames.markdown(frames.table(columns, body)),
         "",
-        f"n: training seeds ({', '.join(map(str, seeds)) or 'none yet'}; a dash: not run "
-        "yet), ref: a reference evaluation; held-out episodes per evaluation: "
+        "Success on the mixture (the benchmark's traffic: drivers who may not yield, "
+        "platoons, a parked car, `docs/traffic.md`) and on the paper's condition (medium "
+        "density, the paper's Tables I and II) with its ΔV. n: training seeds "
+        f"({', '.join(map(str, seeds)) or 'none yet'}; a dash: not run yet), ref: a "
+        "reference evaluation on the same episodes. Best constant: of the nine policies "
+        "that keep one target until a change is allowed and then change at one, the best "
+        "in that column (which, in brackets); privileged: a driver that reads every "
+        "vehicle's true state and whether it yields. Held-out episodes per evaluation: "
         + (", ".join(map(str, episodes)) or "–")
         + "; shared parts "
         + (", ".join(shared_parts.describe(p) for p in parts) or "–")
-        + ". Intervals, the extended metrics and the ablations: `tables.md`.",
+        + ". Intervals, every condition, the paired comparisons and the findings: "
+        "`tables.md`.",
     ]
     return "\n".join(lines) + "\n"
+
+
+def _named(row: dict | None) -> str:
+    """A best constant policy's success, with which one it is."""
+    if row is None:
+        return "–"
+    return f"{fmt(interval(row, 'success')[0])} ({row['method'].removeprefix('constant+')})"
 
 
 def splice_headline(document: str, headline: str) -> str:
@@ -336,18 +404,16 @@ def conditions_markdown(runs: list[Run], references: list[Evaluation]) -> list[s
             "evaluation under the condition (medium: the run's own evaluation); "
             "references (ref): one evaluation.",
             "",
-            "| scenario | condition | method | n | episodes | success % | collision % |"
-            " timeout % | ΔV km/h |",
-            "|---|---|---|---|---|---|---|---|---|",
         ]
-        for r in sorted(sel, key=lambda r: (r["scenario"], label_order(r["method"]),
-                                            conditions.index(r["condition"]))):  # fmt: skip
-            out.append(
-                f"| {r['scenario']} | {r['condition']} | {r['method']} | {n_cell(r)} |"
-                f" {r['episodes']} | {cell(r, 'success')} | {cell(r, 'collision')} |"
-                f" {cell(r, 'timeout')} | {cell(r, 'dv')} |"
-            )
-        out.append("")
+        columns = ["scenario", "condition", "method", "n", "episodes", "success %",
+                   "collision %", "timeout %", "ΔV km/h"]  # fmt: skip
+        cells = [
+            [r["scenario"], r["condition"], r["method"], n_cell(r), str(r["episodes"]),
+             cell(r, "success"), cell(r, "collision"), cell(r, "timeout"), cell(r, "dv")]
+            for r in sorted(sel, key=lambda r: (r["scenario"], label_order(r["method"]),
+                                                conditions.index(r["condition"])))
+        ]  # fmt: skip
+        out += [*frames.markdown(frames.table(columns, cells)), ""]
     out += traffic_conditions_markdown(rows)
     return out[:-1]
 
@@ -374,41 +440,38 @@ def traffic_conditions_markdown(rows: list[dict]) -> list[str]:
         here = [r for r in rows if r["scenario"] == scenario and r["condition"] in order]
         for condition in sorted({r["condition"] for r in here}, key=order.__getitem__):
             sel = [r for r in here if r["condition"] == condition]
-            best = max((interval(r, "success")[0] for r in sel
-                        if r["method"].startswith("constant")), default=math.nan)  # fmt: skip
+            floor = best_constant(sel)
+            best = math.nan if floor is None else interval(floor, "success")[0]
             ceiling = next((interval(r, "success")[0] for r in sel
                             if r["method"] == "privileged"), math.nan)  # fmt: skip
             out += [
                 f"### {scenario}, {condition}: best constant {fmt(best)} %, privileged "
                 f"{fmt(ceiling)} %, headroom {fmt(ceiling - best)} points",
                 "",
-                "| method | n | episodes | success % | collision % | timeout % | ΔV km/h |",
-                "|---|---|---|---|---|---|---|",
             ]
+            cells = []
             for r in sorted(sel, key=lambda r: label_order(r["method"])):
                 below = (
                     r["kind"] == "trained"
                     and not math.isnan(best)
                     and not interval(r, "success")[0] > best
                 )
-                out.append(
-                    f"| {r['method']}{' ▽' if below else ''} | {n_cell(r)} | {r['episodes']} |"
-                    f" {cell(r, 'success')} | {cell(r, 'collision')} | {cell(r, 'timeout')} |"
-                    f" {cell(r, 'dv')} |"
-                )
-            out.append("")
+                cells.append([f"{r['method']}{' ▽' if below else ''}", n_cell(r),
+                              str(r["episodes"]), cell(r, "success"), cell(r, "collision"),
+                              cell(r, "timeout"), cell(r, "dv")])  # fmt: skip
+            columns = ["method", "n", "episodes", "success %", "collision %", "timeout %",
+                       "ΔV km/h"]  # fmt: skip
+            out += [*frames.markdown(frames.table(columns, cells)), ""]
     return out
 
 
 def tables_csv(runs: list[Run], references: list[Evaluation]) -> str:
     """Tables I-IV and the extended rows, machine-readable: mean, CI bounds, seeds."""
-    buf = io.StringIO()
     fields = ["table", "scenario", "method", "kind", "seeds", "episodes"]
     for k in STATS:
         fields += [f"{k}_mean", f"{k}_ci95_lo", f"{k}_ci95_hi"]
     fields += ["iqm_success", "p_full_better", "paper_success", "paper_dv"]
-    w = csv.DictWriter(buf, fieldnames=fields, lineterminator="\n")
-    w.writeheader()
+    body: list[dict] = []
     ext = {(r["scenario"], r["method"]): r for r in extended_rows(runs, references)}
     listed = [*tables_rows(runs, references)]
     listed += [{"table": "extended", **r, "paper_success": math.nan, "paper_dv": math.nan}
@@ -424,10 +487,8 @@ def tables_csv(runs: list[Run], references: list[Evaluation]) -> str:
         out["iqm_success"] = e["iqm_success"] if e else math.nan
         out["p_full_better"] = e["p_full_better"] if e else math.nan
         out["paper_success"], out["paper_dv"] = r["paper_success"], r["paper_dv"]
-        w.writerow({k: ("" if isinstance(v, float) and math.isnan(v)
-                        else f"{v:.4f}" if isinstance(v, float) else v)
-                    for k, v in out.items()})  # fmt: skip
-    return buf.getvalue()
+        body.append(out)
+    return frames.csv_text(pd.DataFrame(body, columns=fields))
 
 
 def tex(text: str) -> str:
@@ -444,15 +505,14 @@ def tables_latex(runs: list[Run], references: list[Evaluation], root: Path) -> s
             "\\begin{table}[t]",
             "\\centering",
             f"\\caption{{Table {table}: {scenario} {kind} (ours: mean [95\\% CI] over seeds)}}",
-            "\\begin{tabular}{lrllll}",
-            "\\toprule",
-            "method & $n$ & success \\% (ours) & success \\% (paper) & $\\Delta V$ km/h (ours)"
-            " & $\\Delta V$ km/h (paper) \\\\",
-            "\\midrule",
         ]
-        for r in [r for r in rows if r["table"] == table]:
-            cells = [r["method"], n_cell(r), cell(r, "success"), fmt(r["paper_success"]),
-                     cell(r, "dv"), fmt(r["paper_dv"])]  # fmt: skip
-            lines.append(" & ".join(tex(c) for c in cells) + " \\\\")
-        lines += ["\\bottomrule", "\\end{tabular}", "\\end{table}", ""]
+        columns = ["method", "$n$", "success \\% (ours)", "success \\% (paper)",
+                   "$\\Delta V$ km/h (ours)", "$\\Delta V$ km/h (paper)"]  # fmt: skip
+        cells = [
+            [tex(c) for c in (r["method"], n_cell(r), cell(r, "success"),
+                              fmt(r["paper_success"]), cell(r, "dv"), fmt(r["paper_dv"]))]
+            for r in rows if r["table"] == table
+        ]  # fmt: skip
+        lines += frames.latex(frames.table(columns, cells), "lrllll")
+        lines += ["\\end{table}", ""]
     return "\n".join(lines)

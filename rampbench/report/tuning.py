@@ -9,6 +9,7 @@ import math
 from collections.abc import Iterable
 from pathlib import Path
 
+from rampbench.report import frames
 from rampbench.report.folders import Run
 from rampbench.tuning import LR_SCALES, MARGIN_SE
 from rampbench.variants import LR_SCALE_VARIANTS, learning_rate_keys
@@ -133,11 +134,8 @@ def tuning_markdown(runs: list[Run], scenarios: Iterable[str], root: Path) -> st
         f"more than {MARGIN_SE:g} standard errors of the difference, the highest such scale "
         "winning.",
         "",
-        "| method | learning rates at x1 | scale | "
-        + " | ".join(scenarios)
-        + " | score | chosen |",
-        "|---|---|---|" + "---|" * len(scenarios) + "---|---|",
     ]
+    cells = []
     for method in sorted(choice):
         entry = choice[method]
         rates = ", ".join(f"{k} {v:g}" for k, v in entry["learning_rates"].items()) or "–"
@@ -147,11 +145,12 @@ def tuning_markdown(runs: list[Run], scenarios: Iterable[str], root: Path) -> st
             mark = "**yes**" if entry["chosen"] == scale else ""
             if entry["chosen"] is None and scale == LR_SCALES[-1]:
                 mark = "(incomplete)"
-            lines.append(
-                f"| {method} | {rates if scale == LR_SCALES[0] else ''} | x{scale:g} | "
-                + " | ".join(_cell(per_scenario.get(s)) for s in scenarios)
-                + f" | {_score_cell(score, entry['standard_errors'].get(scale))} | {mark} |"
-            )
+            score_text = _score_cell(score, entry["standard_errors"].get(scale))
+            per = [_cell(per_scenario.get(s)) for s in scenarios]
+            first = rates if scale == LR_SCALES[0] else ""
+            cells.append([method, first, f"x{scale:g}", *per, score_text, mark])
+    columns = ["method", "learning rates at x1", "scale", *scenarios, "score", "chosen"]
+    lines += frames.markdown(frames.table(columns, cells))
     undecided = [m for m, e in choice.items() if e["chosen"] is None]
     off_default = [m for m, e in choice.items() if e["chosen"] not in (None, 1.0)]
     lines += [""]

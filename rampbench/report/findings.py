@@ -1,0 +1,122 @@
+"""The paper's claims, each stated with what the paired comparisons show, in words.
+
+Every finding is read off :func:`rampbench.report.paired.comparisons` (the difference
+on common episodes, its two-level bootstrap interval, the seed-level Holm-adjusted p)
+and, for prioritized replay, off the validation curves (:mod:`rampbench.report.learning`).
+A comparison the grid cannot resolve is a finding too: "not detectable at this power",
+with the difference a comparison of 10 seeds a side would detect given the variance
+seen.
+"""
+
+from __future__ import annotations
+
+import math
+
+from rampbench.report.learning import THRESHOLD, learning_rows
+from rampbench.report.paired import p_value_text
+
+ALPHA = 0.05
+
+# (claim, A, B): the paper's claims as comparisons of PER-HRL with a baseline or variant
+CLAIMS: tuple[tuple[str, str, str], ...] = (
+    ("PER-HRL succeeds more often than Robust-HRL", "per-hrl", "robust-hrl"),
+    ("PER-HRL succeeds more often than D3QN-DDPG", "per-hrl", "d3qn-ddpg"),
+    ("PER-HRL succeeds more often than HIDS-DRL", "per-hrl", "hids-drl"),
+    ("the graph attention adds 0.7–1.6 points", "per-hrl", "per-hrl+no-gat"),
+    ("the safety field adds 0.7–1.6 points", "per-hrl", "per-hrl+no-safety-field"),
+    ("the LSTM adds 0.7–1.6 points", "per-hrl", "per-hrl+no-lstm"),
+    ("V2V improves decisions", "per-hrl", "per-hrl+no-v2v"),
+    ("Kalman filtering of V2V helps (ours)", "per-hrl", "per-hrl+no-kalman"),
+    ("prioritized replay helps (final success)", "per-hrl", "per-hrl+no-per"),
+)
+
+
+def verdict(row: dict) -> str:
+    """What one comparison says, in words: higher, lower, or not resolved (and why)."""
+    diff, lo, hi, p = row["diff"], row["lo"], row["hi"], row.get("p_holm", math.nan)
+    interval = f"{diff:+.1f} points [{lo:+.1f}, {hi:+.1f}]"
+    p_text = f"p {p_value_text(p)}"
+    sign = "higher" if diff > 0 else "lower"
+    if (lo > 0 or hi < 0) and not math.isnan(p) and p < ALPHA:
+        return f"{sign}: {interval}, {p_text} (Holm)"
+    if lo > 0 or hi < 0:
+        return (f"{sign} on these episodes, {interval}, but not across seeds ({p_text}, "
+                "Holm): not established")  # fmt: skip
+    mdd = row.get("mdd10", math.nan)
+    detect = "" if math.isnan(mdd) else f"; 10 seeds a side would detect {mdd:.1f}"
+    return f"not detectable at this power: {interval}, {p_text} (Holm){detect}"
+
+
+def findings_markdown(table_rows: dict[tuple[str, str], list[dict]], runs: list) -> list[str]:
+    """The findings section. ``table_rows``: (scenario, condition) -> that table's
+    comparisons (:func:`rampbench.report.paired.comparisons`); ``runs``: the run
+    folders, for the validation curves."""
+    scenarios = sorted({s for s, _ in table_rows})
+    if not scenarios:
+        return []
+    out = [
+        "## Findings: the paper's claims against the grid",
+        "",
+        "Each claim as a paired comparison on the mixture (its common episodes, as in "
+        "`Paired comparisons` above): the difference in success points with its 95 % "
+        "interval and the seed-level p, Holm-adjusted within its table. A claim holds "
+        "here when the interval excludes zero and the adjusted p is below 0.05; per "
+        "condition, how many of the named conditions show each direction by the same "
+        "rule.",
+        "",
+    ]
+    learning = {(r["scenario"], r["label"]): r for r in learning_rows(runs)}
+    for claim, a, b in CLAIMS:
+        lines = []
+        for scenario in scenarios:
+            mixture = _find(table_rows.get((scenario, "mixture"), []), a, b)
+            if mixture is None:
+                continue
+            per_condition = [
+                r for (s, c), rows in table_rows.items()
+                if s == scenario and c != "mixture" and (r := _find(rows, a, b)) is not None
+            ]  # fmt: skip
+            up = sum(_holds(r, +1) for r in per_condition)
+            down = sum(_holds(r, -1) for r in per_condition)
+            lines.append(
+                f"  - {scenario}, mixture: {verdict(mixture)}; per condition: higher in "
+                f"{up}, lower in {down}, unresolved in {len(per_condition) - up - down} "
+                f"of {len(per_condition)}."
+            )
+            if b.endswith("+no-per"):
+                lines += _efficiency(learning.get((scenario, a)), learning.get((scenario, b)),
+                                     scenario)  # fmt: skip
+        out.append(f"- **{claim}** ({a} − {b}):")
+        out += lines or ["  - not in this grid (no runs of both)."]
+    out.append("")
+    return out
+
+
+def _find(rows: list[dict], a: str, b: str) -> dict | None:
+    return next((r for r in rows if r["a"] == a and r["b"] == b), None)
+
+
+def _holds(row: dict, direction: int) -> bool:
+    p = row.get("p_holm", math.nan)
+    excludes = row["lo"] > 0 if direction > 0 else row["hi"] < 0
+    return excludes and not math.isnan(p) and p < ALPHA
+
+
+def _efficiency(full: dict | None, uniform: dict | None, scenario: str) -> list[str]:
+    """Prioritized replay on learning speed: the validation curves' AUC and episodes to
+    the threshold, PER-HRL against uniform replay (descriptive: seed ranges, no test)."""
+    if full is None or uniform is None:
+        return []
+    t = f"{THRESHOLD:g} %"
+    return [
+        f"  - {scenario}, learning speed: validation AUC {full['auc']:.1f} % "
+        f"({full['auc_min']:.1f}–{full['auc_max']:.1f}) with prioritized replay, "
+        f"{uniform['auc']:.1f} % ({uniform['auc_min']:.1f}–{uniform['auc_max']:.1f}) "
+        f"uniform; episodes to {t} (median): {_episodes(full)} against {_episodes(uniform)}."
+    ]
+
+
+def _episodes(row: dict) -> str:
+    e = row["episodes_to_threshold"]
+    reached = f"{row['reached']} of {row['runs']} runs"
+    return f"never ({reached})" if math.isnan(e) else f"{e:.0f} ({reached})"

@@ -1,0 +1,50 @@
+"""The findings section's words and the validation-curve measures, on cases with known
+answers."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from rampbench.report.findings import findings_markdown, verdict
+from rampbench.report.learning import episodes_to_threshold, validation_auc
+
+CURVE = [{"episode": 100, "success_rate": 50.0}, {"episode": 200, "success_rate": 90.0},
+         {"episode": 300, "success_rate": 100.0}]  # fmt: skip
+
+
+def test_episodes_to_threshold_and_the_validation_auc_by_hand():
+    assert episodes_to_threshold(CURVE, 80.0) == 200.0
+    assert math.isnan(episodes_to_threshold(CURVE[:1], 80.0))  # never reached
+    # trapezoids from (0, 0): 100·25 + 100·70 + 100·95 = 19 000, over 300 episodes
+    assert validation_auc(CURVE, 300) == pytest.approx(19000 / 300)
+    assert math.isnan(validation_auc([], 300))
+
+
+def _row(a, b, diff, lo, hi, p, mdd10=4.0):
+    return {"a": a, "b": b, "diff": diff, "lo": lo, "hi": hi, "p_holm": p, "mdd10": mdd10}
+
+
+def test_a_verdict_needs_the_interval_and_the_seed_level_test():
+    assert verdict(_row("x", "y", 5.0, 2.0, 8.0, 0.01)).startswith("higher: +5.0 points")
+    assert verdict(_row("x", "y", -5.0, -8.0, -2.0, 0.01)).startswith("lower:")
+    interval_only = verdict(_row("x", "y", 5.0, 2.0, 8.0, 0.2))
+    assert "not established" in interval_only and "p 0.200" in interval_only
+    unresolved = verdict(_row("x", "y", 1.0, -2.0, 4.0, 0.6, mdd10=4.9))
+    assert unresolved.startswith("not detectable at this power") and "detect 4.9" in unresolved
+
+
+def test_findings_state_each_claim_per_scenario_and_count_the_conditions():
+    tables = {
+        ("cut-in", "mixture"): [_row("per-hrl", "per-hrl+no-gat", 15.2, 8.2, 22.5, 0.01)],
+        ("cut-in", "obstacle"): [_row("per-hrl", "per-hrl+no-gat", 20.0, 10.0, 30.0, 0.001)],
+        ("cut-in", "platoon"): [_row("per-hrl", "per-hrl+no-gat", -1.0, -9.0, 7.0, 0.8)],
+    }
+    text = "\n".join(findings_markdown(tables, []))
+    gat = text.split("**the graph attention adds 0.7–1.6 points**")[1].split("\n- **")[0]
+    assert "cut-in, mixture: higher: +15.2 points [+8.2, +22.5], p 0.010 (Holm)" in gat
+    assert "higher in 1, lower in 0, unresolved in 1 of 2" in gat
+    robust = text.split("**PER-HRL succeeds more often than Robust-HRL**")[1].split("\n- **")[0]
+    assert "not in this grid" in robust
+    assert findings_markdown({}, []) == []
