@@ -88,8 +88,10 @@ class HIDSDRL(TorchStateMixin, Method):
             "ids_every": 2,  # ours: decisions per IDS choice (1 Hz)
             "ids_min": 5.0,  # [m/s] ours
             "gamma": 0.99,
-            "actor_lr": 1e-3,
-            "critic_lr": 1e-3,
+            # ours: 1e-3 halved by the same-budget learning-rate sweep on traffic 4
+            # (results/tune: x0.5 scored 50.0 against x1's 30.0, cut-in 36.7 against 0.0)
+            "actor_lr": 5e-4,
+            "critic_lr": 5e-4,
             "tau": 0.005,
             "batch_size": 64,
             "buffer_size": 50_000,

@@ -3,6 +3,7 @@ variants that scale every method's rates, the choice rule, and ``rampbench tune`
 
 import json
 import math
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -26,6 +27,12 @@ from rampbench.tuning import LR_SCALES, tuning_grid
 from rampbench.variants import CONSTANT_VARIANTS, VARIANTS, learning_rate_keys, method_overrides
 
 LEARNERS = [m for m, cls in available_methods().items() if cls.trainable]
+
+
+def unpadded(markdown: str) -> str:
+    """A Markdown table without the padding that aligns its columns (pandas' writer pads
+    each cell to its column's width)."""
+    return re.sub(r" +\|", " |", markdown)
 
 
 def optimizer_rates(agent) -> list[float]:
@@ -122,7 +129,7 @@ def test_a_scale_replaces_the_default_only_when_clearly_better():
     runs.append(fake_run("c", "lr-x2", "cut-out", [50.0] * 3))
     assert choose(runs, ["cut-in", "cut-out"])["c"]["chosen"] == 1.0  # a three-way tie
     text = tuning_markdown(runs, ["cut-in", "cut-out"], Path("results/tune/runs"))
-    assert "| a | lr 0.001 | x0.5 | 100.0 | 100.0 | 100.0 ± 1.1 | **yes** |" in text
+    assert "| a | lr 0.001 | x0.5 | 100.0 | 100.0 | 100.0 ± 1.1 | **yes** |" in unpadded(text)
     assert "differs from the swept default for: a (x0.5)" in text and "b (x" not in text
 
 
@@ -164,7 +171,7 @@ def test_tune_command_trains_each_scale_and_writes_the_sweep_table(tmp_path):
         rates[name] = json.loads((folder / "config.json").read_text())["method_config"]["upper_lr"]
     assert rates["d3qn-ddpg+lr-x0.5"] * 4 == pytest.approx(rates["d3qn-ddpg+lr-x2"])
     table = (root / "tuning.md").read_text()
-    assert "| d3qn-ddpg |" in table and "x0.5" in table and "Not decided yet" in table
+    assert "| d3qn-ddpg |" in unpadded(table) and "x0.5" in table and "Not decided yet" in table
     data = json.loads((root / "tuning.json").read_text())
     assert data["d3qn-ddpg"]["chosen_scale"] is None  # smoke runs have no validation
     bad = subprocess.run([sys.executable, "-m", "rampbench.cli", "tune", "--methods", "random"],
