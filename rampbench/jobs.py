@@ -19,7 +19,7 @@ import sys
 import time
 import traceback
 from collections.abc import Callable, Iterable
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import asdict, dataclass
 from multiprocessing import get_context
 from pathlib import Path
@@ -233,8 +233,7 @@ def reproduce_grid(profile: str, reference_episodes: int | None = None) -> list[
     scenarios, and the profile's extra PER-HRL variants on their seeds, seed by seed
     (so a grid stopped part-way has whole tables for its first seeds), then every
     trained run evaluated under each named traffic condition.
-    Condition jobs need their run finished: run them as a second phase
-    (:func:`phases`)."""
+    A condition job starts once its run has ended (:class:`Schedule`)."""
     from rampbench.agents import available_methods
     from rampbench.scenarios import SCENARIOS
     from rampbench.variants import PAPER_ABLATIONS
@@ -278,12 +277,38 @@ def run_conditions(profile: str) -> list[str]:
     return list(REFERENCE_CONDITIONS[1:]) if known and known.condition_episodes else []
 
 
-def phases(jobs: list[Job]) -> list[list[Job]]:
-    """The jobs in the order they can run: everything else, then the condition
-    evaluations of finished runs."""
-    first: list[Job] = [j for j in jobs if not isinstance(j, ConditionJob)]
-    second: list[Job] = [j for j in jobs if isinstance(j, ConditionJob)]
-    return [part for part in (first, second) if part]
+class Schedule:
+    """The order a grid's jobs start in. A condition job waits while the grid still has
+    the training job that makes its run (a run not in the grid: it starts at once, and
+    fails if the run is unfinished); a waiting condition job whose run has ended starts
+    before any other job, so that a grid stopped part-way leaves its finished runs
+    whole; every other job starts in the order given."""
+
+    def __init__(self, jobs: Iterable[Job], root: Path) -> None:
+        self.queue = list(jobs)
+        self.root = root
+        self.training: set[Path] = {
+            folder for job in self.queue if isinstance(job, TrainJob | SeedBatchJob)
+            for folder in _result_folders(job, root)
+        }  # fmt: skip
+
+    def _waits(self, job: Job) -> bool:
+        return isinstance(job, ConditionJob) and job.run_folder(self.root) in self.training
+
+    def next(self) -> Job | None:
+        """The next job to start (taken off the queue), or None while every queued job
+        waits for a training job that has not ended (or the queue is empty)."""
+        ready = [j for j in self.queue if not self._waits(j)]
+        if not ready:
+            return None
+        first = next((j for j in ready if isinstance(j, ConditionJob)), ready[0])
+        self.queue.remove(first)
+        return first
+
+    def ended(self, job: Job) -> None:
+        """``job`` ended (finished or failed): the condition jobs of its runs may start."""
+        if isinstance(job, TrainJob | SeedBatchJob):
+            self.training -= set(_result_folders(job, self.root))
 
 
 def expected_runs(profile: str) -> int:
@@ -387,26 +412,36 @@ def run_local(
                 on_result(r)
     if not pending:
         return results
+    schedule = Schedule(pending, root)
+
+    def record(r: JobResult) -> None:
+        schedule.ended(r.job)
+        results.append(r)
+        if on_result:
+            on_result(r)
+
     if workers <= 1:
-        for j in pending:
-            r = run_job(j, str(root))
-            results.append(r)
-            if on_result:
-                on_result(r)
+        while (job := schedule.next()) is not None:
+            record(run_job(job, str(root)))
         return results
     spawn, me = get_context("spawn"), os.getpid()
     with ProcessPoolExecutor(max_workers=workers, mp_context=spawn, initializer=die_with_parent,
                              initargs=(me,)) as pool:  # fmt: skip
-        futures = {pool.submit(run_job, j, str(root)): j for j in pending}
-        for fut in as_completed(futures):
-            try:
-                r = fut.result()
-            except Exception as exc:  # noqa: BLE001 - a crashed worker is one failed job
-                r = JobResult(futures[fut], False, False, 0.0, f"worker died: {exc}")
-            results.append(r)
-            if on_result:
-                on_result(r)
-    return results
+        running: dict[Future, Job] = {}
+        while True:
+            # one job per worker in flight, so that the next is chosen when a worker frees
+            while len(running) < workers and (job := schedule.next()) is not None:
+                running[pool.submit(run_job, job, str(root))] = job
+            if not running:
+                return results
+            finished, _ = wait(running, return_when=FIRST_COMPLETED)
+            for fut in finished:
+                job = running.pop(fut)
+                try:
+                    r = fut.result()
+                except Exception as exc:  # noqa: BLE001 - a crashed worker is one failed job
+                    r = JobResult(job, False, False, 0.0, f"worker died: {exc}")
+                record(r)
 
 
 def die_with_parent(parent: int) -> None:
@@ -505,17 +540,26 @@ def run_ray(
         ray.init(address=address, include_dashboard=False, log_to_driver=False)
     task = ray.remote(num_cpus=1, max_retries=max_retries, retry_exceptions=True)(ray_task)
     results: list[JobResult] = []
-    refs = {}
+    pending = []
     for job in jobs:
         if job.complete(root):
             r = JobResult(job, True, True, 0.0)
             results.append(r)
             if on_result:
                 on_result(r)
-            continue
-        skip = ("checkpoint.pt",) if isinstance(job, ConditionJob) else ()
-        refs[task.remote(job, _pack(root, _state_folders(job, root), skip=skip))] = job
-    while refs:
+        else:
+            pending.append(job)
+    schedule = Schedule(pending, root)
+    # as many tasks in flight as the cluster has CPUs: the next is chosen when one frees
+    # (a condition job of a finished run before another training job)
+    slots = max(1, int(ray.cluster_resources().get("CPU", 1)))
+    refs: dict = {}
+    while True:
+        while len(refs) < slots and (start := schedule.next()) is not None:
+            skip = ("checkpoint.pt",) if isinstance(start, ConditionJob) else ()
+            refs[task.remote(start, _pack(root, _state_folders(start, root), skip=skip))] = start
+        if not refs:
+            return results
         ready, _ = ray.wait(list(refs), num_returns=1)
         job = refs.pop(ready[0])
         try:
@@ -524,7 +568,7 @@ def run_ray(
         except Exception as exc:  # noqa: BLE001 - reported, never dropped
             message = str(exc).strip().splitlines()[-1] if str(exc).strip() else repr(exc)
             result = JobResult(job, False, False, 0.0, message)
+        schedule.ended(job)
         results.append(result)
         if on_result:
             on_result(result)
-    return results

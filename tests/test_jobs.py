@@ -31,7 +31,7 @@ def test_grid_runs_skips_and_reports_failures(tmp_path):
 def test_condition_jobs_evaluate_finished_runs_and_feed_the_report(tmp_path):
     import json
 
-    from rampbench.jobs import REFERENCE_CONDITIONS, ConditionJob, phases, reproduce_grid
+    from rampbench.jobs import REFERENCE_CONDITIONS, ConditionJob, reproduce_grid
     from rampbench.report import condition_rows, load_evaluations, load_runs
 
     early = ConditionJob("cut-in", "per-hrl", "", 0, "obstacle", 1)
@@ -48,13 +48,31 @@ def test_condition_jobs_evaluate_finished_runs_and_feed_the_report(tmp_path):
     rows = condition_rows(load_runs(tmp_path / "runs"), load_evaluations(tmp_path))
     assert {(r["condition"], r["method"]) for r in rows} == {
         ("mixture", "per-hrl"), ("obstacle", "per-hrl")}  # fmt: skip
-    # the reproduce grid evaluates every trained run under each condition, after training
+    # the reproduce grid evaluates every trained run under each named condition
     grid = reproduce_grid("quick")
-    first, second = phases(grid)
-    assert all(isinstance(j, ConditionJob) for j in second)
-    assert not any(isinstance(j, ConditionJob) for j in first)
+    trained = [j for j in grid if isinstance(j, TrainJob)]
     named = len(REFERENCE_CONDITIONS) - 1  # every named condition but the mixture
-    assert len(second) == named * sum(isinstance(j, TrainJob) for j in first)
+    assert sum(isinstance(j, ConditionJob) for j in grid) == named * len(trained)
+
+
+def test_a_condition_job_waits_for_its_run_and_then_goes_first(tmp_path):
+    """Listed before its run, a condition job starts once the run has finished, and
+    before the next training job: a grid stopped part-way leaves its finished runs
+    whole."""
+    from rampbench.jobs import ConditionJob, Schedule
+
+    first, second = training_grid(["cut-in"], ["per-hrl"], [""], [0, 1], "smoke")
+    condition = ConditionJob("cut-in", "per-hrl", "", 0, "obstacle", 1)
+    order = Schedule([condition, first, second], tmp_path)
+    assert order.next() == first  # the condition waits: its run is in the grid
+    assert order.next() == second and order.next() is None
+    order.ended(first)
+    assert order.next() == condition
+    started = []
+    results = run_local([condition, first, second], tmp_path, workers=1,
+                        on_result=lambda r: started.append(r.job))  # fmt: skip
+    assert all(r.ok for r in results), [r.message for r in results]
+    assert started == [first, condition, second]
 
 
 def test_a_profile_overrides_every_method_config_of_its_runs(tmp_path, monkeypatch):

@@ -218,7 +218,7 @@ def ablate(
     references the tables compare them with."""
     from rampbench.agents import available_methods
     from rampbench.config import PROFILES
-    from rampbench.jobs import condition_grid, phases, reference_grid, seed_batches, training_grid
+    from rampbench.jobs import condition_grid, reference_grid, seed_batches, training_grid
     from rampbench.scenarios import SCENARIOS
     from rampbench.variants import PAPER_ABLATIONS, VARIANTS
 
@@ -236,11 +236,10 @@ def ablate(
     root = Path("results") / profile if out_dir is None else out_dir
     references = [m for m, cls in available_methods().items() if not cls.trainable]
     checks = reference_grid(SCENARIOS, references, reference_episodes) if reference_episodes else []
-    # the runs (the longest jobs first), the references, then each finished run under
-    # every named condition
+    # the runs (the longest jobs first), the references, and each run under every named
+    # condition once it has finished (jobs.Schedule)
     jobs = [*seed_batches(trained, seed_batch), *checks, *condition_grid(trained, profile)]
-    for part in phases(jobs):
-        run_grid(part, root, workers, backend, address)
+    run_grid(jobs, root, workers, backend, address)
 
 
 @app.command()
@@ -294,7 +293,7 @@ def reproduce(
     import time as _time
 
     from rampbench.config import PROFILES
-    from rampbench.jobs import phases, reproduce_grid, seed_batches
+    from rampbench.jobs import reproduce_grid, seed_batches
 
     if profile not in PROFILES:
         fail(f"unknown profile {profile!r}; choose from {', '.join(PROFILES)}")
@@ -303,9 +302,8 @@ def reproduce(
     start = _time.perf_counter()
     started = _time.strftime("%Y-%m-%dT%H:%M:%SZ", _time.gmtime())
     out_dir = Path("results") / profile if out_dir is None else out_dir  # profiles never mix
-    results = []
-    for part in phases(seed_batches(reproduce_grid(profile, reference_episodes), seed_batch)):
-        results += run_grid(part, out_dir, workers, backend, address)
+    jobs = seed_batches(reproduce_grid(profile, reference_episodes), seed_batch)
+    results = run_grid(jobs, out_dir, workers, backend, address)
     report(root=out_dir, out_dir=out_dir, formats="md,csv,tex")
     keep = PROFILES[profile].weights_seeds
     if keep is not None:  # the other seeds keep their weights' sha256 (rampbench verify)
