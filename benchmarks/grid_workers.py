@@ -2,7 +2,7 @@
 
 Eight short training jobs (PER-HRL and D3QN-DDPG, both scenarios, two seeds; N
 episodes each plus their greedy evaluation, for each N given) run through
-``rampbench.jobs.run_local`` into fresh folders; aggregate episodes per second
+``rampbench.backends.run_local`` into fresh folders; aggregate episodes per second
 (training + evaluation episodes over wall time) with 1 and with 2 workers, and the
 speed-up.
 
@@ -21,7 +21,8 @@ from pathlib import Path
 
 from _common import emit, spread  # benchmarks run as scripts: python benchmarks/NAME.py
 
-from rampbench.jobs import TrainJob, run_local
+from rampbench.backends import run_local
+from rampbench.jobs import TrainJob
 
 
 def grid(episodes: int) -> list[TrainJob]:

@@ -1,27 +1,25 @@
-"""The job grid: (scenario x method x variant x seed) runs, on a local process pool.
+"""The job grid: what a grid runs, and how one job runs.
 
-Two kinds of job:
+Four kinds of job:
 
 * :class:`TrainJob` trains a learning method into its run folder and evaluates it;
+* :class:`SeedBatchJob` trains several seeds of one configuration together;
+* :class:`ConditionJob` evaluates a finished run under a named traffic condition;
 * :class:`EvalJob` evaluates a method that does not learn (the references) under one
   traffic condition into ``results/reference/<scenario>/<method>/<cond>``.
 
 A job whose folder is complete is skipped, an unfinished one resumed; a failing job is
-reported and the others go on. Workers are separate processes (``spawn``), each
-running one job at a time with one torch thread.
+reported and the others go on. :mod:`rampbench.backends` runs them, on a local pool or
+Ray.
 """
 
 from __future__ import annotations
 
 import json
-import os
-import sys
 import time
 import traceback
-from collections.abc import Callable, Iterable
-from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from collections.abc import Iterable
 from dataclasses import asdict, dataclass
-from multiprocessing import get_context
 from pathlib import Path
 
 from rampbench.config import EVAL_SEED_START, PROFILES, EnvSettings, EvalSettings
@@ -233,7 +231,7 @@ def reproduce_grid(profile: str, reference_episodes: int | None = None) -> list[
     scenarios, and the profile's extra PER-HRL variants on their seeds, seed by seed
     (so a grid stopped part-way has whole tables for its first seeds), then every
     trained run evaluated under each named traffic condition.
-    A condition job starts once its run has ended (:class:`Schedule`)."""
+    A condition job starts once its run has ended (``backends.Schedule``)."""
     from rampbench.agents import available_methods
     from rampbench.scenarios import SCENARIOS
     from rampbench.variants import PAPER_ABLATIONS
@@ -275,40 +273,6 @@ def run_conditions(profile: str) -> list[str]:
     one but the mixture (its own evaluation), when the profile has condition episodes."""
     known = PROFILES.get(profile)
     return list(REFERENCE_CONDITIONS[1:]) if known and known.condition_episodes else []
-
-
-class Schedule:
-    """The order a grid's jobs start in. A condition job waits while the grid still has
-    the training job that makes its run (a run not in the grid: it starts at once, and
-    fails if the run is unfinished); a waiting condition job whose run has ended starts
-    before any other job, so that a grid stopped part-way leaves its finished runs
-    whole; every other job starts in the order given."""
-
-    def __init__(self, jobs: Iterable[Job], root: Path) -> None:
-        self.queue = list(jobs)
-        self.root = root
-        self.training: set[Path] = {
-            folder for job in self.queue if isinstance(job, TrainJob | SeedBatchJob)
-            for folder in _result_folders(job, root)
-        }  # fmt: skip
-
-    def _waits(self, job: Job) -> bool:
-        return isinstance(job, ConditionJob) and job.run_folder(self.root) in self.training
-
-    def next(self) -> Job | None:
-        """The next job to start (taken off the queue), or None while every queued job
-        waits for a training job that has not ended (or the queue is empty)."""
-        ready = [j for j in self.queue if not self._waits(j)]
-        if not ready:
-            return None
-        first = next((j for j in ready if isinstance(j, ConditionJob)), ready[0])
-        self.queue.remove(first)
-        return first
-
-    def ended(self, job: Job) -> None:
-        """``job`` ended (finished or failed): the condition jobs of its runs may start."""
-        if isinstance(job, TrainJob | SeedBatchJob):
-            self.training -= set(_result_folders(job, self.root))
 
 
 def expected_runs(profile: str) -> int:
@@ -393,182 +357,3 @@ def run_job(job: Job, root: str) -> JobResult:
     except Exception as exc:  # noqa: BLE001 - one failing job must not stop the grid
         detail = "".join(traceback.format_exception_only(type(exc), exc)).strip()
         return JobResult(job, False, False, time.perf_counter() - t0, detail)
-
-
-def run_local(
-    jobs: list[Job],
-    root: Path,
-    workers: int = 2,
-    on_result: Callable[[JobResult], None] | None = None,
-) -> list[JobResult]:
-    """Run jobs on a local pool of ``workers`` processes; results in completion order."""
-    results: list[JobResult] = []
-    pending = [j for j in jobs if not j.complete(root)]
-    for j in jobs:
-        if j not in pending:
-            r = JobResult(j, True, True, 0.0)
-            results.append(r)
-            if on_result:
-                on_result(r)
-    if not pending:
-        return results
-    schedule = Schedule(pending, root)
-
-    def record(r: JobResult) -> None:
-        schedule.ended(r.job)
-        results.append(r)
-        if on_result:
-            on_result(r)
-
-    if workers <= 1:
-        while (job := schedule.next()) is not None:
-            record(run_job(job, str(root)))
-        return results
-    spawn, me = get_context("spawn"), os.getpid()
-    with ProcessPoolExecutor(max_workers=workers, mp_context=spawn, initializer=die_with_parent,
-                             initargs=(me,)) as pool:  # fmt: skip
-        running: dict[Future, Job] = {}
-        while True:
-            # one job per worker in flight, so that the next is chosen when a worker frees
-            while len(running) < workers and (job := schedule.next()) is not None:
-                running[pool.submit(run_job, job, str(root))] = job
-            if not running:
-                return results
-            finished, _ = wait(running, return_when=FIRST_COMPLETED)
-            for fut in finished:
-                job = running.pop(fut)
-                try:
-                    r = fut.result()
-                except Exception as exc:  # noqa: BLE001 - a crashed worker is one failed job
-                    r = JobResult(job, False, False, 0.0, f"worker died: {exc}")
-                record(r)
-
-
-def die_with_parent(parent: int) -> None:
-    """A pool worker's first act: end when the process that started it ends. A worker
-    outlives a killed parent otherwise, and goes on training its job's run folders while
-    a resumed grid trains them again: two writers of one run. Linux's parent-death
-    signal (SIGTERM; every write is atomic and a run resumes from its checkpoint);
-    elsewhere nothing."""
-    if sys.platform != "linux":
-        return
-    import ctypes
-    import signal
-
-    pr_set_pdeathsig = 1
-    ctypes.CDLL(None, use_errno=True).prctl(pr_set_pdeathsig, int(signal.SIGTERM), 0, 0, 0)
-    if os.getppid() != parent:  # the parent ended before the signal was armed
-        os._exit(1)
-
-
-def describe(job: Job) -> dict:
-    return {"kind": type(job).__name__, **asdict(job)}
-
-
-# -- Ray backend --------------------------------------------------------------------------
-RAY_HINT = "the Ray backend needs Ray: pip install 'rampbench[ray]'"
-
-
-def _pack(root: Path, folders: list[Path], skip: tuple[str, ...] = ()) -> bytes:
-    """Folders under ``root`` as tar.gz bytes, named relative to it (``skip``: file names
-    to leave out)."""
-    import io
-    import tarfile
-
-    buf = io.BytesIO()
-    with tarfile.open(fileobj=buf, mode="w:gz") as tar:
-        for folder in folders:
-            if not folder.exists():
-                continue
-            for path in sorted(folder.rglob("*")):
-                if path.is_file() and path.name not in skip and not path.name.endswith(".tmp"):
-                    tar.add(path, arcname=path.relative_to(root).as_posix())
-    return buf.getvalue()
-
-
-def _unpack(data: bytes, root: Path) -> None:
-    import io
-    import tarfile
-
-    root.mkdir(parents=True, exist_ok=True)
-    with tarfile.open(fileobj=io.BytesIO(data), mode="r:gz") as tar:
-        tar.extractall(root, filter="data")
-
-
-def _result_folders(job: Job, root: Path) -> list[Path]:
-    """The folders a job writes: a seed batch's, one per seed."""
-    if isinstance(job, SeedBatchJob):
-        return [m.folder(root) for m in job.members]
-    return [job.folder(root)]
-
-
-def _state_folders(job: Job, root: Path) -> list[Path]:
-    """What a job needs to start from: its own folders, or the run it evaluates."""
-    return [job.run_folder(root)] if isinstance(job, ConditionJob) else _result_folders(job, root)
-
-
-def ray_task(job: Job, state: bytes) -> tuple[JobResult, bytes]:
-    """One job on a Ray worker: in a scratch root seeded with the job's folders' state
-    (so an unfinished run resumes), returning its finished folders (no checkpoint)."""
-    import tempfile
-
-    with tempfile.TemporaryDirectory(prefix="rampbench-") as scratch:
-        root = Path(scratch)
-        if state:
-            _unpack(state, root)
-        result = run_job(job, str(root))
-        if not result.ok:
-            raise RuntimeError(f"{job.label()}: {result.message}")  # Ray retries, then reports
-        return result, _pack(root, _result_folders(job, root), skip=("checkpoint.pt",))
-
-
-def run_ray(
-    jobs: list[Job],
-    root: Path,
-    address: str | None = None,
-    max_retries: int = 2,
-    on_result: Callable[[JobResult], None] | None = None,
-) -> list[JobResult]:
-    """Run jobs as Ray tasks (a local Ray, or the cluster at ``address``) and collect
-    their folders into ``root``; failed tasks are retried ``max_retries`` times, then
-    reported. Results in completion order."""
-    try:
-        import ray
-    except ImportError as exc:
-        raise RuntimeError(RAY_HINT) from exc
-    if not ray.is_initialized():
-        ray.init(address=address, include_dashboard=False, log_to_driver=False)
-    task = ray.remote(num_cpus=1, max_retries=max_retries, retry_exceptions=True)(ray_task)
-    results: list[JobResult] = []
-    pending = []
-    for job in jobs:
-        if job.complete(root):
-            r = JobResult(job, True, True, 0.0)
-            results.append(r)
-            if on_result:
-                on_result(r)
-        else:
-            pending.append(job)
-    schedule = Schedule(pending, root)
-    # as many tasks in flight as the cluster has CPUs: the next is chosen when one frees
-    # (a condition job of a finished run before another training job)
-    slots = max(1, int(ray.cluster_resources().get("CPU", 1)))
-    refs: dict = {}
-    while True:
-        while len(refs) < slots and (start := schedule.next()) is not None:
-            skip = ("checkpoint.pt",) if isinstance(start, ConditionJob) else ()
-            refs[task.remote(start, _pack(root, _state_folders(start, root), skip=skip))] = start
-        if not refs:
-            return results
-        ready, _ = ray.wait(list(refs), num_returns=1)
-        job = refs.pop(ready[0])
-        try:
-            result, folders = ray.get(ready[0])
-            _unpack(folders, root)
-        except Exception as exc:  # noqa: BLE001 - reported, never dropped
-            message = str(exc).strip().splitlines()[-1] if str(exc).strip() else repr(exc)
-            result = JobResult(job, False, False, 0.0, message)
-        schedule.ended(job)
-        results.append(result)
-        if on_result:
-            on_result(result)

@@ -4,7 +4,8 @@ from pathlib import Path
 
 import pytest
 
-from rampbench.jobs import EvalJob, TrainJob, run_local, training_grid
+from rampbench.backends import run_local
+from rampbench.jobs import EvalJob, TrainJob, training_grid
 
 
 def test_grid_runs_skips_and_reports_failures(tmp_path):
@@ -59,7 +60,8 @@ def test_a_condition_job_waits_for_its_run_and_then_goes_first(tmp_path):
     """Listed before its run, a condition job starts once the run has finished, and
     before the next training job: a grid stopped part-way leaves its finished runs
     whole."""
-    from rampbench.jobs import ConditionJob, Schedule
+    from rampbench.backends import Schedule
+    from rampbench.jobs import ConditionJob
 
     first, second = training_grid(["cut-in"], ["per-hrl"], [""], [0, 1], "smoke")
     condition = ConditionJob("cut-in", "per-hrl", "", 0, "obstacle", 1)
@@ -145,7 +147,7 @@ def test_a_pool_worker_ends_with_the_process_that_started_it(tmp_path):
         pytest.skip("the parent-death signal is Linux's")
     code = (
         "import multiprocessing as mp, os, time\n"
-        "from rampbench.jobs import die_with_parent\n"
+        "from rampbench.backends import die_with_parent\n"
         "def child(parent):\n"
         "    die_with_parent(parent)\n"
         "    time.sleep(60)\n"

@@ -4,7 +4,8 @@ import csv
 
 import pytest
 
-from rampbench.jobs import ConditionJob, EvalJob, TrainJob, run_local, run_ray, training_grid
+from rampbench.backends import run_local, run_ray
+from rampbench.jobs import ConditionJob, EvalJob, TrainJob, training_grid
 from rampbench.training import WALL_COLUMNS
 
 ray = pytest.importorskip("ray")

@@ -135,7 +135,7 @@ def run_grid(
     jobs: list, root: Path, workers: int, backend: str = "local", address: str | None = None
 ) -> list:
     """Run jobs on the local pool or Ray, with one line per finished job."""
-    from rampbench.jobs import RAY_HINT, run_local, run_ray
+    from rampbench.backends import RAY_HINT, run_local, run_ray
 
     if workers < 1:
         fail("--workers must be at least 1")

@@ -237,7 +237,7 @@ def ablate(
     references = [m for m, cls in available_methods().items() if not cls.trainable]
     checks = reference_grid(SCENARIOS, references, reference_episodes) if reference_episodes else []
     # the runs (the longest jobs first), the references, and each run under every named
-    # condition once it has finished (jobs.Schedule)
+    # condition once it has finished (backends.Schedule)
     jobs = [*seed_batches(trained, seed_batch), *checks, *condition_grid(trained, profile)]
     run_grid(jobs, root, workers, backend, address)
 
