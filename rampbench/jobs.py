@@ -357,3 +357,55 @@ def run_job(job: Job, root: str) -> JobResult:
     except Exception as exc:  # noqa: BLE001 - one failing job must not stop the grid
         detail = "".join(traceback.format_exception_only(type(exc), exc)).strip()
         return JobResult(job, False, False, time.perf_counter() - t0, detail)
+
+
+@dataclass(frozen=True)
+class Progress:
+    """How far one configuration (scenario, method, variant) of a grid has come."""
+
+    scenario: str
+    name: str  # method[+variant]
+    seeds: int  # runs the grid holds
+    trained: int  # runs trained, selected and evaluated on the mixture
+    whole: int  # trained runs with every named-condition evaluation too
+    conditions: int  # named-condition evaluations done
+    condition_jobs: int  # named-condition evaluations the grid holds
+    episodes: int  # training episodes its unfinished runs have played so far
+    whole_folders: tuple[Path, ...]
+
+
+def grid_progress(jobs: Iterable[Job], root: Path) -> tuple[list[Progress], list[Path], int]:
+    """Per configuration of a grid (its seeds unbatched), how many runs are trained and
+    whole; the folders of the finished reference evaluations and how many the grid
+    holds."""
+    from rampbench.files import read_csv_rows
+
+    jobs = list(jobs)
+    conditions: dict[Path, list[ConditionJob]] = {}
+    for job in jobs:
+        if isinstance(job, ConditionJob):
+            conditions.setdefault(job.run_folder(root), []).append(job)
+    per_config: dict[tuple[str, str], list[TrainJob]] = {}
+    for job in jobs:
+        if isinstance(job, TrainJob):
+            name = f"{job.method}+{job.variant}" if job.variant else job.method
+            per_config.setdefault((job.scenario, name), []).append(job)
+    rows = []
+    for (scenario, name), members in per_config.items():
+        trained, whole, done, total, episodes = 0, [], 0, 0, 0
+        for job in members:
+            folder = job.folder(root)
+            evaluations = conditions.get(folder, [])
+            evaluated = sum(c.complete(root) for c in evaluations)
+            done, total = done + evaluated, total + len(evaluations)
+            if job.complete(root):
+                trained += 1
+                if evaluated == len(evaluations):
+                    whole.append(folder)
+            else:
+                episodes += len(read_csv_rows(folder / "train_episodes.csv"))
+        rows.append(Progress(scenario, name, len(members), trained, len(whole), done, total,
+                             episodes, tuple(whole)))  # fmt: skip
+    references = [j for j in jobs if isinstance(j, EvalJob)]
+    finished = [j.folder(root) for j in references if j.complete(root)]
+    return rows, finished, len(references)

@@ -176,3 +176,39 @@ def test_a_pool_worker_ends_with_the_process_that_started_it(tmp_path):
     if running:
         os.kill(worker, 9)
     assert not running
+
+
+def test_grid_progress_counts_trained_and_whole_runs_and_lists_them(tmp_path, monkeypatch, capsys):
+    """A run is whole once trained and evaluated under every named condition; `status
+    --finished` lists whole runs and finished references, one folder a line."""
+    import rampbench.jobs
+    from rampbench.cli import status
+    from rampbench.jobs import ConditionJob, grid_progress
+
+    trained = training_grid(["cut-in"], ["per-hrl"], [""], [0, 1, 2], "quick")
+    conditions = [ConditionJob("cut-in", "per-hrl", "", j.seed, c, 3)
+                  for j in trained for c in ("low", "high")]  # fmt: skip
+    reference = EvalJob("cut-in", "rule-based", "low", 3)
+    grid = [reference, *trained, *conditions]
+    for job in trained[:2]:  # seeds 0 and 1 trained; only seed 0 evaluated under both
+        for name in ("DONE", "eval_summary.json"):
+            (job.folder(tmp_path) / name).parent.mkdir(parents=True, exist_ok=True)
+            (job.folder(tmp_path) / name).write_text("{}")
+    for job in [*conditions[:2], conditions[2]]:
+        job.folder(tmp_path).mkdir(parents=True)
+        (job.folder(tmp_path) / "eval_summary.json").write_text("{}")
+    unfinished = trained[2].folder(tmp_path)
+    unfinished.mkdir(parents=True)
+    (unfinished / "train_episodes.csv").write_text("episode,success\n1,0\n2,1\n")
+    [row], references, reference_jobs = grid_progress(grid, tmp_path)
+    assert (row.name, row.seeds, row.trained, row.whole) == ("per-hrl", 3, 2, 1)
+    assert (row.conditions, row.condition_jobs, row.episodes) == (3, 6, 2)
+    assert row.whole_folders == (trained[0].folder(tmp_path),)
+    assert (references, reference_jobs) == ([], 1)
+    monkeypatch.setattr(rampbench.jobs, "reproduce_grid", lambda profile: grid)
+    status(profile="quick", root=tmp_path, finished=True)
+    assert capsys.readouterr().out.split() == [trained[0].folder(tmp_path).as_posix()]
+    status(profile="quick", root=tmp_path, finished=False)
+    assert "runs trained 2 of 3, whole 1 of 3; condition evaluations 3 of 6" in " ".join(
+        capsys.readouterr().out.split()
+    )

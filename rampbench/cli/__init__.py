@@ -16,10 +16,10 @@ import sys
 
 from rampbench.cli import evaluating, reporting, training, verifying  # noqa: F401  (register)
 from rampbench.cli.app import app, err
-from rampbench.cli.reporting import report
+from rampbench.cli.reporting import report, status
 from rampbench.cli.training import reproduce, train
 
-__all__ = ["app", "main", "report", "reproduce", "train"]
+__all__ = ["app", "main", "report", "reproduce", "status", "train"]
 
 
 def main() -> None:

@@ -1,4 +1,4 @@
-"""Commands that read: ``list`` and ``report``."""
+"""Commands that read: ``list``, ``status`` and ``report``."""
 
 from __future__ import annotations
 
@@ -91,6 +91,56 @@ def list_cmd(
             seeds = ",".join(map(str, p.seeds))
             t.add_row(p.name, str(p.train_episodes), str(p.eval_episodes), seeds, p.description)
         out.print(t)
+
+
+@app.command()
+def status(
+    profile: Annotated[str, typer.Option(help="the grid: smoke, quick, tune or paper")] = "paper",
+    root: Annotated[
+        Path | None, typer.Option("--root", help="its results root [default: results/<profile>]")
+    ] = None,
+    finished: Annotated[
+        bool,
+        typer.Option(
+            "--finished",
+            help="print only the folders of whole runs and finished reference evaluations",
+        ),
+    ] = False,
+) -> None:
+    """How far ``rampbench reproduce --profile P`` has come under its root: per
+    configuration, runs trained and whole (every named condition evaluated too), and
+    the training episodes its unfinished runs have played (a resume continues from
+    their last checkpoint)."""
+    from rampbench.config import PROFILES
+    from rampbench.jobs import grid_progress, reproduce_grid
+
+    if profile not in PROFILES:
+        fail(f"unknown profile {profile!r}; choose from {', '.join(PROFILES)}")
+    base = Path("results") / profile if root is None else root
+    rows, references, reference_jobs = grid_progress(reproduce_grid(profile), base)
+    if finished:  # one folder a line, for `git add` of what a session finished
+        for row in rows:
+            for folder in row.whole_folders:
+                out.print(folder.as_posix(), highlight=False, soft_wrap=True)
+        for folder in references:
+            out.print(folder.as_posix(), highlight=False, soft_wrap=True)
+        return
+    t = Table(title=f"{base}: the {profile} grid")
+    for column in ("scenario", "configuration", "trained", "whole", "conditions",
+                   "episodes in progress"):  # fmt: skip
+        t.add_column(column, justify="left" if column in ("scenario", "configuration") else "right")
+    for row in rows:
+        t.add_row(row.scenario, row.name, f"{row.trained}/{row.seeds}", f"{row.whole}/{row.seeds}",
+                  f"{row.conditions}/{row.condition_jobs}", str(row.episodes))  # fmt: skip
+    out.print(t)
+    runs = sum(r.seeds for r in rows)
+    out.print(
+        f"runs trained {sum(r.trained for r in rows)} of {runs}, whole "
+        f"{sum(r.whole for r in rows)} of {runs}; condition evaluations "
+        f"{sum(r.conditions for r in rows)} of {sum(r.condition_jobs for r in rows)}; "
+        f"reference evaluations {len(references)} of {reference_jobs}",
+        highlight=False,
+    )
 
 
 @app.command()
