@@ -13,8 +13,8 @@ every job of the target profile's grid, takes
   run's: the same learning cost per episode would price the paper profile by the quick
   profile's short, mostly random episodes.
 
-Training is priced per seed batch (``--seed-batch``, 10 by default, as ``make reproduce``
-trains): a run's ``config.json`` names the batch it trained in (``seed_batch``), and its
+Training is priced per seed batch (``--seed-batch``, the profile's by default, as ``make
+reproduce`` trains): a run's ``config.json`` names the batch it trained in (``seed_batch``), and its
 episode times are the batch's wall time, every seed of the batch stepping in each tick,
 so a batched run's seconds per decision over the batch size is a seed's share. A batch
 job costs its seeds' shares (measured: its slowest seed's training wall time, its
@@ -198,10 +198,14 @@ def _price_seed(job, costs, n: float, p, notes: list[str], strict: bool, size: i
 
 
 def price_grid(
-    profile: str, roots: list[Path], commits: tuple[str, ...] | None = None, seed_batch: int = 10
+    profile: str,
+    roots: list[Path],
+    commits: tuple[str, ...] | None = None,
+    seed_batch: int | None = None,
 ) -> tuple[list[tuple], list[str], dict]:
     """(job, seconds) of every job of the profile's grid that has a timing, notes, and
-    the training s/decision it priced from. With ``commits``, jobs are priced from the
+    the training s/decision it priced from (``seed_batch``: the profile's by default).
+    With ``commits``, jobs are priced from the
     runs and evaluations made at those commits (one machine's, say); a job they leave
     untimed is priced from every timed run, and the notes say how many."""
     selected = _per_decision_costs(roots, commits)
@@ -211,7 +215,8 @@ def price_grid(
     priced: list[tuple] = []
     notes: list[str] = []
     outside: list[float] = []  # seconds of the jobs priced outside ``commits``
-    for job in seed_batches(reproduce_grid(profile), seed_batch):
+    batch = p.seed_batch if seed_batch is None else seed_batch
+    for job in seed_batches(reproduce_grid(profile), batch):
         scenario = job.members[0].scenario if isinstance(job, SeedBatchJob) else job.scenario
         s = None
         if scenario in per_episode:
@@ -241,7 +246,7 @@ def estimate(
     roots: list[Path],
     workers: int,
     commits: tuple[str, ...] | None = None,
-    seed_batch: int = 10,
+    seed_batch: int | None = None,
 ) -> tuple[float, list[str]]:
     """Makespan of the profile's grid on ``workers`` (longest job first), and notes."""
     priced, notes, _ = price_grid(profile, roots, commits, seed_batch)
@@ -354,10 +359,14 @@ def main() -> None:
         help="comma-separated commits: price jobs from the runs and evaluations made there"
         " (one session's on one machine; jobs untimed there from the rest, and said so)",
     )
-    parser.add_argument("--seed-batch", type=int, default=10, help="seeds trained together")
+    parser.add_argument(
+        "--seed-batch", type=int, default=None, help="seeds trained together [the profile's]"
+    )
     parser.add_argument("--out", default=None)
     args = parser.parse_args()
     commits = tuple(c for c in args.timed_at.split(",") if c) or None
+    if args.seed_batch is None:
+        args.seed_batch = PROFILES[args.profile].seed_batch
     priced, notes, train = price_grid(args.profile, args.roots, commits, args.seed_batch)
     wall, notes = makespan(priced, args.workers, notes)
     notes += measured_reproduce(args.profile, args.roots)

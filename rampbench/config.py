@@ -111,6 +111,8 @@ class Profile(BaseModel):
     # the seeds below this keep their weights in the results root (rampbench slim; the
     # others keep their sha256); None: every seed
     weights_seeds: int | None = None
+    # seeds of one configuration trained together in one process (--seed-batch's default)
+    seed_batch: int = 10
 
 
 PROFILES = {
@@ -140,6 +142,11 @@ PROFILES = {
         validate_every=100, validate_episodes=50, condition_episodes=200,
         extra_variants=("no-v2v", "no-kalman", "no-per"), extra_seeds=tuple(range(5)),
         weights_seeds=3,
+        # five, not ten: a batch of ten PER-HRL seeds trains about 2 h on a core and ten
+        # Robust-HRL seeds about 4 h (batching saves it nothing), longer than a working
+        # session; an interrupted batch loses at most its episodes since the last
+        # checkpoint, or all of them where the machine does not keep its working tree
+        seed_batch=5,
         description="the paper's budget, the grid that decides: 1 500 training episodes "
         "per run, 10 seeds (no-v2v, no-kalman, no-per: 5), 200 episodes per condition",
     ),

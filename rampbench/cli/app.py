@@ -97,8 +97,8 @@ def evaluate_with_progress(agent, settings, label: str, out_dir: Path | None, va
 # The job grid's options (ablate, tune, reproduce)
 WorkersOption = Annotated[int, typer.Option(help="local worker processes")]
 SeedBatchOption = Annotated[
-    int, typer.Option(help="seeds of one configuration trained together in one process "
-                      "(1: one at a time)", min=1),
+    int | None, typer.Option(help="seeds of one configuration trained together in one process "
+                             "(1: one at a time) [default: the profile's]", min=1),
 ]  # fmt: skip
 BackendOption = Annotated[str, typer.Option(help="local or ray")]
 AddressOption = Annotated[str | None, typer.Option(help="Ray cluster address")]

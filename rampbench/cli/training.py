@@ -39,7 +39,7 @@ def train(
     scenario: Annotated[str, typer.Option(help="cut-in or cut-out")],
     variant: Annotated[str, typer.Option(help="ablation variant (rampbench list)")] = "",
     seeds: Annotated[str, typer.Option(help="run seeds: comma-separated, ranges (0-9)")] = "0",
-    seed_batch: SeedBatchOption = 10,
+    seed_batch: SeedBatchOption = None,
     episodes: Annotated[
         int | None, typer.Option(help="training episodes (default: the profile's)")
     ] = None,
@@ -82,6 +82,7 @@ def train(
     if profile not in PROFILES:
         fail(f"unknown profile {profile!r}; choose from {', '.join(PROFILES)}")
     prof = PROFILES[profile]
+    seed_batch = prof.seed_batch if seed_batch is None else seed_batch
     out_dir = Path("results") / profile / "runs" if out_dir is None else out_dir
     seed_list = parse_seeds(seeds)
     n_episodes = prof.train_episodes if episodes is None else episodes
@@ -211,7 +212,7 @@ def ablate(
             min=0,
         ),
     ] = 0,
-    seed_batch: SeedBatchOption = 10,
+    seed_batch: SeedBatchOption = None,
 ) -> None:
     """Train and evaluate the full method and its ablation variants (on the training
     mixture, then under each named condition); with --reference-episodes, also the
@@ -232,6 +233,7 @@ def ablate(
         fail(f"unknown variant {unknown[0]!r}; choose from {', '.join(VARIANTS)}")
     scenarios = parse_scenarios(scenario)
     seed_list = parse_seeds(seeds) if seeds else list(PROFILES[profile].seeds)
+    seed_batch = PROFILES[profile].seed_batch if seed_batch is None else seed_batch
     trained = training_grid(scenarios, [method], ["", *names], seed_list, profile)
     root = Path("results") / profile if out_dir is None else out_dir
     references = [m for m, cls in available_methods().items() if not cls.trainable]
@@ -284,7 +286,7 @@ def reproduce(
     reference_episodes: Annotated[
         int | None, typer.Option(help="episodes per reference run (default: the profile's)")
     ] = None,
-    seed_batch: SeedBatchOption = 10,
+    seed_batch: SeedBatchOption = None,
 ) -> None:
     """Everything: reference evaluations, every learning method and the paper's
     ablations on both scenarios over the profile's seeds (and its extra variants), then
@@ -302,6 +304,7 @@ def reproduce(
     start = _time.perf_counter()
     started = _time.strftime("%Y-%m-%dT%H:%M:%SZ", _time.gmtime())
     out_dir = Path("results") / profile if out_dir is None else out_dir  # profiles never mix
+    seed_batch = PROFILES[profile].seed_batch if seed_batch is None else seed_batch
     jobs = seed_batches(reproduce_grid(profile, reference_episodes), seed_batch)
     results = run_grid(jobs, out_dir, workers, backend, address)
     report(root=out_dir, out_dir=out_dir, formats="md,csv,tex")
