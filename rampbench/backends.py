@@ -29,9 +29,10 @@ class Schedule:
             folder for job in self.queue if isinstance(job, TrainJob | SeedBatchJob)
             for folder in _result_folders(job, root)
         }  # fmt: skip
+        self._runs = {j: j.run_folder(root) for j in self.queue if isinstance(j, ConditionJob)}
 
     def _waits(self, job: Job) -> bool:
-        return isinstance(job, ConditionJob) and job.run_folder(self.root) in self.training
+        return isinstance(job, ConditionJob) and self._runs[job] in self.training
 
     def next(self) -> Job | None:
         """The next job to start (taken off the queue), or None while every queued job
@@ -57,13 +58,15 @@ def run_local(
 ) -> list[JobResult]:
     """Run jobs on a local pool of ``workers`` processes; results in completion order."""
     results: list[JobResult] = []
-    pending = [j for j in jobs if not j.complete(root)]
+    pending = []
     for j in jobs:
-        if j not in pending:
+        if j.complete(root):
             r = JobResult(j, True, True, 0.0)
             results.append(r)
             if on_result:
                 on_result(r)
+        else:
+            pending.append(j)
     if not pending:
         return results
     schedule = Schedule(pending, root)
