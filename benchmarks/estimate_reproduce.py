@@ -333,9 +333,12 @@ def measured_reproduce(profile: str, roots: list[Path]) -> list[str]:
         runs = [r for r in json.loads(log.read_text(encoding="utf-8")) if r["profile"] == profile]
         if runs:
             hours = sum(r["wall_time_s"] for r in runs) / 3600
+            # an invocation stopped part-way counts up to its last finished job
+            stopped = sum(not r.get("finished", True) for r in runs)
             lines.append(
                 f"measured by `rampbench reproduce` in `{root.as_posix()}`: **{hours:.2f} h** over"
-                f" {len(runs)} invocation(s), {sum(r['ran'] for r in runs)} jobs run,"
+                f" {len(runs)} invocation(s) ({stopped} stopped part-way),"
+                f" {sum(r['ran'] for r in runs)} jobs run,"
                 f" {sum(r['failed'] for r in runs)} failed; workers"
                 f" {', '.join(sorted({str(r['workers']) for r in runs}))}"
             )

@@ -123,6 +123,30 @@ def test_reproduce_runs_its_grid_reports_and_logs_each_invocation(tmp_path, monk
     # each is measured, so each is above zero)
     assert first["profile"] == second["profile"] == "smoke"
     assert first["wall_time_s"] > 0 and second["wall_time_s"] > 0
+    assert first["finished"] and second["finished"]
+
+
+def test_reproduce_stopped_part_way_logs_what_it_ran(tmp_path, monkeypatch):
+    """The log entry is written after each job: an invocation stopped after its jobs
+    (here in its report) still counts them and their wall time, marked unfinished."""
+    import rampbench.cli.training
+    import rampbench.jobs
+    from rampbench.cli import reproduce
+    from rampbench.jobs import EvalJob
+
+    grid = [EvalJob("cut-in", "rule-based", "medium", 1), EvalJob("cut-in", "random", "low", 1)]
+    monkeypatch.setattr(rampbench.jobs, "reproduce_grid", lambda profile, n=None: grid)
+
+    def stopped(**_):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(rampbench.cli.training, "report", stopped)
+    with pytest.raises(KeyboardInterrupt):
+        reproduce(profile="smoke", workers=1, backend="local", address=None, out_dir=tmp_path,
+                  reference_episodes=None)  # fmt: skip
+    [entry] = json.loads((tmp_path / "reproduce.json").read_text())
+    assert (entry["ran"], entry["failed"], entry["finished"]) == (2, 0, False)
+    assert entry["wall_time_s"] > 0 and entry["seed_batch"] == 10
 
 
 def test_evaluate_applies_a_variant_to_a_reference_method():

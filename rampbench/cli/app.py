@@ -5,6 +5,7 @@ the summary table."""
 from __future__ import annotations
 
 import sys
+from collections.abc import Callable
 from pathlib import Path
 from typing import Annotated, Any, NoReturn
 
@@ -132,9 +133,15 @@ def condition_options(**given: Any) -> dict[str, Any]:
 
 
 def run_grid(
-    jobs: list, root: Path, workers: int, backend: str = "local", address: str | None = None
+    jobs: list,
+    root: Path,
+    workers: int,
+    backend: str = "local",
+    address: str | None = None,
+    also: Callable[[Any], None] | None = None,
 ) -> list:
-    """Run jobs on the local pool or Ray, with one line per finished job."""
+    """Run jobs on the local pool or Ray, with one line per finished job (and ``also``
+    called with each job's result)."""
     from rampbench.backends import RAY_HINT, run_local, run_ray
 
     if workers < 1:
@@ -159,6 +166,8 @@ def run_grid(
             bar.update(task, completed=done)
             state = "skipped (complete)" if r.skipped else ("ok" if r.ok else "FAILED")
             err.print(f"{r.job.label()}: {state} {r.seconds:.0f} s {r.message}", highlight=False)
+            if also is not None:
+                also(r)
 
         if backend == "ray":
             results = run_ray(jobs, root, address=address, on_result=on_result)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 from pydantic import ValidationError
@@ -306,7 +306,24 @@ def reproduce(
     out_dir = Path("results") / profile if out_dir is None else out_dir  # profiles never mix
     seed_batch = PROFILES[profile].seed_batch if seed_batch is None else seed_batch
     jobs = seed_batches(reproduce_grid(profile, reference_episodes), seed_batch)
-    results = run_grid(jobs, out_dir, workers, backend, address)
+    # every invocation on this root, so that a grid resumed over several sessions still
+    # adds up to its measured wall time; rewritten after each job, so that an invocation
+    # stopped part-way (a session's end) counts up to its last finished job
+    log = out_dir / "reproduce.json"
+    history = json.loads(log.read_text(encoding="utf-8")) if log.exists() else []
+    entry: dict[str, Any] = {
+        "profile": profile, "started": started, "wall_time_s": 0.0, "workers": workers,
+        "backend": backend, "git_commit": git_commit(), "seed_batch": seed_batch,
+        "jobs": len(jobs), "ran": 0, "skipped": 0, "failed": 0, "finished": False,
+    }  # fmt: skip
+    history.append(entry)
+
+    def count(r) -> None:
+        entry["wall_time_s"] = round(_time.perf_counter() - start, 1)
+        entry["skipped" if r.skipped else "ran" if r.ok else "failed"] += 1
+        write_json(log, history)
+
+    results = run_grid(jobs, out_dir, workers, backend, address, also=count)
     report(root=out_dir, out_dir=out_dir, formats="md,csv,tex")
     keep = PROFILES[profile].weights_seeds
     if keep is not None:  # the other seeds keep their weights' sha256 (rampbench verify)
@@ -315,15 +332,6 @@ def reproduce(
         slimmed, _ = slim_root(out_dir, keep)
         err.print(f"left out the weights of {len(slimmed)} runs of seed {keep} and above")
     wall = _time.perf_counter() - start
-    # every invocation on this root, so that a grid resumed over several sessions still
-    # adds up to its measured wall time
-    log = out_dir / "reproduce.json"
-    history = json.loads(log.read_text(encoding="utf-8")) if log.exists() else []
-    history.append({
-        "profile": profile, "started": started, "wall_time_s": round(wall, 1),
-        "workers": workers, "backend": backend, "git_commit": git_commit(),
-        "jobs": len(results), "ran": sum(r.ok and not r.skipped for r in results),
-        "skipped": sum(r.skipped for r in results), "failed": sum(not r.ok for r in results),
-    })  # fmt: skip
+    entry.update(wall_time_s=round(wall, 1), finished=True, jobs=len(results))
     write_json(log, history)
     err.print(f"rampbench reproduce ({profile}): {wall:.0f} s wall time (logged in {log})")
