@@ -53,4 +53,5 @@ def slim(
     slimmed, kept = slim_root(root, keep_seeds)
     for run, why in kept:
         err.print(f"kept the weights of {run}: {why}")
-    err.print(f"left out the weights of {len(slimmed)} runs")
+    err.print(f"slimmed {len(slimmed)} finished runs: rows compressed, the weights of seed "
+              f"{keep_seeds} and above left out")  # fmt: skip
