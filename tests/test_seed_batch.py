@@ -151,6 +151,9 @@ def test_a_seed_in_a_batch_equals_the_same_seed_alone(tmp_path):
             c.pop("policy_sha256")
         assert chosen[0] == chosen[1]
         assert sorted(p.name for p in folder.iterdir()) == sorted(p.name for p in alone.iterdir())
+        # a seed's policy file holds its own weights only, as a seed trained alone
+        size = (folder / "policy.pt").stat().st_size
+        assert size == (alone / "policy.pt").stat().st_size
 
 
 def _filled_learners(method: str, seeds: list[int], config: dict) -> list:

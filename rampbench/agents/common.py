@@ -149,6 +149,14 @@ def own_torch_stream() -> torch.Generator:
     return stream
 
 
+def own_storage(state: dict) -> dict:
+    """A state dict whose tensors each hold only their own values. A seed-batched
+    learner's weights are views of the batch's stacked weights (``share_seed``), and
+    ``torch.save`` writes a view's whole storage: every seed's weights in each seed's
+    file, its bytes (and digest) depending on its batch mates."""
+    return {k: v.clone() if torch.is_tensor(v) else v for k, v in state.items()}
+
+
 def torch_save(obj, path, event: str = "file") -> None:
     """``torch.save`` through Python's file I/O: a full disk raises ``OSError`` (torch's
     own writer raises an opaque ``RuntimeError``), and a failed write leaves nothing
@@ -344,7 +352,7 @@ class TorchStateMixin:
 
     def save(self, path) -> None:
         blob = {"method": self.name, "config": self.config}  # type: ignore[attr-defined]
-        blob.update({k: getattr(self, k).state_dict() for k in self.POLICY_MODULES})
+        blob.update({k: own_storage(getattr(self, k).state_dict()) for k in self.POLICY_MODULES})
         torch_save(blob, path)
 
     def load(self, path) -> None:
@@ -357,7 +365,9 @@ class TorchStateMixin:
     def checkpoint_state(self) -> dict:
         from rampbench.agents.replay import ReplayBuffer
 
-        state = {k: m.state_dict() for k, m in self._owned(nn.Module).items()}
+        state: dict[str, object] = {
+            k: own_storage(m.state_dict()) for k, m in self._owned(nn.Module).items()
+        }
         state.update({k: o.state_dict() for k, o in self._owned(torch.optim.Optimizer).items()})
         state.update({k: r.state() for k, r in self._owned(ReplayBuffer).items()})
         state.update({k: getattr(self, k) for k in self.STATE_ATTRS})
