@@ -50,6 +50,22 @@ class Schedule:
             self.training -= set(_result_folders(job, self.root))
 
 
+def _skip_complete(
+    jobs: list[Job], root: Path, on_result: Callable[[JobResult], None] | None
+) -> tuple[list[JobResult], list[Job]]:
+    """(a skipped result for each job already complete, reported; the jobs to run)."""
+    results: list[JobResult] = []
+    pending: list[Job] = []
+    for job in jobs:
+        if job.complete(root):
+            results.append(JobResult(job, True, True, 0.0))
+            if on_result:
+                on_result(results[-1])
+        else:
+            pending.append(job)
+    return results, pending
+
+
 def run_local(
     jobs: list[Job],
     root: Path,
@@ -57,16 +73,7 @@ def run_local(
     on_result: Callable[[JobResult], None] | None = None,
 ) -> list[JobResult]:
     """Run jobs on a local pool of ``workers`` processes; results in completion order."""
-    results: list[JobResult] = []
-    pending = []
-    for j in jobs:
-        if j.complete(root):
-            r = JobResult(j, True, True, 0.0)
-            results.append(r)
-            if on_result:
-                on_result(r)
-        else:
-            pending.append(j)
+    results, pending = _skip_complete(jobs, root, on_result)
     if not pending:
         return results
     schedule = Schedule(pending, root)
@@ -192,16 +199,7 @@ def run_ray(
     if not ray.is_initialized():
         ray.init(address=address, include_dashboard=False, log_to_driver=False)
     task = ray.remote(num_cpus=1, max_retries=max_retries, retry_exceptions=True)(ray_task)
-    results: list[JobResult] = []
-    pending = []
-    for job in jobs:
-        if job.complete(root):
-            r = JobResult(job, True, True, 0.0)
-            results.append(r)
-            if on_result:
-                on_result(r)
-        else:
-            pending.append(job)
+    results, pending = _skip_complete(jobs, root, on_result)
     schedule = Schedule(pending, root)
     # as many tasks in flight as the cluster has CPUs: the next is chosen when one frees
     # (a condition job of a finished run before another training job)
