@@ -102,8 +102,9 @@ def test_report_writes_tables_and_figures(tmp_path):
     assert bad.returncode == 2 and "unknown format pdf" in bad.stderr
 
 
-def test_reproduce_runs_its_grid_reports_and_logs_each_invocation(tmp_path, monkeypatch):
-    """`rampbench reproduce` on a two-job grid, twice: the second finds everything done."""
+def test_reproduce_runs_its_grid_reports_and_logs_each_invocation(tmp_path, monkeypatch, capsys):
+    """`rampbench reproduce` on a two-job grid, twice: the second finds everything done
+    and says so in one line."""
     import rampbench.jobs
     from rampbench.cli import reproduce
     from rampbench.jobs import EvalJob, TrainJob
@@ -111,10 +112,14 @@ def test_reproduce_runs_its_grid_reports_and_logs_each_invocation(tmp_path, monk
     grid = [EvalJob("cut-in", "rule-based", "medium", 1),
             TrainJob("cut-in", "per-hrl", "", 0, 1, 1, "smoke")]  # fmt: skip
     monkeypatch.setattr(rampbench.jobs, "reproduce_grid", lambda profile, n=None: grid)
+    logs = []
     for _ in range(2):
         reproduce(profile="smoke", workers=1, backend="local", address=None, out_dir=tmp_path,
                   reference_episodes=None)  # fmt: skip
+        logs.append(capsys.readouterr().err)
     assert (tmp_path / "tables.md").exists()
+    assert "train cut-in per-hrl seed0: ok" in logs[0] and "skipped" not in logs[0]
+    assert "2 jobs already complete: skipped" in logs[1] and ": ok" not in logs[1]
     first, second = json.loads((tmp_path / "reproduce.json").read_text())
     assert (first["jobs"], first["ran"], first["failed"]) == (2, 2, 0)
     assert (second["ran"], second["skipped"]) == (0, 2)

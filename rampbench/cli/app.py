@@ -153,7 +153,15 @@ def run_grid(
             import ray  # noqa: F401
         except ImportError:
             fail(RAY_HINT)
-    done = 0
+    done = skipped = 0
+
+    def report_skipped() -> None:
+        # complete jobs are counted, not listed: a resumed grid skips hundreds
+        nonlocal skipped
+        if skipped:
+            err.print(f"{skipped} jobs already complete: skipped", highlight=False)
+            skipped = 0
+
     with Progress(
         TextColumn("[bold]grid[/]"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(),
         console=err, disable=not err.is_terminal,
@@ -161,11 +169,17 @@ def run_grid(
         task = bar.add_task("grid", total=len(jobs))
 
         def on_result(r) -> None:
-            nonlocal done
+            nonlocal done, skipped
             done += 1
             bar.update(task, completed=done)
-            state = "skipped (complete)" if r.skipped else ("ok" if r.ok else "FAILED")
-            err.print(f"{r.job.label()}: {state} {r.seconds:.0f} s {r.message}", highlight=False)
+            if r.skipped:
+                skipped += 1
+            else:
+                report_skipped()
+                state = "ok" if r.ok else "FAILED"
+                # one line per job, however narrow the log's console
+                err.print(f"{r.job.label()}: {state} {r.seconds:.0f} s {r.message}",
+                          highlight=False, soft_wrap=True)  # fmt: skip
             if also is not None:
                 also(r)
 
@@ -173,6 +187,7 @@ def run_grid(
             results = run_ray(jobs, root, address=address, on_result=on_result)
         else:
             results = run_local(jobs, root, workers=workers, on_result=on_result)
+        report_skipped()
     failed = [r for r in results if not r.ok]
     if failed:
         err.print(f"[bold red]{len(failed)} of {len(results)} jobs failed[/]")
