@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 
 from rampbench.scenarios import make
+from rampbench.traffic.collisions import polygons_intersecting
 from rampbench.traffic.flow import compiled_traffic
-from rampbench.traffic.kernels import polygons_intersecting
 
 
 def _trajectory(scenario: str, seed: int, decisions: int, **config) -> list[dict]:

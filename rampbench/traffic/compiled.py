@@ -27,6 +27,7 @@ from highway_env.vehicle.kinematics import Vehicle
 from highway_env.vehicle.objects import Landmark, Obstacle
 
 from rampbench.traffic import kernels as k
+from rampbench.traffic.collisions import collide
 
 
 class LaneTable:
@@ -319,7 +320,7 @@ class CompiledTraffic:
                 self._row(entities[row], ef[row], ei[row])
         t = self.table
         k.step(ef, ei, t.lf, t.li, CONSTANTS, n_vehicles, dt)
-        k.collide(ef, ei, n_vehicles, dt)
+        collide(ef, ei, n_vehicles, dt)
         # the vehicles with their own act (their rows are read from them again) and the
         # objects now; the driven ones when read (FastRoad.vehicles)
         self._write_back(state, state.own)
