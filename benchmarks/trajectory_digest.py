@@ -1,11 +1,12 @@
 """A digest of what the simulation produces, to show that a change keeps every bit.
 
 Plays seeded random-driver episodes on the compiled path (both scenarios, every density,
-the obstacle variant, counterfactual ΔV on, as the evaluation runs them) and hashes, per
-episode, every observation, reward, the terminal info and the trace's tables (ego,
-others, counterfactual). A change meant to leave results alone — a faster kernel, less
-Python on the hot path — must print the same digests before and after: run this in a
-worktree of the base commit and in the working copy, and compare.
+the obstacle variant and every named condition, counterfactual ΔV on, as the evaluation
+runs them) and hashes, per episode, every observation, reward, the terminal info and
+the trace's tables (ego, others, counterfactual). A change meant to leave results alone
+— a faster kernel, less Python on the hot path, code moved — must print the same
+digests before and after: run this in a worktree of the base commit and in the working
+copy, and compare.
 
     python benchmarks/trajectory_digest.py [--seeds 4] [--path compiled]
 """
@@ -19,12 +20,16 @@ import numpy as np
 from _common import PATHS  # benchmarks run as scripts: python benchmarks/NAME.py
 
 from rampbench.scenarios import make
+from rampbench.scenarios.conditions import condition_names
 
+# the densities and the obstacle alone, then every named condition the grid evaluates
+# (the mixture, the critical situations, highway-env's own driver)
 CONDITIONS = (
     {"density": "low"},
     {"density": "medium"},
     {"density": "high"},
     {"density": "medium", "obstacle": True},
+    *({"condition": name} for name in condition_names()),
 )
 
 
@@ -76,7 +81,7 @@ def main() -> None:
             digests = [episode_digest(scenario, condition, s, args.path) for s in range(args.seeds)]
             total.update(" ".join(digests).encode())
             name = ",".join(f"{k}={v}" for k, v in condition.items())
-            print(f"{scenario:8s} {name:28s} {' '.join(digests)}", flush=True)
+            print(f"{scenario:8s} {name:30s} {' '.join(digests)}", flush=True)
     print(f"total {total.hexdigest()[:16]}")
 
 

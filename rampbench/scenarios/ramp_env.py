@@ -32,19 +32,19 @@ from rampbench.control.planner import (
     local_lane_speed,
 )
 from rampbench.metrics import OUTCOMES, SPEED_IMPACT_AFTER_S
-from rampbench.road.geometry import BUILDERS, Layout
+from rampbench.road.geometry import Layout
 from rampbench.scenarios.conditions import episode_condition, sets_traffic
 from rampbench.scenarios.observation import EGO_FEATURES, action_space, observation_space, observe
 from rampbench.scenarios.outcome import check_outcome
 from rampbench.scenarios.ramp_config import scenario_defaults
 from rampbench.scenarios.reward import REWARD_COMPONENTS, REWARD_EVENTS, EpisodeReward
-from rampbench.scenarios.situations import SITUATIONS, TRIGGER_BEFORE_ZONE_M
+from rampbench.scenarios.scene import build_scene
+from rampbench.scenarios.situations import SITUATIONS
 from rampbench.scenarios.trace import Trace
 from rampbench.scenarios.truth import lead_and_offset, others_rows, target_lane_gaps, truth_frame
 from rampbench.sensing import Sensor
 from rampbench.traffic.counterfactual import Counterfactual
-from rampbench.traffic.flow import StationaryVehicle, Traffic
-from rampbench.vehicle.ego import PIDVehicle
+from rampbench.traffic.flow import StationaryVehicle
 
 
 def deep_update(base: dict, extra: dict) -> dict:
@@ -147,82 +147,10 @@ class RampEnv(AbstractEnv):
         return obs, self._info()
 
     def _build(self, rng: np.random.Generator, driver_rng: np.random.Generator) -> None:
-        cfg = self.episode_config
-        road, layout = BUILDERS[cfg["scenario"]](cfg, cfg["fast"], rng)
-        self.road, self.layout = road, layout
-        road.record_history = cfg.get("show_trajectories", False)
-        traffic = Traffic(road, layout, rng, cfg, driver_rng)
-        self.traffic = traffic
-        ego_lane = layout.ego_lane
-        if layout.scenario == "cut-out":
-            k = int(rng.choice(cfg["ego_lanes_from_exit"]))
-            ego_lane = (ego_lane[0], ego_lane[1], layout.n_main - k)
-        lane = road.network.get_lane(ego_lane)
-        ego = PIDVehicle(
-            road,
-            lane.position(layout.ego_s, 0.0),
-            lane.heading_at(layout.ego_s),
-            layout.ego_speed,
-            config=cfg["pid"],
-        )
-        ego.dt = 1.0 / cfg["simulation_frequency"]
-        ego.set_command(ego.lane_index, 20.0, layout.ego_speed)
-        ego.vid = 0
-        road.vehicles.append(ego)
-        self.vehicle = ego
-        traffic.ego = ego
-        ego_x = float(ego.position[0])
-        ego_lane_id = layout.lane_ids[ego.lane_index]
-        traffic.populate(ego_x, ego_lane_id)
-        self._add_scenario_vehicles(rng, ego_x)
-        road.invalidate()
-
-    def _add_scenario_vehicles(self, rng: np.random.Generator, ego_x: float) -> None:
-        cfg, lay, road = self.episode_config, self.layout, self.road
-        x0, x1 = lay.zone
-        if lay.scenario == "cut-in":
-            if rng.random() < cfg["traffic"]["ramp_vehicle_prob"]:
-                s = lay.ego_s + rng.uniform(30.0, 80.0)
-                self.traffic.spawn_idm(
-                    ("j", "k", 0),
-                    s,
-                    cfg["main_speed_limit"] * 0.9,
-                    20.0,
-                    self.traffic.merging_class,
-                )
-            where = lay.main_lane_at(lay.n_main - 1, 0.5 * (x0 + x1))
-            assert where is not None
-            obstacle_lane = where[0]
-            # parked where the ego can still pass it on the acceleration lane and change
-            # behind it (a change must start before the lane's last 5 m), and where a
-            # change started as the zone opens ends behind it
-            near, far = cfg["traffic"]["obstacle_room_m"]
-            obstacle_x = x1 - rng.uniform(float(near), float(far))
-        else:
-            if rng.random() < cfg["traffic"]["exit_vehicle_prob"]:
-                lane = ("b", "c", lay.n_main)
-                self.traffic.spawn_idm(lane, rng.uniform(5.0, 60.0), 20.0, 20.0)
-            obstacle_lane = ("b", "c", lay.n_main)
-            obstacle_x = rng.uniform(x0 + 10.0, x0 + 35.0)
-        if cfg["obstacle"]:
-            lane = road.network.get_lane(obstacle_lane)
-            s = obstacle_x - lane.start[0]
-            # Clear the spot, then park the construction vehicle there.
-            road.vehicles[:] = [
-                v
-                for v in road.vehicles
-                if v is self.vehicle
-                or lay.lane_ids.get(v.lane_index) != lay.lane_ids[obstacle_lane]
-                or abs(v.position[0] - obstacle_x) > 20.0
-            ]
-            parked = StationaryVehicle(road, lane.position(s, 0.0), lane.heading_at(s), 0.0)
-            self.traffic._add(parked)
-        self._situation_at: float | None = None  # ego x at which the scene is set
-        if cfg["situation"] is not None:
-            if lay.scenario == "cut-in":
-                self._situation_at = x0 - TRIGGER_BEFORE_ZONE_M
-            else:
-                SITUATIONS[cfg["situation"]](self, rng)
+        scene = build_scene(self.episode_config, rng, driver_rng)
+        self.road, self.layout, self.traffic = scene.road, scene.layout, scene.traffic
+        self.vehicle = scene.vehicle
+        self._situation_at = scene.situation_at
 
     # -- one decision -----------------------------------------------------------------
     def step(self, action):
