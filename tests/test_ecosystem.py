@@ -72,7 +72,7 @@ def test_the_readme_headline_is_the_committed_report():
     import re
     from pathlib import Path
 
-    from rampbench.report.tables import splice_headline
+    from rampbench.report.headline import splice_headline
 
     root = Path(__file__).parents[1]
     readme = (root / "README.md").read_text(encoding="utf-8")

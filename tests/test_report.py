@@ -131,7 +131,7 @@ def test_report_writes_the_headline_into_a_readme(tmp_path, monkeypatch):
     from typer.testing import CliRunner
 
     from rampbench.cli import app
-    from rampbench.report.tables import HEADLINE_END, HEADLINE_START
+    from rampbench.report.headline import HEADLINE_END, HEADLINE_START
 
     monkeypatch.chdir(Path(__file__).parent / "fixtures")
     readme = tmp_path / "README.md"

@@ -165,7 +165,7 @@ def report(
     """Tables and figures recomputed from the episode rows of the evaluation and run
     folders under the root (nothing else is read)."""
     from rampbench.report import write_report
-    from rampbench.report.tables import splice_headline
+    from rampbench.report.headline import splice_headline
 
     wanted = {f.strip() for f in formats.split(",") if f.strip()}
     unknown = wanted - {"md", "csv", "tex"}

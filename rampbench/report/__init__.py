@@ -27,9 +27,9 @@ from rampbench.report.figures import (
     outcome_bars,
 )
 from rampbench.report.folders import Evaluation, Run, load_evaluations, load_runs
+from rampbench.report.headline import headline_markdown
 from rampbench.report.statistics import condition_rows, extended_rows, reference_rows, tables_rows
 from rampbench.report.tables import (
-    headline_markdown,
     reference_csv,
     reference_markdown,
     runs_markdown,
