@@ -356,7 +356,7 @@ class PERHRLSeeds(SeedLearners):
         for k in due:
             agent = agents[k]
             if not bool(finite[k]):
-                out[k] = {"error": f"{agent.name}: loss is {float(loss[k])} at update "
+                out[k] = {"error": f"{agent.name}: loss is {float(loss[k].detach())} at update "
                                    f"{agent.updates}"}  # fmt: skip
                 continue
             agent.updates += 1
