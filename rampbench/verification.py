@@ -120,7 +120,9 @@ def _weights(folder: Path, again: Path) -> Check:
 def slim_root(root: Path, keep_seeds: int) -> tuple[list[Path], list[tuple[Path, str]]]:
     """Keep a results root small: every finished run under ``root/runs`` (its
     evaluation and every named condition's made) keeps its training and evaluation rows
-    gzip-compressed, and leaves out its weights when its seed is ``keep_seeds`` or more
+    gzip-compressed, drops its resume state (``checkpoint.pt``, git-ignored: a PER-HRL
+    run's holds its full replay buffer, some 470 MB, and a finished run resumes
+    nothing), and leaves out its weights when its seed is ``keep_seeds`` or more
     (their digest stays in ``selection.json``); every finished reference evaluation
     keeps its rows compressed. The report and ``verify`` read either form. Returns (the
     runs slimmed, the runs kept as they are, with why)."""
@@ -136,7 +138,8 @@ def slim_root(root: Path, keep_seeds: int) -> tuple[list[Path], list[tuple[Path,
         if missing:
             kept.append((run, f"conditions to evaluate: {', '.join(missing)}"))
             continue
-        changed = False
+        changed = (run / "checkpoint.pt").exists()
+        (run / "checkpoint.pt").unlink(missing_ok=True)
         if int(config["seed"]) >= keep_seeds and any((run / n).exists() for n in WEIGHTS):
             selection = json.loads((run / "selection.json").read_text())
             if "policy_sha256" not in selection:  # a run trained before digests were kept

@@ -61,9 +61,12 @@ def test_slim_keeps_the_first_seeds_weights_and_the_others_digests(tmp_path):
     seed0, seed1 = _batch(tmp_path)
     digest = recorded_digest(seed1)
     before = _report(tmp_path, tmp_path / "before")
+    assert (seed0 / "checkpoint.pt").exists() and (seed1 / "checkpoint.pt").exists()
     slimmed, kept = slim_root(tmp_path, keep_seeds=1)
     assert slimmed == [seed0, seed1] and kept == []  # both runs' rows compressed
     assert (seed0 / "policy.pt").exists() and not (seed1 / "policy.pt").exists()
+    # a finished run resumes nothing: its resume state goes, whatever its seed
+    assert not (seed0 / "checkpoint.pt").exists() and not (seed1 / "checkpoint.pt").exists()
     assert recorded_digest(seed1) == digest  # selection.json's
     for run in (seed0, seed1):
         assert (run / "train_episodes.csv.gz").exists() and not (
@@ -93,3 +96,4 @@ def test_slim_keeps_the_weights_a_condition_still_needs(tmp_path):
     slimmed, kept = slim_root(tmp_path, keep_seeds=1)
     assert slimmed == [seed0] and kept[0][0] == seed1 and "conditions to evaluate" in kept[0][1]
     assert (seed1 / "policy.pt").exists() and (seed1 / "train_episodes.csv").exists()
+    assert (seed1 / "checkpoint.pt").exists()

@@ -330,8 +330,8 @@ def reproduce(
         from rampbench.verification import slim_root
 
         slimmed, _ = slim_root(out_dir, keep)
-        err.print(f"slimmed {len(slimmed)} finished runs: rows compressed, the weights of "
-                  f"seed {keep} and above left out")  # fmt: skip
+        err.print(f"slimmed {len(slimmed)} finished runs: rows compressed, resume state "
+                  f"deleted, the weights of seed {keep} and above left out")  # fmt: skip
     wall = _time.perf_counter() - start
     entry.update(wall_time_s=round(wall, 1), finished=True, jobs=len(results))
     write_json(log, history)

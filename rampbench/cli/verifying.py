@@ -44,8 +44,9 @@ def slim(
 ) -> None:
     """Leave out the weights of the finished runs of seed KEEP_SEEDS and above (their
     sha256 stays in selection.json; ``rampbench verify --run`` checks a retraining
-    against it) and keep every finished run's and reference's rows gzip-compressed. A
-    run with evaluations still to make is left as it is."""
+    against it), delete every finished run's resume state (checkpoint.pt) and keep
+    every finished run's and reference's rows gzip-compressed. A run with evaluations
+    still to make is left as it is."""
     from rampbench.verification import slim_root
 
     if not (root / "runs").is_dir():
@@ -53,5 +54,5 @@ def slim(
     slimmed, kept = slim_root(root, keep_seeds)
     for run, why in kept:
         err.print(f"kept the weights of {run}: {why}")
-    err.print(f"slimmed {len(slimmed)} finished runs: rows compressed, the weights of seed "
-              f"{keep_seeds} and above left out")  # fmt: skip
+    err.print(f"slimmed {len(slimmed)} finished runs: rows compressed, resume state deleted, "
+              f"the weights of seed {keep_seeds} and above left out")  # fmt: skip
