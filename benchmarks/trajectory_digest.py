@@ -1,9 +1,9 @@
 """A digest of what the simulation produces, to show that a change keeps every bit.
 
-Plays seeded random-driver episodes on the compiled path (both scenarios, every density,
-the obstacle variant and every named condition, counterfactual ΔV on, as the evaluation
-runs them) and hashes, per episode, every observation, reward, the terminal info and
-the trace's tables (ego, others, counterfactual). A change meant to leave results alone
+Plays seeded random-driver episodes on the compiled path (both scenarios, every named
+condition, counterfactual ΔV on, as the evaluation runs them) and hashes, per episode,
+every observation, reward, the terminal info and the trace's tables (ego, others,
+counterfactual). A change meant to leave results alone
 — a faster kernel, less Python on the hot path, code moved — must print the same
 digests before and after: run this in a worktree of the base commit and in the working
 copy, and compare.
@@ -22,15 +22,9 @@ from _common import PATHS  # benchmarks run as scripts: python benchmarks/NAME.p
 from rampbench.scenarios import make
 from rampbench.scenarios.conditions import condition_names
 
-# the densities and the obstacle alone, then every named condition the grid evaluates
-# (the mixture, the critical situations, highway-env's own driver)
-CONDITIONS = (
-    {"density": "low"},
-    {"density": "medium"},
-    {"density": "high"},
-    {"density": "medium", "obstacle": True},
-    *({"condition": name} for name in condition_names()),
-)
+# every named condition the grid evaluates: the densities, the obstacle, the mixture, the
+# critical situations, highway-env's own driver
+CONDITIONS = tuple({"condition": name} for name in condition_names())
 
 
 def _feed(h, value) -> None:
