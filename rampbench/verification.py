@@ -110,11 +110,29 @@ def _weights(folder: Path, again: Path) -> Check:
     recorded, retrained = recorded_digest(folder), file_sha256(again / "policy.pt")
     if recorded is None:
         return Check("policy.pt", False, "neither the weights nor their digest are recorded")
-    if recorded != retrained:
-        return Check(
-            "policy.pt", False, f"sha256 recorded {recorded[:12]}, retrained {retrained[:12]}"
-        )
-    return Check("policy.pt", True, f"sha256 {recorded[:12]}")
+    if recorded == retrained:
+        return Check("policy.pt", True, f"sha256 {recorded[:12]}")
+    if recorded == _legacy_digest(again):
+        return Check("policy.pt", True, f"sha256 {recorded[:12]} (written before 3f0a884)")
+    return Check("policy.pt", False, f"sha256 recorded {recorded[:12]}, retrained {retrained[:12]}")
+
+
+def _legacy_digest(run: Path) -> str:
+    """The sha256 of a run's selected weights in the file a policy was written as before
+    3f0a884 (each module's own ``state_dict``, an OrderedDict with torch's version
+    metadata; since then every tensor is copied into a plain dict, ``own_storage``):
+    the same weights, other bytes, so digests recorded before still check."""
+    import tempfile
+
+    from rampbench.agents.common import torch_save
+    from rampbench.training import load_run
+
+    agent, _ = load_run(run)
+    blob = {"method": agent.name, "config": agent.config}
+    blob.update({k: getattr(agent, k).state_dict() for k in agent.POLICY_MODULES})  # type: ignore[attr-defined]
+    with tempfile.TemporaryDirectory() as scratch:
+        torch_save(blob, Path(scratch) / "policy.pt")
+        return file_sha256(Path(scratch) / "policy.pt")
 
 
 def slim_root(root: Path, keep_seeds: int) -> tuple[list[Path], list[tuple[Path, str]]]:

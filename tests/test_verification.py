@@ -97,3 +97,20 @@ def test_slim_keeps_the_weights_a_condition_still_needs(tmp_path):
     assert slimmed == [seed0] and kept[0][0] == seed1 and "conditions to evaluate" in kept[0][1]
     assert (seed1 / "policy.pt").exists() and (seed1 / "train_episodes.csv").exists()
     assert (seed1 / "checkpoint.pt").exists()
+
+
+def test_a_digest_recorded_before_3f0a884_still_checks(tmp_path):
+    """A policy file written before 3f0a884 held each module's state_dict as torch gives
+    it (same weights, other bytes): its recorded digest still verifies a retraining."""
+    from rampbench.verification import _legacy_digest
+
+    _, seed1 = _batch(tmp_path)
+    legacy = _legacy_digest(seed1)
+    assert legacy != recorded_digest(seed1)
+    selection = json.loads((seed1 / "selection.json").read_text())
+    selection["policy_sha256"] = legacy
+    (seed1 / "selection.json").write_text(json.dumps(selection))
+    for name in ("policy.pt", "last_policy.pt"):
+        (seed1 / name).unlink()
+    checks = {c.name: c for c in verify_run(seed1)}
+    assert checks["policy.pt"].same and "before 3f0a884" in checks["policy.pt"].detail
