@@ -12,6 +12,7 @@ from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wai
 from multiprocessing import get_context
 from pathlib import Path
 
+from rampbench.files import mark_finished
 from rampbench.jobs import ConditionJob, Job, JobResult, SeedBatchJob, TrainJob, run_job
 
 
@@ -216,6 +217,8 @@ def run_ray(
         try:
             result, folders = ray.get(ready[0])
             _unpack(folders, root)
+            for folder in _result_folders(job, root):  # a local attempt's mark may be left
+                mark_finished(folder)
         except Exception as exc:  # noqa: BLE001 - reported, never dropped
             message = str(exc).strip().splitlines()[-1] if str(exc).strip() else repr(exc)
             result = JobResult(job, False, False, 0.0, message)

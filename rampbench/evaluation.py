@@ -21,7 +21,7 @@ from rampbench import metrics, trace_files
 from rampbench.agents.base import Method
 from rampbench.config import EvalSettings
 from rampbench.control.planner import PLANNER_VERSION
-from rampbench.files import append_row
+from rampbench.files import append_row, mark_finished, mark_unfinished, write_json, write_text
 from rampbench.runtime import keep_freed_memory
 from rampbench.scenarios import ENV_IDS, REWARD_COMPONENTS, RampEnv, make
 from rampbench.scenarios.ramp_env import deep_update
@@ -222,7 +222,17 @@ def start_evaluation(target: Path) -> None:
     for stale in EVALUATION_FILES:
         (target / stale).unlink(missing_ok=True)
     shutil.rmtree(target / "traces", ignore_errors=True)
-    target.mkdir(parents=True, exist_ok=True)
+    mark_unfinished(target)
+
+
+def finish_evaluation(target: Path, summary: dict, done: bool = False) -> None:
+    """The one end of an evaluation, whoever started it (:func:`start_evaluation`): its
+    summary, then (``done``: ``target`` is the run's own folder) the run's ``DONE``, and
+    the folder is no longer hidden from git."""
+    write_json(target / "eval_summary.json", summary)
+    if done:
+        write_text(target / "DONE", "done\n")
+    mark_finished(target)
 
 
 class CsvRows:

@@ -100,6 +100,27 @@ def write_text(path: Path, text: str, event: str = "file") -> None:
     write_bytes(path, text.encode("utf-8"), event)
 
 
+# -- unfinished work is invisible to git ---------------------------------------------------
+# A job's folder holds a ``.gitignore`` of ``*`` from its start until it completes (as
+# pytest's cache folder does), so that a results root in a git checkout shows only what
+# has finished: a grid stopped at a session's end leaves its unfinished runs resumable
+# where they are, and ``git status`` / ``git add results/`` see none of them.
+UNFINISHED_MARK = ".gitignore"
+_UNFINISHED_TEXT = "# rampbench: an unfinished job; git ignores this folder until it completes\n*\n"
+
+
+def mark_unfinished(folder: Path) -> None:
+    """Hide ``folder`` from git until :func:`mark_finished`."""
+    folder.mkdir(parents=True, exist_ok=True)
+    if not (folder / UNFINISHED_MARK).exists():
+        write_text(folder / UNFINISHED_MARK, _UNFINISHED_TEXT)
+
+
+def mark_finished(folder: Path) -> None:
+    """``folder``'s job is complete: git sees it again."""
+    (folder / UNFINISHED_MARK).unlink(missing_ok=True)
+
+
 def jsonable(value: Any) -> Any:
     """``value`` with every float that JSON cannot hold (NaN, ±inf) as None, tuples as
     lists and paths as strings, recursively."""

@@ -327,8 +327,7 @@ def run_job(job: Job, root: str) -> JobResult:
                          env_overrides=env_settings.model_dump(), traces=0)  # fmt: skip
         else:
             from rampbench.agents import get_method
-            from rampbench.evaluation import evaluate, make_env, start_evaluation
-            from rampbench.files import write_json
+            from rampbench.evaluation import evaluate, finish_evaluation, make_env, start_evaluation
 
             folder = job.folder(base)
             start_evaluation(folder)  # an unfinished evaluation restarts
@@ -352,7 +351,7 @@ def run_job(job: Job, root: str) -> JobResult:
             _, result = evaluate(agent, settings, out_dir=folder, variant=job.variant,
                                  env_extra=extra)  # fmt: skip
             result["wall_time_s"] = round(time.perf_counter() - t_eval, 1)
-            write_json(folder / "eval_summary.json", result)
+            finish_evaluation(folder, result)
         return JobResult(job, True, False, time.perf_counter() - t0)
     except Exception as exc:  # noqa: BLE001 - one failing job must not stop the grid
         detail = "".join(traceback.format_exception_only(type(exc), exc)).strip()

@@ -16,8 +16,8 @@ from pathlib import Path
 
 from rampbench import shared_parts
 from rampbench.config import EVAL_SEED_START, EnvSettings, EvalSettings
-from rampbench.evaluation import ProgressHook, evaluate, start_evaluation
-from rampbench.files import write_json, write_text
+from rampbench.evaluation import ProgressHook, evaluate, finish_evaluation, start_evaluation
+from rampbench.files import mark_finished, write_text
 from rampbench.seed_batch import BatchProgressHook, train_seeds
 from rampbench.training import ProgressHook as TrainProgressHook
 from rampbench.training import TrainingError, load_run
@@ -70,9 +70,7 @@ def evaluate_run(
         train_seed=config["seed"], profile=config["profile"], run="/".join(folder.parts[-3:]),
         wall_time_s=round(time.perf_counter() - t0, 1),
     )  # fmt: skip
-    write_json(target / "eval_summary.json", result)
-    if out_dir is None:
-        write_text(folder / "DONE", "done\n")
+    finish_evaluation(target, result, done=out_dir is None)
     return result
 
 
@@ -123,6 +121,7 @@ def complete_runs(
         _refuse_other_shared_parts(folder, requested.reward)
         if (folder / "eval_summary.json").exists():  # evaluated; DONE may be what a kill cut
             write_text(folder / "DONE", "done\n")
+            mark_finished(folder)
         else:
             todo.append(k)
     errors = train_seeds(method, env_settings, [folders[k] for k in todo],
@@ -136,6 +135,8 @@ def complete_runs(
         elif evaluate_after:
             results[k] = evaluate_run(folders[k], eval_episodes, traces=traces,
                                       progress=eval_progress)  # fmt: skip
+        else:  # trained and selected is complete
+            mark_finished(folders[k])
     return results
 
 

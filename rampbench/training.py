@@ -45,7 +45,14 @@ from rampbench.agents.base import Method, get_method
 from rampbench.agents.common import torch_save
 from rampbench.config import EVAL_SEED_START, VALIDATION_SEED_START, EnvSettings
 from rampbench.evaluation import git_commit, make_env, run_episode
-from rampbench.files import append_row, file_sha256, write_bytes, write_json, write_text
+from rampbench.files import (
+    append_row,
+    file_sha256,
+    mark_unfinished,
+    write_bytes,
+    write_json,
+    write_text,
+)
 from rampbench.scenarios import ENV_IDS
 from rampbench.variants import method_overrides, resolve
 
@@ -248,6 +255,7 @@ class Run:
         self.checkpoint_path = out / "checkpoint.pt"
         if unfinished(out) and not resume:
             raise TrainingError(f"{out} holds an unfinished run; pass --resume to continue it")
+        mark_unfinished(out)  # until its evaluation (or its selection, unevaluated) ends it
         for stale in out.glob("*.tmp"):  # what a killed write left; it never took a real name
             stale.unlink()
         agent, env_info = build_method(method, env_settings, variant, seed, method_config)

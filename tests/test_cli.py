@@ -129,6 +129,7 @@ def test_reproduce_runs_its_grid_reports_and_logs_each_invocation(tmp_path, monk
     assert first["profile"] == second["profile"] == "smoke"
     assert first["wall_time_s"] > 0 and second["wall_time_s"] > 0
     assert first["finished"] and second["finished"]
+    assert not list(tmp_path.rglob(".gitignore"))  # what finished is visible to git
 
 
 def test_reproduce_stopped_part_way_logs_what_it_ran(tmp_path, monkeypatch):

@@ -20,6 +20,16 @@ from rampbench.evaluation import EvaluationExistsError
 from rampbench.runs import complete_run, evaluate_run
 
 
+def git_untracked(root) -> list[str]:
+    """The files ``git status`` would offer to add under ``root`` (a repository made
+    there on first use)."""
+    if not (root / ".git").exists():
+        subprocess.run(["git", "init", "-q", str(root)], check=True)
+    listed = subprocess.run(["git", "-C", str(root), "ls-files", "--others", "--exclude-standard"],
+                            check=True, capture_output=True, text=True)  # fmt: skip
+    return listed.stdout.split()
+
+
 def test_done_comes_after_the_evaluation(finished):
     assert (finished / "DONE").exists() and (finished / "eval_summary.json").exists()
     assert finished.joinpath("DONE").stat().st_mtime_ns >= (
@@ -50,8 +60,11 @@ def test_an_interrupted_evaluation_restarts(tmp_path):
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
     assert not (out / "DONE").exists() and not (out / "eval_summary.json").exists()
+    assert git_untracked(tmp_path) == []  # the unfinished run is hidden from git
     subprocess.run([sys.executable, "-c", script], check=True, timeout=300)
     assert (out / "DONE").exists()
+    assert not (out / ".gitignore").exists()
+    assert "cut-out/per-hrl/seed3/DONE" in git_untracked(tmp_path)
     rows = (out / "eval_episodes.csv").read_text().splitlines()
     assert len(rows) == 1 + 6
     assert not list(out.glob("*.tmp"))
@@ -74,7 +87,7 @@ def test_evaluate_run_elsewhere_under_another_condition_leaves_the_run_untouched
     assert result.exit_code == 0, result.output
     summary = json.loads((out / "eval_summary.json").read_text())
     assert summary["density"] == "high" and summary["run"] == "cut-in/per-hrl/seed1"
-    assert summary["episodes"] == 2
+    assert summary["episodes"] == 2 and not (out / ".gitignore").exists()
     assert checksums(finished) == before
     again = CliRunner().invoke(app, ["evaluate", "--run", str(finished), "--episodes", "2"])
     assert again.exit_code == 2 and "--out" in again.output

@@ -27,7 +27,7 @@ from rampbench.cli.app import (
     progress_bar,
     validation_message,
 )
-from rampbench.files import jsonable, write_json
+from rampbench.files import jsonable
 
 
 @app.command()
@@ -95,7 +95,7 @@ def evaluate(
     except ValueError as exc:  # a variant of another method's switches
         fail(f"variant {variant!r} does not apply to {method}: {exc}")
     if out_dir is not None:
-        from rampbench.evaluation import EvaluationExistsError, start_evaluation
+        from rampbench.evaluation import EvaluationExistsError, finish_evaluation, start_evaluation
 
         try:
             start_evaluation(out_dir)
@@ -111,7 +111,7 @@ def evaluate(
     except OSError as exc:
         fail(f"cannot write in {out_dir}: {exc.strerror or exc}")
     if out_dir is not None:
-        write_json(out_dir / "eval_summary.json", result)
+        finish_evaluation(out_dir, result)
     if as_json:
         sys.stdout.write(json.dumps(jsonable(result)) + "\n")
     else:
