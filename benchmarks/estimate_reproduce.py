@@ -32,7 +32,8 @@ With ``--bare-episodes N`` it also measures bare stepping (random policy, N epis
 scenario, nothing else) and reports the floor no learning speed-up can go below: every
 decision of the grid's episodes (training, validation, evaluation; decisions per
 episode as measured in the timed runs) simulated at that rate, on perfectly scaling
-workers.
+workers; and the floor with each learned configuration's greedy decisions (N greedy
+episodes of freshly initialised weights) priced at their own cost.
 
     python benchmarks/estimate_reproduce.py --profile paper results/quick results/paper \
         results/paper-time-limit-truncated [--bare-episodes 6] [--timed-at a8fbc1f]
@@ -44,6 +45,7 @@ import argparse
 import heapq
 import json
 import statistics
+import time
 from pathlib import Path
 
 from _common import emit  # benchmarks run as scripts: python benchmarks/NAME.py
@@ -299,27 +301,64 @@ def decisions_per_episode(roots: list[Path]) -> dict[str, float]:
     return {k: statistics.median(v) for k, v in counts.items() if v}
 
 
+def greedy_rate(method: str, variant: str, scenario: str, episodes: int, seed: int = 0) -> float:
+    """Decisions/s of a method's greedy episodes (simulation and acting, no learning), from
+    freshly initialised weights: what a decision costs does not depend on their values."""
+    from rampbench.config import EnvSettings
+    from rampbench.evaluation import make_env, run_episode
+    from rampbench.training import build_method
+
+    agent, info = build_method(method, EnvSettings(scenario=scenario), variant or None, seed)
+    env = make_env(EnvSettings(**info["env"]), agent.action_mode)
+    run_episode(env, agent, seed + 999)  # first calls (kernels, allocations) not timed
+    n, t0 = 0, time.perf_counter()
+    for ep in range(episodes):
+        row, _ = run_episode(env, agent, seed + ep)
+        n += int(row["decisions"])
+    return n / (time.perf_counter() - t0)
+
+
 def simulation_floor(profile: str, roots: list[Path], workers: int, episodes: int) -> list[str]:
-    """The grid's decisions at bare-stepping speed: what remains if learning were free."""
+    """The grid's decisions at bare-stepping speed: what remains if learning were free; and
+    with the learned policies' greedy decisions (validation, evaluation) at their own
+    measured cost: what remains if only the updates were free (training's own acting,
+    the replay and the counterfactual copies of evaluation still left out)."""
     from training_speed import bare  # benchmarks run as scripts
 
     per_episode = decisions_per_episode(roots)
     p = PROFILES[profile]
     rate = {scenario: bare(scenario, episodes, seed=0) for scenario in per_episode}
-    seconds = 0.0
+    greedy: dict[tuple[str, str, str], float] = {}
+    seconds = acting = 0.0
     for job in reproduce_grid(profile):
         if job.scenario not in rate:
             continue
-        n = job.episodes
-        if not isinstance(job, (EvalJob, ConditionJob)):
-            n += greedy_episodes(job, p)
-        seconds += n * per_episode[job.scenario] / rate[job.scenario]
+        reference = isinstance(job, EvalJob)
+        n_greedy = job.episodes if reference or isinstance(job, ConditionJob) else 0
+        n_train = 0 if n_greedy else job.episodes
+        n_greedy = n_greedy or greedy_episodes(job, p)
+        seconds += (n_train + n_greedy) * per_episode[job.scenario] / rate[job.scenario]
+        if reference:  # the references' acting is cheap rules: counted as bare stepping
+            continue
+        key = (job.method, job.variant, job.scenario)
+        if key not in greedy:
+            greedy[key] = greedy_rate(*key, episodes)
+        extra = max(0.0, 1 / greedy[key] - 1 / rate[job.scenario])
+        acting += n_greedy * per_episode[job.scenario] * extra
     rates = ", ".join(f"{k} {1000 / v:.1f} ms" for k, v in sorted(rate.items()))
+    costs = ", ".join(
+        f"{m}{'+' + v if v else ''} {1000 / g:.1f}" for (m, v, sc), g in sorted(greedy.items())
+        if sc == "cut-in"
+    )  # fmt: skip
     return [
         f"simulation alone (every decision of the grid at bare-stepping speed — {rates} per"
         f" decision, {', '.join(f'{k} {v:.0f}' for k, v in sorted(per_episode.items()))}"
         f" decisions per episode — no learning, {workers} perfectly scaling workers):"
-        f" **{seconds / 3600 / workers:.1f} h**"
+        f" **{seconds / 3600 / workers:.1f} h**",
+        f"simulation and the learned policies' greedy decisions (validation and evaluation"
+        f" at each configuration's measured greedy cost, cut-in ms per decision: {costs};"
+        f" training's acting, replay and updates and evaluation's counterfactual copies"
+        f" left out): **{(seconds + acting) / 3600 / workers:.1f} h**",
     ]
 
 

@@ -97,3 +97,35 @@ def test_a_seed_batch_is_priced_from_runs_trained_in_batches_of_its_size(finishe
     # only the learning part is shared: priced from greedy episodes alone, both agree
     seeds_greedy = {j.label(): s for j, s in from_alone if j.label().startswith("evaluate")}
     assert seeds_greedy == {j.label(): s for j, s in from_batch if j.label().startswith("evaluate")}
+
+
+def test_the_floors_price_every_decision_and_the_greedy_ones_at_their_own_cost(
+    finished, tmp_path, monkeypatch
+):
+    """Bare stepping at 500 decisions/s and every learned policy's greedy decisions at
+    50: the floor with acting adds exactly the greedy decisions' extra 18 ms each."""
+    import estimate_reproduce
+    import training_speed
+
+    from rampbench.config import PROFILES
+    from rampbench.jobs import ConditionJob, EvalJob, reproduce_grid
+
+    _copy_run(finished, tmp_path, 0, "aaaaaaa", 1.0)
+    monkeypatch.setattr(training_speed, "bare", lambda scenario, episodes, seed: 500.0)
+    monkeypatch.setattr(estimate_reproduce, "greedy_rate", lambda *a, **k: 50.0)
+    per_episode = estimate_reproduce.decisions_per_episode([tmp_path])["cut-in"]
+    p = PROFILES["quick"]
+    decisions = greedy = 0.0
+    for job in reproduce_grid("quick"):
+        if job.scenario != "cut-in":
+            continue
+        g = job.episodes if isinstance(job, EvalJob | ConditionJob) else 0
+        t = 0 if g else job.episodes
+        g = g or estimate_reproduce.greedy_episodes(job, p)
+        decisions += (t + g) * per_episode
+        greedy += 0 if isinstance(job, EvalJob) else g * per_episode
+    alone, with_acting = estimate_reproduce.simulation_floor("quick", [tmp_path], 2, 1)
+    hours = decisions / 500 / 3600 / 2
+    assert f"**{hours:.1f} h**" in alone
+    assert f"**{hours + greedy * 0.018 / 3600 / 2:.1f} h**" in with_acting
+    assert greedy * 0.018 / 3600 / 2 > 0.1  # the two lines differ at their precision
