@@ -110,15 +110,22 @@ _UNFINISHED_TEXT = "# rampbench: an unfinished job; git ignores this folder unti
 
 
 def mark_unfinished(folder: Path) -> None:
-    """Hide ``folder`` from git until :func:`mark_finished`."""
+    """Hide ``folder`` from git until :func:`mark_finished` (a ``.gitignore`` of the
+    user's own there, e.g. ``--out`` at a repository's root, is left as it is)."""
     folder.mkdir(parents=True, exist_ok=True)
     if not (folder / UNFINISHED_MARK).exists():
         write_text(folder / UNFINISHED_MARK, _UNFINISHED_TEXT)
 
 
 def mark_finished(folder: Path) -> None:
-    """``folder``'s job is complete: git sees it again."""
-    (folder / UNFINISHED_MARK).unlink(missing_ok=True)
+    """``folder``'s job is complete: git sees it again (only our own mark goes)."""
+    mark = folder / UNFINISHED_MARK
+    try:
+        ours = mark.read_text(encoding="utf-8") == _UNFINISHED_TEXT
+    except (FileNotFoundError, UnicodeDecodeError):
+        return
+    if ours:
+        mark.unlink(missing_ok=True)
 
 
 def jsonable(value: Any) -> Any:

@@ -11,7 +11,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rampbench.files import json_text, jsonable, write_bytes, write_json
+from rampbench.files import (
+    json_text,
+    jsonable,
+    mark_finished,
+    mark_unfinished,
+    write_bytes,
+    write_json,
+)
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -86,3 +93,18 @@ def test_a_kill_point_dies_in_the_middle_of_its_nth_write(tmp_path):
     partial = (tmp_path / "f1.json.tmp").read_text()
     assert 0 < len(partial) < len(json_text({"k": 1, "pad": "x" * 100}))
     assert not (tmp_path / "f2.json").exists()
+
+
+def test_the_unfinished_mark_goes_at_the_end_and_a_users_own_gitignore_stays(tmp_path):
+    job = tmp_path / "job"
+    mark_unfinished(job)
+    assert (job / ".gitignore").read_text().splitlines()[-1] == "*"
+    mark_unfinished(job)  # a resume marks again: the same one mark
+    mark_finished(job)
+    assert list(job.iterdir()) == []
+    own = tmp_path / "repo"
+    own.mkdir()
+    (own / ".gitignore").write_text("*.pyc\n")
+    mark_unfinished(own)  # e.g. `rampbench evaluate --out .` at a repository's root
+    mark_finished(own)
+    assert (own / ".gitignore").read_text() == "*.pyc\n"
