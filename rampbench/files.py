@@ -117,15 +117,18 @@ def mark_unfinished(folder: Path) -> None:
         write_text(folder / UNFINISHED_MARK, _UNFINISHED_TEXT)
 
 
+def marked_unfinished(folder: Path) -> bool:
+    """Whether ``folder`` holds a job that has not completed (its mark is there)."""
+    try:
+        return (folder / UNFINISHED_MARK).read_text(encoding="utf-8") == _UNFINISHED_TEXT
+    except (FileNotFoundError, UnicodeDecodeError):
+        return False
+
+
 def mark_finished(folder: Path) -> None:
     """``folder``'s job is complete: git sees it again (only our own mark goes)."""
-    mark = folder / UNFINISHED_MARK
-    try:
-        ours = mark.read_text(encoding="utf-8") == _UNFINISHED_TEXT
-    except (FileNotFoundError, UnicodeDecodeError):
-        return
-    if ours:
-        mark.unlink(missing_ok=True)
+    if marked_unfinished(folder):
+        (folder / UNFINISHED_MARK).unlink(missing_ok=True)
 
 
 def jsonable(value: Any) -> Any:

@@ -183,3 +183,20 @@ def test_traffic_conditions_give_floors_ceiling_headroom_and_mark_rows_below_the
     assert "### cut-in, platoon: best constant 70.0 %, privileged 98.0 %, headroom 28.0" in text
     assert "| per-hrl+no-gat ▽ |" in unpadded(text) and "| per-hrl |" in unpadded(text)
     assert text.index("cut-in, mixture") < text.index("cut-in, platoon")
+
+
+def test_a_run_still_training_is_left_out_of_the_report(finished, tmp_path):
+    """What git does not see (an unfinished run's mark), the report does not read: a
+    committed report regenerates from a clone, whatever was training beside it."""
+    import shutil
+
+    from rampbench.files import mark_unfinished
+    from rampbench.report.folders import load_runs
+
+    runs = tmp_path / "runs" / "cut-in" / "per-hrl"
+    shutil.copytree(finished, runs / "seed1")
+    training = runs / "seed2"
+    shutil.copytree(finished, training, ignore=shutil.ignore_patterns("DONE", "eval_*"))
+    assert [r.path.name for r in load_runs(tmp_path / "runs")] == ["seed1", "seed2"]
+    mark_unfinished(training)
+    assert [r.path.name for r in load_runs(tmp_path / "runs")] == ["seed1"]

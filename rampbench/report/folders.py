@@ -10,7 +10,7 @@ import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from rampbench.files import read_csv_rows, rows_file
+from rampbench.files import marked_unfinished, read_csv_rows, rows_file
 from rampbench.scenarios.conditions import condition_names
 
 # the tables' order: the previous version's conditions first (as they were), then the
@@ -100,11 +100,14 @@ def read_rows(path: Path) -> list[dict]:
 
 def load_runs(root: Path) -> list[Run]:
     """Run folders below ``root`` (a ``config.json`` beside a ``train_episodes.csv``);
-    the evaluation counts only once the run is ``DONE``."""
+    the evaluation counts only once the run is ``DONE``. A run still training is left
+    out: it is hidden from git until it ends (``files.mark_unfinished``), and a report
+    reads what would be committed, so that it regenerates from a clone
+    (``rampbench status`` counts the runs under way)."""
     runs = []
     for config_path in sorted(root.rglob("config.json")):
         folder = config_path.parent
-        if rows_file(folder / "train_episodes.csv") is None:
+        if rows_file(folder / "train_episodes.csv") is None or marked_unfinished(folder):
             continue
         done = (folder / "DONE").exists()
         runs.append(
