@@ -156,8 +156,11 @@ def slim_root(root: Path, keep_seeds: int) -> tuple[list[Path], list[tuple[Path,
         if missing:
             kept.append((run, f"conditions to evaluate: {', '.join(missing)}"))
             continue
-        changed = (run / "checkpoint.pt").exists()
-        (run / "checkpoint.pt").unlink(missing_ok=True)
+        # resume state and the unselected weights (git-ignored): a finished run reads neither
+        local = [run / n for n in ("checkpoint.pt", "last_policy.pt", "best_policy.pt")]
+        changed = any(p.exists() for p in local)
+        for path in local:
+            path.unlink(missing_ok=True)
         if int(config["seed"]) >= keep_seeds and any((run / n).exists() for n in WEIGHTS):
             selection = json.loads((run / "selection.json").read_text())
             if "policy_sha256" not in selection:  # a run trained before digests were kept

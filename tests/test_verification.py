@@ -62,11 +62,13 @@ def test_slim_keeps_the_first_seeds_weights_and_the_others_digests(tmp_path):
     digest = recorded_digest(seed1)
     before = _report(tmp_path, tmp_path / "before")
     assert (seed0 / "checkpoint.pt").exists() and (seed1 / "checkpoint.pt").exists()
+    assert (seed0 / "last_policy.pt").exists()
     slimmed, kept = slim_root(tmp_path, keep_seeds=1)
     assert slimmed == [seed0, seed1] and kept == []  # both runs' rows compressed
     assert (seed0 / "policy.pt").exists() and not (seed1 / "policy.pt").exists()
     # a finished run resumes nothing: its resume state goes, whatever its seed
     assert not (seed0 / "checkpoint.pt").exists() and not (seed1 / "checkpoint.pt").exists()
+    assert not (seed0 / "last_policy.pt").exists()  # unselected weights, never read again
     assert recorded_digest(seed1) == digest  # selection.json's
     for run in (seed0, seed1):
         assert (run / "train_episodes.csv.gz").exists() and not (
