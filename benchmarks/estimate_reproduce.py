@@ -13,13 +13,13 @@ every job of the target profile's grid, takes
   run's: the same learning cost per episode would price the paper profile by the quick
   profile's short, mostly random episodes.
 
-Training is priced per seed batch (``--seed-batch``, the profile's by default, as ``make
-reproduce`` trains): a run's ``config.json`` names the batch it trained in (``seed_batch``), and its
-episode times are the batch's wall time, every seed of the batch stepping in each tick,
-so a batched run's seconds per decision over the batch size is a seed's share. A batch
-job costs its seeds' shares (measured: its slowest seed's training wall time, its
-evaluations in turn); a configuration timed only at another batch size is priced from
-that size, and the notes say so.
+Training is priced per seed batch (``--seed-batch``, the profile's per method by default,
+as ``make reproduce`` trains): a run's ``config.json`` names the batch it trained in
+(``seed_batch``), and its episode times are the batch's wall time, every seed of the
+batch stepping in each tick, so a batched run's seconds per decision over the batch size
+is a seed's share. A batch job costs its seeds' shares (measured: its slowest seed's
+training wall time, its evaluations in turn); a configuration timed only at another batch
+size is priced from that size, and the notes say so.
 
 Jobs are then packed onto ``--workers`` workers longest first (the local pool takes the
 next job when a worker frees up) and the makespan reported. Times were measured on the
@@ -206,7 +206,8 @@ def price_grid(
     seed_batch: int | None = None,
 ) -> tuple[list[tuple], list[str], dict]:
     """(job, seconds) of every job of the profile's grid that has a timing, notes, and
-    the training s/decision it priced from (``seed_batch``: the profile's by default).
+    the training s/decision it priced from (``seed_batch``: every method's batch size;
+    None: the profile's, per method, as ``make reproduce`` trains).
     With ``commits``, jobs are priced from the
     runs and evaluations made at those commits (one machine's, say); a job they leave
     untimed is priced from every timed run, and the notes say how many."""
@@ -218,7 +219,8 @@ def price_grid(
     notes: list[str] = []
     outside: list[float] = []  # seconds of the jobs priced outside ``commits``
     batch = p.seed_batch if seed_batch is None else seed_batch
-    for job in seed_batches(reproduce_grid(profile), batch):
+    per_method = p.method_seed_batch if seed_batch is None else {}
+    for job in seed_batches(reproduce_grid(profile), batch, per_method):
         scenario = job.members[0].scenario if isinstance(job, SeedBatchJob) else job.scenario
         s = None
         if scenario in per_episode:
@@ -402,13 +404,18 @@ def main() -> None:
         " (one session's on one machine; jobs untimed there from the rest, and said so)",
     )
     parser.add_argument(
-        "--seed-batch", type=int, default=None, help="seeds trained together [the profile's]"
+        "--seed-batch",
+        type=int,
+        default=None,
+        help="seeds trained together, every method [the profile's, per method]",
     )
     parser.add_argument("--out", default=None)
     args = parser.parse_args()
     commits = tuple(c for c in args.timed_at.split(",") if c) or None
-    if args.seed_batch is None:
-        args.seed_batch = PROFILES[args.profile].seed_batch
+    p = PROFILES[args.profile]
+    batches = f"seed batches of {args.seed_batch or p.seed_batch}" + "".join(
+        f", {m} {n}" for m, n in ({} if args.seed_batch else p.method_seed_batch).items()
+    )
     priced, notes, train = price_grid(args.profile, args.roots, commits, args.seed_batch)
     wall, notes = makespan(priced, args.workers, notes)
     notes += measured_reproduce(args.profile, args.roots)
@@ -419,7 +426,7 @@ def main() -> None:
         " (`benchmarks/estimate_reproduce.py`)",
         "",
         f"from the timed runs under {', '.join(f'`{r.as_posix()}`' for r in args.roots)};"
-        f" {args.workers} workers, longest job first; seed batches of {args.seed_batch}",
+        f" {args.workers} workers, longest job first; {batches}",
         "",
         f"- estimated wall time: **{wall / 3600:.1f} h**",
         *[f"- {n}" for n in notes],

@@ -113,6 +113,12 @@ class Profile(BaseModel):
     weights_seeds: int | None = None
     # seeds of one configuration trained together in one process (--seed-batch's default)
     seed_batch: int = 10
+    # a method's own default where it differs from ``seed_batch``
+    method_seed_batch: dict[str, int] = Field(default_factory=dict)
+
+    def seed_batch_of(self, method: str) -> int:
+        """How many seeds of ``method``'s configurations this profile trains together."""
+        return self.method_seed_batch.get(method, self.seed_batch)
 
 
 PROFILES = {
@@ -142,11 +148,12 @@ PROFILES = {
         validate_every=100, validate_episodes=50, condition_episodes=200,
         extra_variants=("no-v2v", "no-kalman", "no-per"), extra_seeds=tuple(range(5)),
         weights_seeds=3,
-        # five, not ten: a batch of ten PER-HRL seeds trains about 2 h on a core and ten
-        # Robust-HRL seeds about 4 h (batching saves it nothing), longer than a working
-        # session; an interrupted batch loses at most its episodes since the last
-        # checkpoint, or all of them where the machine does not keep its working tree
-        seed_batch=5,
+        # five, not ten: a batch of ten PER-HRL seeds trains about 2.7 h on a core, longer
+        # than a working session; an interrupted batch loses at most its episodes since
+        # the last checkpoint, or all of them where the machine does not keep its working
+        # tree. Robust-HRL one at a time: batching saves it nothing (0.96x) and five of
+        # its seeds train about 2.9 h (28 ms per decision each), past a session too
+        seed_batch=5, method_seed_batch={"robust-hrl": 1},
         description="the paper's budget, the grid that decides: 1 500 training episodes "
         "per run, 10 seeds (no-v2v, no-kalman, no-per: 5), 200 episodes per condition",
     ),

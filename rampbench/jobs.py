@@ -18,7 +18,7 @@ from __future__ import annotations
 import json
 import time
 import traceback
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -145,13 +145,14 @@ class SeedBatchJob:
 Job = TrainJob | EvalJob | ConditionJob | SeedBatchJob
 
 
-def seed_batches(jobs: Iterable[Job], size: int) -> list[Job]:
+def seed_batches(
+    jobs: Iterable[Job], size: int, per_method: Mapping[str, int] | None = None
+) -> list[Job]:
     """``jobs`` with the training jobs of each configuration (every field but the seed
-    alike) grouped ``size`` seeds to a job, in the order their first seed came; every
-    other job as it was. ``size`` 1: the jobs unchanged."""
-    jobs = list(jobs)
-    if size <= 1:
-        return jobs
+    alike) grouped ``size`` seeds to a job (a method in ``per_method``: its own size
+    there), in the order their first seed came; every other job as it was. Size 1: the
+    jobs unchanged."""
+    sizes = dict(per_method or {})
     groups: dict[tuple, list[TrainJob]] = {}
     out: list[Job | tuple] = []
     for job in jobs:
@@ -160,14 +161,15 @@ def seed_batches(jobs: Iterable[Job], size: int) -> list[Job]:
             continue
         key = tuple((k, v) for k, v in asdict(job).items() if k != "seed")
         group = groups.setdefault(key, [])
-        if len(group) % size == 0:
-            out.append((key, len(group) // size))  # where this batch goes
+        n = max(1, sizes.get(job.method, size))
+        if len(group) % n == 0:
+            out.append((key, n, len(group) // n))  # where this batch goes
         group.append(job)
     batched: list[Job] = []
     for item in out:
         if isinstance(item, tuple):
-            key, index = item
-            members = tuple(groups[key][index * size : (index + 1) * size])
+            key, n, index = item
+            members = tuple(groups[key][index * n : (index + 1) * n])
             batched.append(members[0] if len(members) == 1 else SeedBatchJob(members))
         else:
             batched.append(item)

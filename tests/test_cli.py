@@ -153,6 +153,40 @@ def test_reproduce_stopped_part_way_logs_what_it_ran(tmp_path, monkeypatch):
     [entry] = json.loads((tmp_path / "reproduce.json").read_text())
     assert (entry["ran"], entry["failed"], entry["finished"]) == (2, 0, False)
     assert entry["wall_time_s"] > 0 and entry["seed_batch"] == 10
+    assert entry["method_seed_batch"] == {}
+
+
+def test_reproduce_batches_each_method_as_its_profile_says(tmp_path, monkeypatch):
+    """A method with its own batch size in the profile trains in batches of that size;
+    --seed-batch sets every method's, and the log records what was used."""
+    import rampbench.cli.training
+    import rampbench.jobs
+    from rampbench.cli import reproduce
+    from rampbench.config import PROFILES
+
+    grid = rampbench.jobs.training_grid(["cut-in"], ["per-hrl", "robust-hrl"], [""], [0, 1],
+                                        "smoke")  # fmt: skip
+    smoke = PROFILES["smoke"].model_copy(update={"method_seed_batch": {"robust-hrl": 1}})
+    monkeypatch.setitem(PROFILES, "smoke", smoke)
+    monkeypatch.setattr(rampbench.jobs, "reproduce_grid", lambda profile, n=None: grid)
+    started: list[list[str]] = []
+    monkeypatch.setattr(
+        rampbench.cli.training,
+        "run_grid",
+        lambda jobs, *a, **k: started.append([j.label() for j in jobs]) or [],
+    )
+    monkeypatch.setattr(rampbench.cli.training, "report", lambda **_: None)
+    for seed_batch in (None, 2):
+        reproduce(profile="smoke", workers=1, backend="local", address=None, out_dir=tmp_path,
+                  reference_episodes=None, seed_batch=seed_batch)  # fmt: skip
+    assert started == [
+        ["train cut-in per-hrl seeds 0,1", "train cut-in robust-hrl seed0",
+         "train cut-in robust-hrl seed1"],
+        ["train cut-in per-hrl seeds 0,1", "train cut-in robust-hrl seeds 0,1"],
+    ]  # fmt: skip
+    first, second = json.loads((tmp_path / "reproduce.json").read_text())
+    assert first["method_seed_batch"] == {"robust-hrl": 1} and first["seed_batch"] == 10
+    assert second["method_seed_batch"] == {} and second["seed_batch"] == 2
 
 
 def test_evaluate_applies_a_variant_to_a_reference_method():

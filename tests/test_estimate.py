@@ -129,3 +129,16 @@ def test_the_floors_price_every_decision_and_the_greedy_ones_at_their_own_cost(
     assert f"**{hours:.1f} h**" in alone
     assert f"**{hours + greedy * 0.018 / 3600 / 2:.1f} h**" in with_acting
     assert greedy * 0.018 / 3600 / 2 > 0.1  # the two lines differ at their precision
+
+
+def test_the_grid_is_priced_in_each_methods_own_batches(finished, tmp_path):
+    """Without --seed-batch the estimate prices the batches `make reproduce` trains: the
+    paper profile's fives, Robust-HRL's single seeds; with it, every method's alike."""
+    _copy_run(finished, tmp_path, 1, "aaaa11112222", slower=1.0)
+    priced, notes, _ = price_grid("paper", [tmp_path], None, None)
+    assert "train cut-in per-hrl seeds 0,1,2,3,4" in [j.label() for j, _ in priced]
+    # Robust-HRL has no timed run here: its jobs are named as untimed
+    assert "no timing for train cut-in robust-hrl seed7" in notes
+    assert not any("robust-hrl seeds" in n for n in notes)
+    _, notes, _ = price_grid("paper", [tmp_path], None, 5)
+    assert "no timing for train cut-in robust-hrl seeds 5,6,7,8,9" in notes

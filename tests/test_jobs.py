@@ -124,6 +124,25 @@ def test_seed_batches_group_the_seeds_of_each_configuration():
     assert first.label() == "train cut-in per-hrl seeds 0,1"
 
 
+def test_a_method_can_keep_its_own_seed_batch_size():
+    """The paper profile trains Robust-HRL one seed at a time (batching saves it nothing,
+    and five of its seeds outlast a working session) and the other learners in fives."""
+    from rampbench.config import PROFILES
+    from rampbench.jobs import SeedBatchJob, seed_batches
+
+    jobs = training_grid(["cut-in"], ["per-hrl", "robust-hrl"], [""], [0, 1, 2], "smoke")
+    batched = seed_batches(jobs, 3, {"robust-hrl": 1})
+    assert [j.label() for j in batched] == [
+        "train cut-in per-hrl seeds 0,1,2", "train cut-in robust-hrl seed0",
+        "train cut-in robust-hrl seed1", "train cut-in robust-hrl seed2",
+    ]  # fmt: skip
+    assert isinstance(batched[0], SeedBatchJob)
+    assert seed_batches(jobs, 3, {"robust-hrl": 2})[1:] == [SeedBatchJob(tuple(jobs[3:5])), jobs[5]]
+    paper = PROFILES["paper"]
+    assert paper.seed_batch_of("robust-hrl") == 1
+    assert paper.seed_batch_of("per-hrl") == paper.seed_batch_of("hids-drl") == 5
+
+
 def test_a_seed_batch_job_trains_its_seeds_together_and_completes(tmp_path):
     from rampbench.jobs import seed_batches
 

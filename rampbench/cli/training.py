@@ -82,7 +82,7 @@ def train(
     if profile not in PROFILES:
         fail(f"unknown profile {profile!r}; choose from {', '.join(PROFILES)}")
     prof = PROFILES[profile]
-    seed_batch = prof.seed_batch if seed_batch is None else seed_batch
+    seed_batch = prof.seed_batch_of(method) if seed_batch is None else seed_batch
     out_dir = Path("results") / profile / "runs" if out_dir is None else out_dir
     seed_list = parse_seeds(seeds)
     n_episodes = prof.train_episodes if episodes is None else episodes
@@ -233,7 +233,7 @@ def ablate(
         fail(f"unknown variant {unknown[0]!r}; choose from {', '.join(VARIANTS)}")
     scenarios = parse_scenarios(scenario)
     seed_list = parse_seeds(seeds) if seeds else list(PROFILES[profile].seeds)
-    seed_batch = PROFILES[profile].seed_batch if seed_batch is None else seed_batch
+    seed_batch = PROFILES[profile].seed_batch_of(method) if seed_batch is None else seed_batch
     trained = training_grid(scenarios, [method], ["", *names], seed_list, profile)
     root = Path("results") / profile if out_dir is None else out_dir
     references = [m for m, cls in available_methods().items() if not cls.trainable]
@@ -304,8 +304,10 @@ def reproduce(
     start = _time.perf_counter()
     started = _time.strftime("%Y-%m-%dT%H:%M:%SZ", _time.gmtime())
     out_dir = Path("results") / profile if out_dir is None else out_dir  # profiles never mix
+    # --seed-batch sets every method's batch; without it, the profile's per method
+    per_method = PROFILES[profile].method_seed_batch if seed_batch is None else {}
     seed_batch = PROFILES[profile].seed_batch if seed_batch is None else seed_batch
-    jobs = seed_batches(reproduce_grid(profile, reference_episodes), seed_batch)
+    jobs = seed_batches(reproduce_grid(profile, reference_episodes), seed_batch, per_method)
     # every invocation on this root, so that a grid resumed over several sessions still
     # adds up to its measured wall time; rewritten after each job, so that an invocation
     # stopped part-way (a session's end) counts up to its last finished job
@@ -314,7 +316,8 @@ def reproduce(
     entry: dict[str, Any] = {
         "profile": profile, "started": started, "wall_time_s": 0.0, "workers": workers,
         "backend": backend, "git_commit": git_commit(), "seed_batch": seed_batch,
-        "jobs": len(jobs), "ran": 0, "skipped": 0, "failed": 0, "finished": False,
+        "method_seed_batch": per_method, "jobs": len(jobs), "ran": 0, "skipped": 0,
+        "failed": 0, "finished": False,
     }  # fmt: skip
     history.append(entry)
 
