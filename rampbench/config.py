@@ -151,8 +151,9 @@ PROFILES = {
         # five, not ten: a batch of ten PER-HRL seeds trains about 2.7 h on a core, longer
         # than a working session; an interrupted batch loses at most its episodes since
         # the last checkpoint, or all of them where the machine does not keep its working
-        # tree. Robust-HRL one at a time: batching saves it nothing (0.96x) and five of
-        # its seeds train about 2.9 h (28 ms per decision each), past a session too
+        # tree. Robust-HRL one at a time: batching saves it nothing (0.96x learning cost
+        # per seed), and one seed is a 20-minute job (its first grid runs: 18-22 min)
+        # that fits the end of a session, where a batch of five (about 1.8 h) is lost
         seed_batch=5, method_seed_batch={"robust-hrl": 1},
         description="the paper's budget, the grid that decides: 1 500 training episodes "
         "per run, 10 seeds (no-v2v, no-kalman, no-per: 5), 200 episodes per condition",

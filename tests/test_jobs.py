@@ -126,7 +126,8 @@ def test_seed_batches_group_the_seeds_of_each_configuration():
 
 def test_a_method_can_keep_its_own_seed_batch_size():
     """The paper profile trains Robust-HRL one seed at a time (batching saves it nothing,
-    and five of its seeds outlast a working session) and the other learners in fives."""
+    and a single seed fits the end of a working session) and the other learners in
+    fives."""
     from rampbench.config import PROFILES
     from rampbench.jobs import SeedBatchJob, seed_batches
 
