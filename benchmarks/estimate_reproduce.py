@@ -218,9 +218,7 @@ def price_grid(
     priced: list[tuple] = []
     notes: list[str] = []
     outside: list[float] = []  # seconds of the jobs priced outside ``commits``
-    batch = p.seed_batch if seed_batch is None else seed_batch
-    per_method = p.method_seed_batch if seed_batch is None else {}
-    for job in seed_batches(reproduce_grid(profile), batch, per_method):
+    for job in seed_batches(reproduce_grid(profile), *p.seed_batch_sizes(seed_batch)):
         scenario = job.members[0].scenario if isinstance(job, SeedBatchJob) else job.scenario
         s = None
         if scenario in per_episode:
@@ -412,10 +410,8 @@ def main() -> None:
     parser.add_argument("--out", default=None)
     args = parser.parse_args()
     commits = tuple(c for c in args.timed_at.split(",") if c) or None
-    p = PROFILES[args.profile]
-    batches = f"seed batches of {args.seed_batch or p.seed_batch}" + "".join(
-        f", {m} {n}" for m, n in ({} if args.seed_batch else p.method_seed_batch).items()
-    )
+    size, per_method = PROFILES[args.profile].seed_batch_sizes(args.seed_batch)
+    batches = f"seed batches of {size}" + "".join(f", {m} {n}" for m, n in per_method.items())
     priced, notes, train = price_grid(args.profile, args.roots, commits, args.seed_batch)
     wall, notes = makespan(priced, args.workers, notes)
     notes += measured_reproduce(args.profile, args.roots)

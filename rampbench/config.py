@@ -120,6 +120,13 @@ class Profile(BaseModel):
         """How many seeds of ``method``'s configurations this profile trains together."""
         return self.method_seed_batch.get(method, self.seed_batch)
 
+    def seed_batch_sizes(self, override: int | None = None) -> tuple[int, dict[str, int]]:
+        """(the batch size, the methods' own sizes) a grid trains in: ``override``
+        (--seed-batch) for every method, or this profile's, per method."""
+        if override is not None:
+            return override, {}
+        return self.seed_batch, dict(self.method_seed_batch)
+
 
 PROFILES = {
     "smoke": Profile(

@@ -152,7 +152,7 @@ def seed_batches(
     alike) grouped ``size`` seeds to a job (a method in ``per_method``: its own size
     there), in the order their first seed came; every other job as it was. Size 1: the
     jobs unchanged."""
-    sizes = dict(per_method or {})
+    sizes = per_method or {}
     groups: dict[tuple, list[TrainJob]] = {}
     out: list[Job | tuple] = []
     for job in jobs:

@@ -304,9 +304,7 @@ def reproduce(
     start = _time.perf_counter()
     started = _time.strftime("%Y-%m-%dT%H:%M:%SZ", _time.gmtime())
     out_dir = Path("results") / profile if out_dir is None else out_dir  # profiles never mix
-    # --seed-batch sets every method's batch; without it, the profile's per method
-    per_method = PROFILES[profile].method_seed_batch if seed_batch is None else {}
-    seed_batch = PROFILES[profile].seed_batch if seed_batch is None else seed_batch
+    seed_batch, per_method = PROFILES[profile].seed_batch_sizes(seed_batch)
     jobs = seed_batches(reproduce_grid(profile, reference_episodes), seed_batch, per_method)
     # every invocation on this root, so that a grid resumed over several sessions still
     # adds up to its measured wall time; rewritten after each job, so that an invocation
