@@ -15,13 +15,18 @@ from importlib.metadata import version
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from rampbench import metrics, trace_files
 from rampbench.agents.base import Method
 from rampbench.config import EvalSettings
 from rampbench.control.planner import PLANNER_VERSION
-from rampbench.files import append_row, mark_finished, mark_unfinished, write_json, write_text
+from rampbench.files import (
+    append_row,
+    mark_finished,
+    mark_unfinished,
+    row_cell,
+    write_json,
+    write_text,
+)
 from rampbench.runtime import keep_freed_memory
 from rampbench.scenarios import ENV_IDS, REWARD_COMPONENTS, RampEnv, make
 from rampbench.scenarios.ramp_env import deep_update
@@ -251,19 +256,13 @@ class CsvRows:
             self._writer.writeheader()
         line = io.StringIO(newline="")
         csv.DictWriter(line, fieldnames=self._writer.fieldnames).writerow(
-            {k: _fmt(v) for k, v in row.items()}
+            {k: row_cell(v) for k, v in row.items()}
         )
         append_row(self._fh, line.getvalue(), "evaluation_row")
 
     def close(self) -> None:
         self._fh.close()
         os.replace(self.tmp, self.path)
-
-
-def _fmt(v):
-    if isinstance(v, float | np.floating):
-        return "nan" if math.isnan(v) else repr(round(float(v), 6))
-    return v
 
 
 def evaluate(

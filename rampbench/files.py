@@ -23,6 +23,7 @@ import gzip
 import hashlib
 import io
 import json
+import lzma
 import math
 import os
 import signal
@@ -163,28 +164,69 @@ def file_sha256(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
+# -- row cells ---------------------------------------------------------------------------
+# Rows keep four significant digits: 455.1 m, 67.56 km/h, 16.56 s, 0.9984. That is
+# below what any table, interval or figure resolves (0.1 point, 0.1 km/h: a mean of 200
+# episodes moves by at most 0.005 km/h) and keeps a 170-run results root inside its size
+# budget (docs/results.md, "Lean results"). Rows written before this rule kept six
+# decimals; every reader takes both.
+ROW_DIGITS = 4
+
+
+def row_cell(value: Any) -> Any:
+    """A value as a row of ``train_episodes.csv`` / ``validation.csv`` /
+    ``eval_episodes.csv`` holds it: a float to :data:`ROW_DIGITS` significant digits
+    (shortest form, ``1.0`` stays ``1.0``), NaN as ``nan``; anything else as it is."""
+    if isinstance(value, float | np.floating):
+        value = float(value)
+        return "nan" if math.isnan(value) else repr(float(f"{value:.{ROW_DIGITS}g}"))
+    return value
+
+
+def same_cell(recorded: str, again: str) -> bool:
+    """Whether two cells of a row hold the same value: the same text, or two numbers
+    within one unit of the :data:`ROW_DIGITS`-th significant digit (a row written before
+    the rule, with six decimals, against the same value written now)."""
+    if recorded == again:
+        return True
+    try:
+        a, b = float(recorded), float(again)
+    except ValueError:
+        return False
+    if not (math.isfinite(a) and math.isfinite(b)):
+        return False
+    scale = max(abs(a), abs(b))
+    unit = 10 ** (math.floor(math.log10(scale)) - (ROW_DIGITS - 1)) if scale else 0.0
+    return abs(a - b) <= unit
+
+
 # -- rows kept compressed -----------------------------------------------------------------
-# A finished run's or evaluation's rows may be kept gzip-compressed (``rampbench slim``:
-# a results root of 170 runs, each with 1 500 training rows and 2 000 evaluation rows,
-# would not stay small otherwise); every reader takes either form.
+# A finished run's or evaluation's rows are kept xz-compressed (``rampbench slim``: a
+# results root of 170 runs, each with 1 500 training rows and 2 000 evaluation rows,
+# would not stay small otherwise; xz keeps them 18 % smaller than gzip did). Rows
+# compressed before, with gzip, stay as they were (rewriting them would add to the
+# repository's history, not take from it); every reader takes all three forms.
+PACKED = (".xz", ".gz")
 
 
 def rows_file(path: Path) -> Path | None:
-    """The file holding the rows of ``path`` (a ``.csv``): itself, or its ``.csv.gz``
-    twin; None when neither exists."""
-    if path.exists():
-        return path
-    packed = path.with_name(path.name + ".gz")
-    return packed if packed.exists() else None
+    """The file holding the rows of ``path`` (a ``.csv``): itself, or its ``.csv.xz``
+    or ``.csv.gz`` twin; None when none exists."""
+    for candidate in (path, *(path.with_name(path.name + ext) for ext in PACKED)):
+        if candidate.exists():
+            return candidate
+    return None
 
 
 def read_csv_rows(path: Path) -> list[dict[str, str]]:
-    """The rows of ``path`` (or of its ``.gz`` twin), as ``csv.DictReader`` gives them;
-    no rows when neither exists."""
+    """The rows of ``path`` (or of its compressed twin), as ``csv.DictReader`` gives
+    them; no rows when none exists."""
     found = rows_file(path)
     if found is None:
         return []
-    if found.suffix == ".gz":
+    if found.suffix == ".xz":
+        text = lzma.decompress(found.read_bytes()).decode("utf-8")
+    elif found.suffix == ".gz":
         text = gzip.decompress(found.read_bytes()).decode("utf-8")
     else:
         text = found.read_text(encoding="utf-8")
@@ -192,12 +234,12 @@ def read_csv_rows(path: Path) -> list[dict[str, str]]:
 
 
 def compress_rows(path: Path) -> bool:
-    """Replace ``path`` by ``path.gz`` (the same bytes, gzip level 9 with no name or time
-    in the header, so the same rows give the same file); False when there is no
-    ``path``."""
+    """Replace ``path`` by ``path.xz`` (the same bytes; xz holds no name or time, so the
+    same rows give the same file); False when there is no ``path``."""
     if not path.exists():
         return False
-    packed = gzip.compress(path.read_bytes(), compresslevel=9, mtime=0)
-    write_bytes(path.with_name(path.name + ".gz"), packed)
+    packed = lzma.compress(path.read_bytes(), format=lzma.FORMAT_XZ,
+                           preset=9 | lzma.PRESET_EXTREME)  # fmt: skip
+    write_bytes(path.with_name(path.name + ".xz"), packed)
     path.unlink()
     return True

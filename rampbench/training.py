@@ -49,6 +49,7 @@ from rampbench.files import (
     append_row,
     file_sha256,
     mark_unfinished,
+    row_cell,
     write_bytes,
     write_json,
     write_text,
@@ -162,10 +163,7 @@ class _Rows:
                 f"{len(row)}); move the run folder away to train it again"
             )
         csv.DictWriter(text, fieldnames=self.fields).writerow(
-            {
-                k: (repr(round(v, 6)) if isinstance(v, float) and not math.isnan(v) else v)
-                for k, v in row.items()
-            }  # fmt: skip
+            {k: row_cell(v) for k, v in row.items()}
         )
         append_row(self.fh, text.getvalue(), "training_row")
 

@@ -8,7 +8,7 @@ path every run takes, and compares what the run recorded: every training row (wa
 times aside), the validations, the selection and the selected weights' sha256. That
 check is what lets a results root keep the weights of a few seeds only
 (:func:`slim_root`): for the others the digest in ``selection.json`` stands for them;
-rows are kept gzip-compressed there.
+rows are kept xz-compressed there (gzip before; both read).
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ from pathlib import Path
 
 from rampbench.config import EnvSettings
 from rampbench.evaluation import git_commit
-from rampbench.files import compress_rows, file_sha256, read_csv_rows, write_json
+from rampbench.files import compress_rows, file_sha256, read_csv_rows, same_cell, write_json
 from rampbench.jobs import run_conditions
 
 # what depends on the machine and its load, not on the code and the configuration
@@ -82,7 +82,7 @@ def _rows(folder: Path, again: Path, name: str) -> Check:
         return Check(name, False, f"{len(recorded)} rows recorded, {len(retrained)} retrained")
     for k, (a, b) in enumerate(zip(recorded, retrained, strict=True)):
         for column in a.keys() | b.keys():
-            if column not in WALL_TIMES and a.get(column) != b.get(column):
+            if column not in WALL_TIMES and not same_cell(a.get(column, ""), b.get(column, "")):
                 return Check(name, False, f"row {k}, {column}: recorded {a.get(column)!r}, "
                                           f"retrained {b.get(column)!r}")  # fmt: skip
     return Check(name, True, f"{len(recorded)} rows")
@@ -138,11 +138,12 @@ def _legacy_digest(run: Path) -> str:
 def slim_root(root: Path, keep_seeds: int) -> tuple[list[Path], list[tuple[Path, str]]]:
     """Keep a results root small: every finished run under ``root/runs`` (its
     evaluation and every named condition's made) keeps its training and evaluation rows
-    gzip-compressed, drops its resume state (``checkpoint.pt``, git-ignored: a PER-HRL
-    run's holds its full replay buffer, some 470 MB, and a finished run resumes
-    nothing), and leaves out its weights when its seed is ``keep_seeds`` or more
-    (their digest stays in ``selection.json``); every finished reference evaluation
-    keeps its rows compressed. The report and ``verify`` read either form. Returns (the
+    xz-compressed (rows compressed before with gzip stay so), drops its resume state
+    (``checkpoint.pt``, git-ignored: a PER-HRL run's holds its full replay buffer, some
+    470 MB, and a finished run resumes nothing), and leaves out its weights when its
+    seed is ``keep_seeds`` or more (their digest stays in ``selection.json``); every
+    finished reference evaluation keeps its rows compressed. The report and ``verify``
+    read every form. Returns (the
     runs slimmed, the runs kept as they are, with why)."""
     slimmed: list[Path] = []
     kept: list[tuple[Path, str]] = []

@@ -12,10 +12,15 @@ import numpy as np
 import pytest
 
 from rampbench.files import (
+    compress_rows,
     json_text,
     jsonable,
     mark_finished,
     mark_unfinished,
+    read_csv_rows,
+    row_cell,
+    rows_file,
+    same_cell,
     write_bytes,
     write_json,
 )
@@ -36,6 +41,52 @@ def test_json_holds_no_nan_at_any_depth():
     assert _strict(json_text(data)) == {"a": None, "b": [1.0, None, {"c": None}],
                                         "d": [None, 2], "e": 3, "f": "x/y"}  # fmt: skip
     assert jsonable(1.5) == 1.5
+
+
+def test_a_row_cell_keeps_four_significant_digits():
+    assert row_cell(455.108663) == "455.1" and row_cell(16.558856) == "16.56"
+    assert row_cell(0.998417) == "0.9984" and row_cell(np.float32(0.25)) == "0.25"
+    assert row_cell(1.0) == "1.0" and row_cell(-11.678891) == "-11.68"  # floats stay floats
+    assert row_cell(1.23456e-05) == "1.235e-05" and row_cell(123456.7) == "123500.0"
+    assert row_cell(math.nan) == "nan" and row_cell(np.float64("nan")) == "nan"
+    assert row_cell(7) == 7 and row_cell("success") == "success"  # not floats: as they are
+
+
+def test_a_cell_written_with_six_decimals_is_the_same_value_as_its_four_digit_form():
+    """Rows written before the four-digit rule kept six decimals; verify compares a
+    retraining's rows (four digits) with them value by value."""
+    for value in (455.108663, 16.558856, 0.998417, -11.678891, 0.000123, 12345.678901):
+        assert same_cell(repr(round(value, 6)), row_cell(value))
+    assert same_cell("success", "success") and same_cell("nan", "nan") and same_cell("", "")
+    assert not same_cell("455.108663", "455.3")  # two units of the fourth digit away
+    assert not same_cell("16.558856", "16.6")  # a three-digit rounding is not close enough
+    assert not same_cell("16.56", "16.58")
+    assert not same_cell("1.0", "0.0") and not same_cell("success", "collision")
+    assert not same_cell("nan", "1.0") and not same_cell("inf", "inf0")
+
+
+def test_rows_are_read_plain_xz_or_gzip_and_compressed_the_same_each_time(tmp_path):
+    import gzip
+
+    text = "episode,reward\n0,1.5\n1,nan\n"
+    rows = [{"episode": "0", "reward": "1.5"}, {"episode": "1", "reward": "nan"}]
+    plain = tmp_path / "a" / "eval_episodes.csv"
+    plain.parent.mkdir()
+    plain.write_text(text)
+    assert rows_file(plain) == plain and read_csv_rows(plain) == rows
+    assert compress_rows(plain) and not plain.exists()
+    packed = plain.with_name("eval_episodes.csv.xz")
+    assert rows_file(plain) == packed and read_csv_rows(plain) == rows
+    again = tmp_path / "b" / "eval_episodes.csv"
+    again.parent.mkdir()
+    again.write_text(text)
+    compress_rows(again)
+    assert again.with_name("eval_episodes.csv.xz").read_bytes() == packed.read_bytes()
+    old = tmp_path / "c" / "eval_episodes.csv"  # a row file slimmed before xz
+    old.parent.mkdir()
+    old.with_name("eval_episodes.csv.gz").write_bytes(gzip.compress(text.encode(), mtime=0))
+    assert read_csv_rows(old) == rows and not compress_rows(old)  # kept as it is
+    assert read_csv_rows(tmp_path / "none.csv") == [] and rows_file(tmp_path / "none.csv") is None
 
 
 def test_a_summary_with_an_undefined_mean_is_written_as_null(tmp_path):

@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import csv
+import io
 import json
 
 from typer.testing import CliRunner
@@ -71,10 +72,10 @@ def test_slim_keeps_the_first_seeds_weights_and_the_others_digests(tmp_path):
     assert not (seed0 / "last_policy.pt").exists()  # unselected weights, never read again
     assert recorded_digest(seed1) == digest  # selection.json's
     for run in (seed0, seed1):
-        assert (run / "train_episodes.csv.gz").exists() and not (
+        assert (run / "train_episodes.csv.xz").exists() and not (
             run / "train_episodes.csv"
         ).exists()
-        assert (run / "eval_episodes.csv.gz").exists()
+        assert (run / "eval_episodes.csv.xz").exists()
     assert _report(tmp_path, tmp_path / "after") == before  # the report reads either form
     assert slim_root(tmp_path, keep_seeds=1) == ([], [])  # nothing left to do
 
@@ -116,3 +117,37 @@ def test_a_digest_recorded_before_3f0a884_still_checks(tmp_path):
         (seed1 / name).unlink()
     checks = {c.name: c for c in verify_run(seed1)}
     assert checks["policy.pt"].same and "before 3f0a884" in checks["policy.pt"].detail
+
+
+def test_a_run_slimmed_before_the_four_digit_rows_still_verifies(tmp_path, monkeypatch):
+    """Runs committed before rows kept four significant digits hold more digits, gzip-
+    compressed: a retraining now (four digits) matches them value by value, and a
+    changed value still tells."""
+    import gzip
+
+    from rampbench import files
+
+    digits = files.ROW_DIGITS
+    monkeypatch.setattr(files, "ROW_DIGITS", 8)  # the recording code kept more digits
+    _, seed1 = _batch(tmp_path)
+    monkeypatch.setattr(files, "ROW_DIGITS", digits)
+    recorded = (seed1 / "train_episodes.csv").read_text().split("\n")[1].split(",")
+    assert any(len(c.strip("-").replace(".", "").lstrip("0")) > digits for c in recorded)
+    for name in ("train_episodes.csv", "validation.csv"):
+        rows = (seed1 / name).read_bytes()
+        (seed1 / f"{name}.gz").write_bytes(gzip.compress(rows, mtime=0))
+        (seed1 / name).unlink()
+    checks = {c.name: c for c in verify_run(seed1)}
+    assert all(c.same for c in checks.values()), checks
+
+    rows = list(csv.DictReader(io.StringIO(gzip.decompress(
+        (seed1 / "train_episodes.csv.gz").read_bytes()).decode())))  # fmt: skip
+    rows[1]["mean_speed_kmh"] = str(float(rows[1]["mean_speed_kmh"]) * 1.001)
+    text = io.StringIO(newline="")
+    writer = csv.DictWriter(text, fieldnames=list(rows[0]))
+    writer.writeheader()
+    writer.writerows(rows)
+    (seed1 / "train_episodes.csv.gz").write_bytes(gzip.compress(text.getvalue().encode()))
+    checks = {c.name: c for c in verify_run(seed1)}
+    assert not checks["train_episodes.csv"].same
+    assert "row 1, mean_speed_kmh" in checks["train_episodes.csv"].detail

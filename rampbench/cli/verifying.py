@@ -45,7 +45,7 @@ def slim(
     """Leave out the weights of the finished runs of seed KEEP_SEEDS and above (their
     sha256 stays in selection.json; ``rampbench verify --run`` checks a retraining
     against it), delete every finished run's resume state (checkpoint.pt) and keep
-    every finished run's and reference's rows gzip-compressed. A run with evaluations
+    every finished run's and reference's rows xz-compressed. A run with evaluations
     still to make is left as it is."""
     from rampbench.verification import slim_root
 

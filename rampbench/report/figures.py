@@ -89,10 +89,17 @@ def learning_curves_figure(runs: list[Run], path: Path) -> Path:
 
 # -- figures --------------------------------------------------------------------------
 def save_png(fig, path: Path) -> None:
-    """A figure as PNG, atomically (no software tag: the same figure, the same bytes)."""
+    """A figure as PNG, atomically (no software tag: the same figure, the same bytes), in
+    a 256-colour palette: a third of the bytes of full colour, and every regenerated
+    report adds its figures to the repository's history again."""
+    from PIL import Image
+
     buffer = io.BytesIO()
     fig.savefig(buffer, format="png", dpi=110, metadata={"Software": None})
-    write_bytes(path, buffer.getbuffer(), event="report_file")
+    picture = Image.open(buffer).convert("RGB").quantize(256, method=Image.Quantize.MEDIANCUT)
+    packed = io.BytesIO()
+    picture.save(packed, format="PNG", optimize=True)
+    write_bytes(path, packed.getbuffer(), event="report_file")
 
 
 def pyplot():

@@ -1,6 +1,6 @@
 """Reading evaluation folders (``eval_episodes.csv`` + ``eval_summary.json``) and run
 folders (config, training and validation rows, selection, evaluation); rows kept
-compressed (``.csv.gz``, ``rampbench slim``) read alike.
+compressed (``.csv.xz``, or ``.csv.gz`` from before; ``rampbench slim``) read alike.
 """
 
 from __future__ import annotations
