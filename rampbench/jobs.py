@@ -176,6 +176,53 @@ def seed_batches(
     return batched
 
 
+REFERENCES = "references"  # what select_jobs calls the reference evaluations
+
+
+def configuration_of(job: TrainJob | ConditionJob) -> str:
+    """The configuration a run belongs to, as ``rampbench status`` names it
+    (``per-hrl``, ``per-hrl+no-gat``)."""
+    return f"{job.method}+{job.variant}" if job.variant else job.method
+
+
+def select_jobs(
+    jobs: Iterable[Job], configurations: Iterable[str] | None = None,
+    seeds: Iterable[int] | None = None,
+) -> list[Job]:  # fmt: skip
+    """The part of a grid (``seed_batches`` already applied) that makes the runs of
+    ``configurations`` (None: every one; :data:`REFERENCES` names the reference
+    evaluations) and ``seeds`` (None: every one): their training jobs and condition
+    evaluations, in the grid's order (the references only when named, or with neither
+    argument given: they have no seed). A seed batch runs whole when it makes a named
+    seed, since a run depends on the batch it was trained in; the condition jobs of
+    each of its runs come with it."""
+    jobs = list(jobs)
+    names = None if configurations is None else set(configurations)
+    wanted = None if seeds is None else set(seeds)
+
+    def named(job: TrainJob | ConditionJob) -> bool:
+        return (names is None or configuration_of(job) in names) and (
+            wanted is None or job.seed in wanted)  # fmt: skip
+
+    made: set[tuple[str, str, int]] = set()  # (scenario, configuration, seed) of kept runs
+    kept: set[Job] = set()
+    for job in jobs:
+        if isinstance(job, EvalJob):  # no seed: kept when named, or with the whole grid
+            if REFERENCES in (names or ()) or (names is None and wanted is None):
+                kept.add(job)
+        elif isinstance(job, TrainJob | SeedBatchJob):
+            members = job.members if isinstance(job, SeedBatchJob) else (job,)
+            if any(named(m) for m in members):
+                kept.add(job)
+                made |= {(m.scenario, configuration_of(m), m.seed) for m in members}
+    return [
+        j
+        for j in jobs
+        if j in kept
+        or (isinstance(j, ConditionJob) and (j.scenario, configuration_of(j), j.seed) in made)
+    ]
+
+
 def condition_settings(scenario: str, condition: str, sensing: str = "kalman") -> EnvSettings:
     """The scenario settings a condition name stands for."""
     return EnvSettings(scenario=scenario, condition=condition, sensing=sensing)

@@ -189,6 +189,31 @@ def test_reproduce_batches_each_method_as_its_profile_says(tmp_path, monkeypatch
     assert second["method_seed_batch"] == {} and second["seed_batch"] == 2
 
 
+def test_reproduce_runs_a_part_of_the_grid_and_logs_it(tmp_path, monkeypatch):
+    """--only / --seeds run the named runs' jobs and record what was asked; an unknown
+    configuration is refused."""
+    import rampbench.cli.training
+    from rampbench.cli import reproduce
+
+    started: list[list[str]] = []
+    monkeypatch.setattr(
+        rampbench.cli.training,
+        "run_grid",
+        lambda jobs, *a, **k: started.append([j.label() for j in jobs]) or [],
+    )
+    monkeypatch.setattr(rampbench.cli.training, "report", lambda **_: None)
+    reproduce(profile="paper", workers=1, backend="local", address=None, out_dir=tmp_path,
+              reference_episodes=None, seed_batch=None, only="robust-hrl", seeds="2")  # fmt: skip
+    (labels,) = started
+    assert labels[:2] == ["train cut-in robust-hrl seed2", "train cut-out robust-hrl seed2"]
+    assert len(labels) == 20 and all("robust-hrl seed2" in label for label in labels)
+    (entry,) = json.loads((tmp_path / "reproduce.json").read_text())
+    assert entry["only"] == ["robust-hrl"] and entry["seeds"] == [2]
+    r = run("reproduce", "--profile", "paper", "--only", "robust", "--out", str(tmp_path))
+    assert r.returncode == 2 and "unknown configuration 'robust'" in r.stderr
+    assert "per-hrl+no-gat" in r.stderr
+
+
 def test_evaluate_applies_a_variant_to_a_reference_method():
     r = run("evaluate", "--method", "rule-based", "--scenario", "cut-in", "--variant",
             "no-kalman", "--episodes", "1", "--json")  # fmt: skip

@@ -144,6 +144,46 @@ def test_a_method_can_keep_its_own_seed_batch_size():
     assert paper.seed_batch_of("per-hrl") == paper.seed_batch_of("hids-drl") == 5
 
 
+def test_a_part_of_the_grid_is_its_runs_with_their_batches_and_conditions():
+    """``reproduce --only/--seeds``: the named runs' training jobs and condition
+    evaluations, a seed batch whole when it makes a named seed (a run depends on its
+    batch), the references only when named."""
+    from rampbench.config import PROFILES
+    from rampbench.jobs import (
+        ConditionJob,
+        SeedBatchJob,
+        reproduce_grid,
+        seed_batches,
+        select_jobs,
+    )
+
+    grid = seed_batches(reproduce_grid("paper"), *PROFILES["paper"].seed_batch_sizes())
+    assert select_jobs(grid) == grid
+    robust = select_jobs(grid, ["robust-hrl"], [2])
+    assert [j.label() for j in robust if isinstance(j, TrainJob)] == [
+        "train cut-in robust-hrl seed2", "train cut-out robust-hrl seed2"]  # fmt: skip
+    assert len(robust) == 2 + 2 * 9 and all(
+        j.seed == 2 and j.method == "robust-hrl" for j in robust[2:])  # fmt: skip
+    no_gat = select_jobs(grid, ["per-hrl+no-gat"], [3])
+    batches = [j for j in no_gat if isinstance(j, SeedBatchJob)]
+    assert [j.label() for j in batches] == [
+        "train cut-in per-hrl+no-gat seeds 0,1,2,3,4",
+        "train cut-out per-hrl+no-gat seeds 0,1,2,3,4",
+    ]
+    conditions = [j for j in no_gat if isinstance(j, ConditionJob)]
+    assert len(conditions) == 2 * 5 * 9 and {j.variant for j in conditions} == {"no-gat"}
+    assert len(no_gat) == len(batches) + len(conditions)
+    references = select_jobs(grid, ["references"])
+    assert references and all(isinstance(j, EvalJob) for j in references)
+    assert references == [j for j in grid if isinstance(j, EvalJob)]
+    seven = select_jobs(grid, seeds=[7])  # every configuration's seed 7, batches whole
+    assert not any(isinstance(j, EvalJob) for j in seven)
+    assert {j.label() for j in seven if isinstance(j, SeedBatchJob)} >= {
+        "train cut-in per-hrl seeds 5,6,7,8,9"}  # fmt: skip
+    assert {j.seed for j in seven if isinstance(j, TrainJob)} == {7}  # Robust-HRL's singles
+    assert {j.seed for j in seven if isinstance(j, ConditionJob)} == {5, 6, 7, 8, 9}
+
+
 def test_a_seed_batch_job_trains_its_seeds_together_and_completes(tmp_path):
     from rampbench.jobs import seed_batches
 

@@ -287,15 +287,38 @@ def reproduce(
         int | None, typer.Option(help="episodes per reference run (default: the profile's)")
     ] = None,
     seed_batch: SeedBatchOption = None,
+    only: Annotated[
+        str | None,
+        typer.Option(
+            help="comma-separated configurations to run, as `rampbench status` "
+            "names them (robust-hrl, per-hrl+no-gat), or references; "
+            "default: the whole grid"
+        ),
+    ] = None,  # fmt: skip
+    seeds: Annotated[
+        str | None,
+        typer.Option(
+            help="the runs' seeds to run (2,3 or 0-4; a seed batch runs whole "
+            "when it makes one of them); default: the profile's"
+        ),
+    ] = None,  # fmt: skip
 ) -> None:
     """Everything: reference evaluations, every learning method and the paper's
     ablations on both scenarios over the profile's seeds (and its extra variants), then
     the report; runs of the seeds past the profile's ``weights_seeds`` keep their
-    weights' digest instead of the weights."""
+    weights' digest instead of the weights. ``--only`` / ``--seeds`` run a part of that
+    grid (the same jobs, batches and folders), for a session that has time for it."""
     import time as _time
 
     from rampbench.config import PROFILES
-    from rampbench.jobs import reproduce_grid, seed_batches
+    from rampbench.jobs import (
+        REFERENCES,
+        TrainJob,
+        configuration_of,
+        reproduce_grid,
+        seed_batches,
+        select_jobs,
+    )  # fmt: skip
 
     if profile not in PROFILES:
         fail(f"unknown profile {profile!r}; choose from {', '.join(PROFILES)}")
@@ -305,7 +328,18 @@ def reproduce(
     started = _time.strftime("%Y-%m-%dT%H:%M:%SZ", _time.gmtime())
     out_dir = Path("results") / profile if out_dir is None else out_dir  # profiles never mix
     seed_batch, per_method = PROFILES[profile].seed_batch_sizes(seed_batch)
-    jobs = seed_batches(reproduce_grid(profile, reference_episodes), seed_batch, per_method)
+    grid = reproduce_grid(profile, reference_episodes)
+    jobs = seed_batches(grid, seed_batch, per_method)
+    configurations = None if only is None else [c.strip() for c in only.split(",") if c.strip()]
+    if configurations is not None:
+        known = {configuration_of(j) for j in grid if isinstance(j, TrainJob)} | {REFERENCES}
+        unknown = [c for c in configurations if c not in known]
+        if unknown or not configurations:
+            fail(f"unknown configuration {unknown[0] if unknown else only!r}; choose from "
+                 f"{', '.join(sorted(known))}")  # fmt: skip
+    seed_list = None if seeds is None else parse_seeds(seeds)
+    if configurations is not None or seed_list is not None:
+        jobs = select_jobs(jobs, configurations, seed_list)
     # every invocation on this root, so that a grid resumed over several sessions still
     # adds up to its measured wall time; rewritten after each job, so that an invocation
     # stopped part-way (a session's end) counts up to its last finished job
@@ -317,6 +351,8 @@ def reproduce(
         "method_seed_batch": per_method, "jobs": len(jobs), "ran": 0, "skipped": 0,
         "failed": 0, "finished": False,
     }  # fmt: skip
+    if configurations is not None or seed_list is not None:  # a part of the grid
+        entry.update(only=configurations, seeds=seed_list)
     history.append(entry)
 
     def count(r) -> None:
