@@ -290,9 +290,12 @@ def test_train_writes_tensorboard_curves(tmp_path):
     assert [e.step for e in events.Scalars("train/reward")] == [1, 2, 3]
     import csv
 
+    from rampbench.files import row_cell, same_cell
+
     with open(tmp_path / "runs" / "cut-in" / "per-hrl" / "seed0" / "train_episodes.csv") as fh:
-        rows = [float(r["reward"]) for r in csv.DictReader(fh)]  # the rows stay the record
-    assert [e.value for e in events.Scalars("train/reward")] == pytest.approx(rows, abs=1e-5)
+        rows = [r["reward"] for r in csv.DictReader(fh)]  # the rows stay the record
+    curve = [row_cell(e.value) for e in events.Scalars("train/reward")]  # float32, all digits
+    assert len(curve) == len(rows) and all(map(same_cell, rows, curve)), (rows, curve)
     assert [e.step for e in events.Scalars("validation/success_rate")] == [1, 2, 3]
 
 
