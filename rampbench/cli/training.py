@@ -294,14 +294,14 @@ def reproduce(
             "names them (robust-hrl, per-hrl+no-gat), or references; "
             "default: the whole grid"
         ),
-    ] = None,  # fmt: skip
+    ] = None,
     seeds: Annotated[
         str | None,
         typer.Option(
             help="the runs' seeds to run (2,3 or 0-4; a seed batch runs whole "
             "when it makes one of them); default: the profile's"
         ),
-    ] = None,  # fmt: skip
+    ] = None,
 ) -> None:
     """Everything: reference evaluations, every learning method and the paper's
     ablations on both scenarios over the profile's seeds (and its extra variants), then
@@ -318,7 +318,7 @@ def reproduce(
         reproduce_grid,
         seed_batches,
         select_jobs,
-    )  # fmt: skip
+    )
 
     if profile not in PROFILES:
         fail(f"unknown profile {profile!r}; choose from {', '.join(PROFILES)}")
