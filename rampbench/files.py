@@ -168,7 +168,7 @@ def file_sha256(path: Path) -> str:
 # Rows keep four significant digits: 455.1 m, 67.56 km/h, 16.56 s, 0.9984. That is
 # below what any table, interval or figure resolves (0.1 point, 0.1 km/h: a mean of 200
 # episodes moves by at most 0.005 km/h) and keeps a 170-run results root inside its size
-# budget (docs/results.md, "Lean results"). Rows written before this rule kept six
+# budget (docs/results.md, "Size"). Rows written before this rule kept six
 # decimals; every reader takes both.
 ROW_DIGITS = 4
 

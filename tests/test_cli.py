@@ -156,6 +156,21 @@ def test_reproduce_stopped_part_way_logs_what_it_ran(tmp_path, monkeypatch):
     assert entry["method_seed_batch"] == {}
 
 
+def _jobs_reproduce_starts(monkeypatch) -> list[list[str]]:
+    """What each ``reproduce`` call would run (its jobs' labels), with nothing run and no
+    report written."""
+    import rampbench.cli.training
+
+    started: list[list[str]] = []
+    monkeypatch.setattr(
+        rampbench.cli.training,
+        "run_grid",
+        lambda jobs, *a, **k: started.append([j.label() for j in jobs]) or [],
+    )
+    monkeypatch.setattr(rampbench.cli.training, "report", lambda **_: None)
+    return started
+
+
 def test_reproduce_batches_each_method_as_its_profile_says(tmp_path, monkeypatch):
     """A method with its own batch size in the profile trains in batches of that size;
     --seed-batch sets every method's, and the log records what was used."""
@@ -169,13 +184,7 @@ def test_reproduce_batches_each_method_as_its_profile_says(tmp_path, monkeypatch
     smoke = PROFILES["smoke"].model_copy(update={"method_seed_batch": {"robust-hrl": 1}})
     monkeypatch.setitem(PROFILES, "smoke", smoke)
     monkeypatch.setattr(rampbench.jobs, "reproduce_grid", lambda profile, n=None: grid)
-    started: list[list[str]] = []
-    monkeypatch.setattr(
-        rampbench.cli.training,
-        "run_grid",
-        lambda jobs, *a, **k: started.append([j.label() for j in jobs]) or [],
-    )
-    monkeypatch.setattr(rampbench.cli.training, "report", lambda **_: None)
+    started = _jobs_reproduce_starts(monkeypatch)
     for seed_batch in (None, 2):
         reproduce(profile="smoke", workers=1, backend="local", address=None, out_dir=tmp_path,
                   reference_episodes=None, seed_batch=seed_batch)  # fmt: skip
@@ -192,16 +201,9 @@ def test_reproduce_batches_each_method_as_its_profile_says(tmp_path, monkeypatch
 def test_reproduce_runs_a_part_of_the_grid_and_logs_it(tmp_path, monkeypatch):
     """--only / --seeds run the named runs' jobs and record what was asked; an unknown
     configuration is refused."""
-    import rampbench.cli.training
     from rampbench.cli import reproduce
 
-    started: list[list[str]] = []
-    monkeypatch.setattr(
-        rampbench.cli.training,
-        "run_grid",
-        lambda jobs, *a, **k: started.append([j.label() for j in jobs]) or [],
-    )
-    monkeypatch.setattr(rampbench.cli.training, "report", lambda **_: None)
+    started = _jobs_reproduce_starts(monkeypatch)
     reproduce(profile="paper", workers=1, backend="local", address=None, out_dir=tmp_path,
               reference_episodes=None, seed_batch=None, only="robust-hrl", seeds="2")  # fmt: skip
     (labels,) = started
