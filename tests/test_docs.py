@@ -58,3 +58,19 @@ def test_the_docs_state_what_the_code_has():
     commands = (ROOT / "docs" / "commands.md").read_text(encoding="utf-8")
     listed = re.findall(r"^\| `([a-z0-9.+-]+)` \|", commands, flags=re.M)
     assert set(VARIANTS) <= set(listed), sorted(set(VARIANTS) - set(listed))
+
+
+def test_the_readme_status_counts_the_committed_grid():
+    """The README's "N of M runs whole" is what `rampbench status` counts in the
+    committed results/paper (a count typed by hand would drift as the grid grows)."""
+    from rampbench.jobs import grid_progress, reproduce_grid
+
+    text = (ROOT / "README.md").read_text(encoding="utf-8")
+    stated = re.search(r"(\d+) of (\d+) runs whole", text)
+    assert stated, "the README's Status gives no 'N of M runs whole'"
+    grid = ROOT / "results" / "paper"
+    rows, references, reference_jobs = grid_progress(reproduce_grid("paper"), grid)
+    counted = (sum(r.whole for r in rows), sum(r.seeds for r in rows))
+    assert (int(stated[1]), int(stated[2])) == counted
+    if "and the references" in stated.string[stated.end() : stated.end() + 200]:
+        assert len(references) == reference_jobs
