@@ -48,3 +48,26 @@ def test_findings_state_each_claim_per_scenario_and_count_the_conditions():
     robust = text.split("**PER-HRL succeeds more often than Robust-HRL**")[1].split("\n- **")[0]
     assert "not in this grid" in robust
     assert findings_markdown({}, []) == []
+
+
+def test_the_paper_condition_places_the_papers_gap_against_its_interval():
+    """The paper's gaps come from the one of its tables that prints both rows (Table IV
+    for cut-out's ablations: 96.8 − 95.2), and the medium comparison says where the gap
+    falls; a variant the paper has no row of gets no gap."""
+    from rampbench.report.findings import paper_gap
+    from rampbench.report.statistics import paper_values
+
+    paper = paper_values()
+    assert paper_gap(paper, "cut-out", "per-hrl", "per-hrl+no-gat") == pytest.approx(1.6)
+    assert paper_gap(paper, "cut-in", "per-hrl", "robust-hrl") == pytest.approx(2.1)
+    assert math.isnan(paper_gap(paper, "cut-in", "per-hrl", "per-hrl+no-v2v"))
+    tables = {
+        ("cut-out", "mixture"): [_row("per-hrl", "per-hrl+no-gat", 5.5, 1.8, 9.5, 0.02)],
+        ("cut-out", "medium"): [_row("per-hrl", "per-hrl+no-gat", 4.0, 2.5, 5.5, 0.01),
+                                _row("per-hrl", "per-hrl+no-v2v", 0.3, -1.0, 1.7, 0.5)],
+    }  # fmt: skip
+    text = "\n".join(findings_markdown(tables, []))
+    assert ("cut-out, the paper's condition (medium): higher: +4.0 points [+2.5, +5.5], "
+            "p 0.010 (Holm); the paper's gap +1.6, below the interval.") in text  # fmt: skip
+    v2v = text.split("**V2V improves decisions**")[1].split("\n- **")[0]
+    assert "not in this grid" in v2v  # no mixture comparison: the claim is not read

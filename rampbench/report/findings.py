@@ -5,7 +5,9 @@ on common episodes, its two-level bootstrap interval, the seed-level Holm-adjust
 and, for prioritized replay, off the validation curves (:mod:`rampbench.report.learning`).
 A comparison the grid cannot resolve is a finding too: "not detectable at this power",
 with the difference a comparison of 10 seeds a side would detect given the variance
-seen.
+seen. The paper's gaps were measured on its condition (medium density), so each claim
+is also read there, with the paper's gap placed against that interval: the mixture's
+harder traffic is ours, and a gap there says nothing of the paper's magnitude.
 """
 
 from __future__ import annotations
@@ -14,8 +16,12 @@ import math
 
 from rampbench.report.learning import THRESHOLD, learning_rows
 from rampbench.report.paired import p_value_text
+from rampbench.report.statistics import paper_values
 
 ALPHA = 0.05
+PAPER_CONDITION = "medium"
+# the paper's tables per scenario: its comparison table, then its ablation table
+PAPER_TABLES = {"cut-in": ("I", "III"), "cut-out": ("II", "IV")}
 
 # (claim, A, B): the paper's claims as comparisons of PER-HRL with a baseline or variant
 CLAIMS: tuple[tuple[str, str, str], ...] = (
@@ -62,9 +68,11 @@ def findings_markdown(table_rows: dict[tuple[str, str], list[dict]], runs: list)
         "interval and the seed-level p, Holm-adjusted within its table. A claim holds "
         "here when the interval excludes zero and the adjusted p is below 0.05; per "
         "condition, how many of the named conditions show each direction by the same "
-        "rule.",
+        "rule. The paper's gaps are on its condition (medium density): each claim is "
+        "read there too, with the paper's gap against that interval.",
         "",
     ]
+    paper = paper_values()
     learning = {(r["scenario"], r["label"]): r for r in learning_rows(runs)}
     for claim, a, b in CLAIMS:
         lines = []
@@ -83,6 +91,11 @@ def findings_markdown(table_rows: dict[tuple[str, str], list[dict]], runs: list)
                 f"{up}, lower in {down}, unresolved in {len(per_condition) - up - down} "
                 f"of {len(per_condition)}."
             )
+            medium = _find(table_rows.get((scenario, PAPER_CONDITION), []), a, b)
+            if medium is not None:
+                against = _against_paper(medium, paper_gap(paper, scenario, a, b))
+                lines.append(f"  - {scenario}, the paper's condition ({PAPER_CONDITION}): "
+                             f"{verdict(medium)}{against}.")  # fmt: skip
             if b.endswith("+no-per"):
                 lines += _efficiency(learning.get((scenario, a)), learning.get((scenario, b)),
                                      scenario)  # fmt: skip
@@ -94,6 +107,24 @@ def findings_markdown(table_rows: dict[tuple[str, str], list[dict]], runs: list)
 
 def _find(rows: list[dict], a: str, b: str) -> dict | None:
     return next((r for r in rows if r["a"] == a and r["b"] == b), None)
+
+
+def paper_gap(paper: dict, scenario: str, a: str, b: str) -> float:
+    """The paper's success difference a − b on ``scenario``, from the one of its tables
+    that prints both (NaN when none does, as for the variants it has no row of)."""
+    for table in PAPER_TABLES.get(scenario, ()):
+        if (table, a) in paper and (table, b) in paper:
+            return round(paper[(table, a)][0] - paper[(table, b)][0], 1)
+    return math.nan
+
+
+def _against_paper(row: dict, gap: float) -> str:
+    """Where the paper's gap falls against this comparison's interval."""
+    if math.isnan(gap):
+        return ""
+    where = ("below the interval" if gap < row["lo"] else "above the interval"
+             if gap > row["hi"] else "within the interval")  # fmt: skip
+    return f"; the paper's gap {gap:+.1f}, {where}"
 
 
 def _holds(row: dict, direction: int) -> bool:
