@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 
 from rampbench.report.findings import findings_markdown, verdict
@@ -23,7 +24,8 @@ def test_episodes_to_threshold_and_the_validation_auc_by_hand():
 
 
 def _row(a, b, diff, lo, hi, p, mdd10=4.0):
-    return {"a": a, "b": b, "diff": diff, "lo": lo, "hi": hi, "p_holm": p, "mdd10": mdd10}
+    return {"a": a, "b": b, "seeds": "5/5", "diff": diff, "lo": lo, "hi": hi, "p_holm": p,
+            "mdd10": mdd10}  # fmt: skip
 
 
 def test_a_verdict_needs_the_interval_and_the_seed_level_test():
@@ -71,3 +73,20 @@ def test_the_paper_condition_places_the_papers_gap_against_its_interval():
             "p 0.010 (Holm); the paper's gap +1.6, below the interval.") in text  # fmt: skip
     v2v = text.split("**V2V improves decisions**")[1].split("\n- **")[0]
     assert "not in this grid" in v2v  # no mixture comparison: the claim is not read
+
+
+def test_precision_gives_the_half_width_and_what_ten_seeds_leave_of_it():
+    from rampbench.report.findings import precision
+    from rampbench.report.paired import seed_spread
+
+    # per-seed rates 0.5, 0.7, 0.9 on two episodes: SD 20 points; a reference has none
+    a = np.array([[1.0, 0.0], [1.0, 0.4], [1.0, 0.8]])
+    assert seed_spread(a) == pytest.approx(20.0)
+    assert math.isnan(seed_spread(a[:1]))
+    row = {**_row("x", "y", 5.0, 1.0, 9.0, 0.01), "seeds": "3/3", "sd_a": 3.0, "sd_b": 4.0}
+    # 1.96 · sqrt((9 + 16) / 10) = 3.10
+    assert precision(row) == ("half-width 4.0 at 3/3 seeds (per-seed SD 3.0 / 4.0 points; "
+                              "10 seeds a side: ±3.1 from the seeds alone)")  # fmt: skip
+    reference = {**row, "seeds": "3/ref", "sd_b": math.nan}
+    assert "per-seed SD 3.0 points; 10 seeds a side: ±1.9" in precision(reference)
+    assert precision({**row, "sd_a": math.nan, "sd_b": math.nan}) == "half-width 4.0 at 3/3 seeds"

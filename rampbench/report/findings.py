@@ -53,6 +53,20 @@ def verdict(row: dict) -> str:
     return f"not detectable at this power: {interval}, {p_text} (Holm){detect}"
 
 
+def precision(row: dict) -> str:
+    """The interval's half-width and the seed spread behind it: what 10 seeds a side
+    would leave of it from the seeds alone (the common episodes add their own part)."""
+    half = (row["hi"] - row["lo"]) / 2
+    spreads = [s for s in (row.get("sd_a", math.nan), row.get("sd_b", math.nan))
+               if not math.isnan(s)]  # fmt: skip
+    text = f"half-width {half:.1f} at {row['seeds']} seeds"
+    if not spreads:
+        return text
+    at_10 = 1.96 * math.sqrt(sum(s * s for s in spreads) / 10)
+    sds = " / ".join(f"{s:.1f}" for s in spreads)
+    return f"{text} (per-seed SD {sds} points; 10 seeds a side: ±{at_10:.1f} from the seeds alone)"
+
+
 def findings_markdown(table_rows: dict[tuple[str, str], list[dict]], runs: list) -> list[str]:
     """The findings section. ``table_rows``: (scenario, condition) -> that table's
     comparisons (:func:`rampbench.report.paired.comparisons`); ``runs``: the run
@@ -69,7 +83,9 @@ def findings_markdown(table_rows: dict[tuple[str, str], list[dict]], runs: list)
         "here when the interval excludes zero and the adjusted p is below 0.05; per "
         "condition, how many of the named conditions show each direction by the same "
         "rule. The paper's gaps are on its condition (medium density): each claim is "
-        "read there too, with the paper's gap against that interval.",
+        "read there too, with the paper's gap against that interval. Half-width: of the "
+        "mixture's interval, with the spread of each side's per-seed success rates that "
+        "sets most of it.",
         "",
     ]
     paper = paper_values()
@@ -87,9 +103,9 @@ def findings_markdown(table_rows: dict[tuple[str, str], list[dict]], runs: list)
             up = sum(_holds(r, +1) for r in per_condition)
             down = sum(_holds(r, -1) for r in per_condition)
             lines.append(
-                f"  - {scenario}, mixture: {verdict(mixture)}; per condition: higher in "
-                f"{up}, lower in {down}, unresolved in {len(per_condition) - up - down} "
-                f"of {len(per_condition)}."
+                f"  - {scenario}, mixture: {verdict(mixture)}; {precision(mixture)}; per "
+                f"condition: higher in {up}, lower in {down}, unresolved in "
+                f"{len(per_condition) - up - down} of {len(per_condition)}."
             )
             medium = _find(table_rows.get((scenario, PAPER_CONDITION), []), a, b)
             if medium is not None:

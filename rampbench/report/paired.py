@@ -89,11 +89,16 @@ def detectable_difference(a: np.ndarray, b: np.ndarray, n: int) -> float:
     """The smallest difference (points) a comparison at ``n`` seeds a side detects (5 %,
     80 % power), from the per-seed success rates' spread here; NaN where no trained
     side has two seeds."""
-    spreads = [float(np.std(x.mean(axis=1), ddof=1)) if len(x) > 1 else 0.0 for x in (a, b)]
-    trained = [len(x) > 1 for x in (a, b)]
-    if not any(trained):
+    spreads = [seed_spread(x) for x in (a, b)]
+    if all(math.isnan(s) for s in spreads):
         return math.nan
-    return 100.0 * Z_POWER * math.sqrt(sum(s * s for s in spreads) / n)
+    return Z_POWER * math.sqrt(sum(s * s for s in spreads if not math.isnan(s)) / n)
+
+
+def seed_spread(x: np.ndarray) -> float:
+    """The standard deviation (points) of one side's per-seed success rates on the common
+    episodes; NaN for a reference or a single seed."""
+    return 100.0 * float(np.std(x.mean(axis=1), ddof=1)) if len(x) > 1 else math.nan
 
 
 def seed_test(a: np.ndarray, b: np.ndarray) -> float:
@@ -158,7 +163,8 @@ def comparisons(table: dict[tuple, Outcomes], scenario: str, condition: str) -> 
         out.append({"a": a, "b": b, "seeds": seeds, "episodes": len(common),
                     "diff": diff, "lo": lo, "hi": hi, "p": seed_test(ma, mb),
                     "mdd3": detectable_difference(ma, mb, 3),
-                    "mdd10": detectable_difference(ma, mb, 10)})  # fmt: skip
+                    "mdd10": detectable_difference(ma, mb, 10),
+                    "sd_a": seed_spread(ma), "sd_b": seed_spread(mb)})  # fmt: skip
     for r, q in zip(out, holm([float(r["p"]) for r in out]), strict=True):
         r["p_holm"] = q
     return out
