@@ -83,10 +83,12 @@ def test_precision_gives_the_half_width_and_what_ten_seeds_leave_of_it():
     a = np.array([[1.0, 0.0], [1.0, 0.4], [1.0, 0.8]])
     assert seed_spread(a) == pytest.approx(20.0)
     assert math.isnan(seed_spread(a[:1]))
-    row = {**_row("x", "y", 5.0, 1.0, 9.0, 0.01), "seeds": "3/3", "sd_a": 3.0, "sd_b": 4.0}
+    mdd10 = 2.8 * math.sqrt((9 + 16) / 10)  # paired.detectable_difference of these spreads
+    row = {**_row("x", "y", 5.0, 1.0, 9.0, 0.01, mdd10), "seeds": "3/3", "sd_a": 3.0,
+           "sd_b": 4.0}  # fmt: skip
     # 1.96 · sqrt((9 + 16) / 10) = 3.10
     assert precision(row) == ("half-width 4.0 at 3/3 seeds (per-seed SD 3.0 / 4.0 points; "
                               "10 seeds a side: ±3.1 from the seeds alone)")  # fmt: skip
-    reference = {**row, "seeds": "3/ref", "sd_b": math.nan}
+    reference = {**row, "seeds": "3/ref", "sd_b": math.nan, "mdd10": 2.8 * 3.0 / math.sqrt(10)}
     assert "per-seed SD 3.0 points; 10 seeds a side: ±1.9" in precision(reference)
     assert precision({**row, "sd_a": math.nan, "sd_b": math.nan}) == "half-width 4.0 at 3/3 seeds"

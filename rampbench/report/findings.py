@@ -15,7 +15,7 @@ from __future__ import annotations
 import math
 
 from rampbench.report.learning import THRESHOLD, learning_rows
-from rampbench.report.paired import p_value_text
+from rampbench.report.paired import Z_POWER, p_value_text
 from rampbench.report.statistics import paper_values
 
 ALPHA = 0.05
@@ -62,7 +62,7 @@ def precision(row: dict) -> str:
     text = f"half-width {half:.1f} at {row['seeds']} seeds"
     if not spreads:
         return text
-    at_10 = 1.96 * math.sqrt(sum(s * s for s in spreads) / 10)
+    at_10 = row["mdd10"] * 1.96 / Z_POWER  # the detectable difference's spread, at 95 %
     sds = " / ".join(f"{s:.1f}" for s in spreads)
     return f"{text} (per-seed SD {sds} points; 10 seeds a side: ±{at_10:.1f} from the seeds alone)"
 
