@@ -29,3 +29,26 @@ def test_probability_of_improvement():
     assert out["x > y"] == pytest.approx((1.0, 1.0, 1.0))
     assert out["y > x"] == pytest.approx((0.0, 0.0, 0.0))
     assert out["x > x"] == pytest.approx((0.5, 0.5, 0.5))
+
+
+def test_the_counted_improvement_and_profile_are_rliables_own_floats():
+    """The report's P(X > Y) and score distribution count pairs and thresholds at once;
+    each equals what rliable's scipy-based functions give, float for float, on scores
+    with ties, equal columns and runs of unequal number."""
+    from rliable import library as rly
+    from rliable import metrics as rlm
+
+    from rampbench.report.aggregates import probability_of_improvement, score_distribution
+
+    rng = np.random.default_rng(7)
+    taus = np.linspace(0.0, 1.0, 101)
+    for _ in range(200):
+        n, k, m = rng.integers(2, 8, 3)
+        x = rng.integers(0, 6, (n, m)) / 5  # few values: ties within and across
+        y = rng.integers(0, 6, (k, m)) / 5
+        assert probability_of_improvement(x, y) == rlm.probability_of_improvement(x, y)
+        same = y[:n] if k >= n else x
+        assert probability_of_improvement(same, same.copy()) == 0.5
+        mixed = np.where(rng.random((n, m)) < 0.5, x, rng.random((n, m)))
+        assert np.array_equal(score_distribution(mixed, taus),
+                              rly.score_distributions(mixed, taus))  # fmt: skip

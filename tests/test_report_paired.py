@@ -58,3 +58,28 @@ def test_seed_tests_and_holm_give_the_textbook_answers():
     assert holm([0.01, 0.04, 0.03]) == pytest.approx([0.03, 0.06, 0.06])
     adjusted = holm([0.01, math.nan, 0.04])
     assert adjusted[0] == pytest.approx(0.02) and math.isnan(adjusted[1])
+
+
+def test_the_counted_bootstrap_is_the_indexed_one():
+    """paired_difference sums each draw from how often it picks each seed and episode;
+    the interval is the one indexing the matrices draw by draw gives, float for float."""
+    from rampbench.report.paired import RESAMPLES
+
+    def indexed(a, b, seed=0):
+        rng = np.random.default_rng(seed)
+        n_e = a.shape[1]
+        draws = np.empty(RESAMPLES)
+        for k in range(RESAMPLES):
+            episodes = rng.integers(0, n_e, n_e)
+            rows_a = rng.integers(0, len(a), len(a)) if len(a) > 1 else np.zeros(1, int)
+            rows_b = rng.integers(0, len(b), len(b)) if len(b) > 1 else np.zeros(1, int)
+            draws[k] = a[rows_a][:, episodes].mean() - b[rows_b][:, episodes].mean()
+        lo, hi = np.percentile(100.0 * draws, [2.5, 97.5])
+        return 100.0 * float(a.mean() - b.mean()), float(lo), float(hi)
+
+    rng = np.random.default_rng(11)
+    shapes = ((5, 5, 200), (3, 1, 37), (1, 4, 90), (1, 1, 20), (10, 10, 400))
+    for seeds_a, seeds_b, episodes in shapes:
+        a = (rng.random((seeds_a, episodes)) < 0.8).astype(float)
+        b = (rng.random((seeds_b, episodes)) < 0.7).astype(float)
+        assert paired_difference(a, b) == indexed(a, b)

@@ -9,7 +9,10 @@ the performance profiles as a figure.
 The mixture is left out of the tasks: it is a weighted draw of the named conditions,
 so it would count them twice. A configuration enters when at least two of its seeds
 have every condition evaluated; bootstrap draws use a fixed random state, so the
-section regenerates byte for byte.
+section regenerates byte for byte. rliable's bootstrap calls its statistic once per
+draw; the probability of improvement and the profile's fractions are computed by
+counting (:func:`probability_of_improvement`, :func:`score_distribution`), the floats
+rliable's scipy-based functions give, in a fraction of the time.
 """
 
 from __future__ import annotations
@@ -21,8 +24,9 @@ from pathlib import Path
 
 import numpy as np
 
+from rampbench.metrics import improvement_by_column
 from rampbench.report import frames
-from rampbench.report.folders import Run, condition_of
+from rampbench.report.folders import Run
 from rampbench.scenarios.conditions import condition_names
 
 RESAMPLES = 2000
@@ -37,8 +41,7 @@ def score_matrices(runs: list[Run], scenario: str) -> tuple[list[str], dict[str,
     for run in sorted(runs, key=lambda r: (r.label, r.seed)):
         if run.scenario != scenario:
             continue
-        own = condition_of(run.config.get("env_settings", {}))
-        evaluations = {own: run.eval, **run.conditions}
+        evaluations = dict(run.evaluated)
         if not all(evaluations.get(c) for c in tasks):
             continue
         row = [float(np.mean([x["outcome"] == "success" for x in evaluations[c]])) for c in tasks]
@@ -79,13 +82,29 @@ def aggregate_estimates(scores: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
     return {k: np.column_stack([point[k], interval[k][0], interval[k][1]]) for k in scores}
 
 
+def probability_of_improvement(scores_x: np.ndarray, scores_y: np.ndarray) -> np.floating:
+    """rliable's ``metrics.probability_of_improvement`` of two runs × conditions matrices,
+    the same figure (per condition the Mann-Whitney U / (n k), 0.5 where both columns
+    are equal, then the mean over conditions) counted in one step
+    (``metrics.improvement_by_column``) instead of one scipy test per condition and
+    draw, which was most of a report's time."""
+    per_task = improvement_by_column(scores_x, scores_y)
+    if scores_x.shape == scores_y.shape:
+        per_task[(scores_x == scores_y).all(axis=0)] = 0.5
+    return np.mean(per_task)
+
+
+def score_distribution(scores: np.ndarray, taus: np.ndarray) -> np.ndarray:
+    """The fraction of runs × conditions above each τ: rliable's profile function
+    (``library.run_score_deviation`` at each τ), every τ in one comparison."""
+    return (scores[..., None] > taus).mean(axis=(0, 1))
+
+
 def improvement_estimates(
     pairs: dict[str, tuple[np.ndarray, np.ndarray]],
 ) -> dict[str, tuple[float, float, float]]:
     """name -> P(X > Y) averaged over conditions, and its interval, for (X, Y) pairs."""
-    from rliable import metrics as rlm
-
-    point, interval = _estimates(pairs, rlm.probability_of_improvement)
+    point, interval = _estimates(pairs, probability_of_improvement)
     return {
         k: (float(point[k]), float(np.ravel(interval[k])[0]), float(np.ravel(interval[k])[1]))
         for k in pairs
@@ -110,7 +129,9 @@ def aggregates_markdown(runs: list[Run]) -> list[str]:
                 f"condition, {RESAMPLES} draws), and P(full method > variant): the chance "
                 "that a run of the full method beats a run of the variant on a condition, "
                 "averaged over the conditions, with its interval. `rliable` "
-                "(Agarwal et al., 2021) computes every figure.",
+                "(Agarwal et al., 2021) draws every interval; its probability of improvement "
+                "and profile fractions are counted here in one step, the same floats as its "
+                "own functions give.",
                 "",
             ]
         estimates = aggregate_estimates(scores)
@@ -154,7 +175,9 @@ def performance_profiles(runs: list[Run], figures: Path) -> list[Path]:
         if not scores:
             continue
         with _seeded_global_generator():
-            profiles, bands = rly.create_performance_profile(scores, taus, reps=RESAMPLES)
+            profiles, bands = rly.create_performance_profile(
+                scores, taus, custom_profile_func=score_distribution, reps=RESAMPLES
+            )
         plt = pyplot()
         fig, ax = plt.subplots(figsize=(6.0, 3.6))
         for label in sorted(scores):

@@ -8,8 +8,10 @@ from __future__ import annotations
 import json
 import math
 from dataclasses import dataclass, field
+from functools import cached_property
 from pathlib import Path
 
+from rampbench import metrics
 from rampbench.files import marked_unfinished, read_csv_rows, rows_file
 from rampbench.scenarios.conditions import condition_names
 
@@ -36,6 +38,11 @@ class Evaluation:
     @property
     def condition(self) -> str:
         return condition_of(self.settings)
+
+    @cached_property
+    def summary(self) -> dict[str, float]:
+        """``metrics.summarize`` of its rows, made once for the many tables that read it."""
+        return metrics.summarize(self.rows)
 
 
 def condition_of(settings: dict) -> str:
@@ -91,6 +98,19 @@ class Run:
     def label(self) -> str:
         c = self.config
         return f"{c['method']}+{c['variant']}" if c.get("variant") else str(c["method"])
+
+    @property
+    def evaluated(self) -> list[tuple[str, list[dict]]]:
+        """(condition, episode rows) of each evaluation: the run's own, under the
+        condition it trained on, first, then ``conditions/`` by name."""
+        return [(condition_of(self.config.get("env_settings", {})), self.eval),
+                *self.conditions.items()]  # fmt: skip
+
+    @cached_property
+    def summaries(self) -> list[dict[str, float]]:
+        """``metrics.summarize`` of each of :attr:`evaluated` (in its order; {} where it
+        has no rows), made once for the many tables that read them."""
+        return [metrics.summarize(rows) if rows else {} for _, rows in self.evaluated]
 
 
 def read_rows(path: Path) -> list[dict]:

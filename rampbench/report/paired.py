@@ -29,7 +29,7 @@ import numpy as np
 from scipy import stats
 
 from rampbench.report import frames
-from rampbench.report.folders import Evaluation, Run, condition_of
+from rampbench.report.folders import Evaluation, Run
 from rampbench.scenarios.conditions import condition_names
 
 RESAMPLES = 2000
@@ -44,8 +44,7 @@ def outcome_table(runs: list[Run], references: list[Evaluation]) -> dict[tuple, 
     seed."""
     out: dict[tuple, Outcomes] = {}
     for r in runs:
-        own = condition_of(r.config.get("env_settings", {}))
-        for condition, rows in ((own, r.eval), *r.conditions.items()):
+        for condition, rows in r.evaluated:
             if rows and (successes := _successes(rows)):
                 seeds = out.setdefault((r.scenario, condition, r.label), {})
                 seeds[r.seed] = successes
@@ -74,15 +73,34 @@ def paired_difference(a: np.ndarray, b: np.ndarray, seed: int = 0) -> tuple[floa
     same episodes (columns), with the two-level bootstrap's 95 % interval."""
     rng = np.random.default_rng(seed)
     diff = 100.0 * float(a.mean() - b.mean())
+    # each draw picks n_e episodes, then len(a) seeds of A and len(b) of B (a side with
+    # one row picks none): one call with each pick's bound gives that same stream
     n_e = a.shape[1]
-    draws = np.empty(RESAMPLES)
-    for k in range(RESAMPLES):
-        episodes = rng.integers(0, n_e, n_e)
-        rows_a = rng.integers(0, len(a), len(a)) if len(a) > 1 else np.zeros(1, int)
-        rows_b = rng.integers(0, len(b), len(b)) if len(b) > 1 else np.zeros(1, int)
-        draws[k] = a[rows_a][:, episodes].mean() - b[rows_b][:, episodes].mean()
+    sides = [n for n in (len(a), len(b)) if n > 1]
+    bounds = np.concatenate([np.full(n, n) for n in (n_e, *sides)])
+    picks = rng.integers(0, np.tile(bounds, RESAMPLES)).reshape(RESAMPLES, len(bounds))
+    episodes, *rows = np.split(picks, np.cumsum([n_e, *sides])[:-1], axis=1)
+    rows_a = rows.pop(0) if len(a) > 1 else np.zeros((RESAMPLES, 1), int)
+    rows_b = rows.pop(0) if len(b) > 1 else np.zeros((RESAMPLES, 1), int)
+    draws = _resampled_means(a, rows_a, episodes) - _resampled_means(b, rows_b, episodes)
     lo, hi = np.percentile(100.0 * draws, [2.5, 97.5])
     return diff, float(lo), float(hi)
+
+
+def _resampled_means(x: np.ndarray, rows: np.ndarray, episodes: np.ndarray) -> np.ndarray:
+    """Per draw k, ``x[rows[k]][:, episodes[k]].mean()`` from how often each seed and
+    episode is drawn: x holds successes (0 or 1), so the sums are whole numbers, exact
+    in floating point, and each mean is the very float the indexed matrix gives."""
+    seed_counts = _counts(rows, x.shape[0])
+    episode_counts = _counts(episodes, x.shape[1])
+    sums = ((seed_counts @ x) * episode_counts).sum(axis=1)
+    return sums / (rows.shape[1] * episodes.shape[1])
+
+
+def _counts(draws: np.ndarray, n: int) -> np.ndarray:
+    """draws (draws × picks of 0..n-1) -> draws × n: how often each index is picked."""
+    offsets = n * np.arange(len(draws))[:, None]
+    return np.bincount((draws + offsets).ravel(), minlength=n * len(draws)).reshape(-1, n)
 
 
 def detectable_difference(a: np.ndarray, b: np.ndarray, n: int) -> float:

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from rampbench import metrics
-from rampbench.report.folders import CONDITION_ORDER, METHOD_ORDER, Evaluation, Run, condition_of
+from rampbench.report.folders import CONDITION_ORDER, METHOD_ORDER, Evaluation, Run
 
 # -- Tables I-IV and the extended tables ------------------------------------------------
 PAPER_TABLES = Path(__file__).resolve().parent.parent / "data" / "paper_tables.csv"
@@ -85,7 +85,7 @@ def reference_rows(evaluations: list[Evaluation]) -> list[dict]:
     """One aggregated row per evaluation, in a fixed order."""
     out = []
     for ev in evaluations:
-        agg = metrics.summarize(ev.rows)
+        agg = ev.summary
         n = int(agg["episodes"])
         lo, hi = metrics.proportion_ci(agg["success_rate"] * n / 100.0, n)
         out.append(
@@ -178,11 +178,9 @@ def condition_rows(runs: list[Run], references: list[Evaluation]) -> list[dict]:
     references as evaluated."""
     out: dict[tuple[str, str, str], dict] = {}
     for r in sorted(runs, key=lambda r: r.seed):
-        own = condition_of(r.config.get("env_settings", {}))
-        for condition, rows in ((own, r.eval), *sorted(r.conditions.items())):
+        for (condition, rows), agg in zip(r.evaluated, r.summaries, strict=True):
             if not rows:
                 continue
-            agg = metrics.summarize(rows)
             row = out.setdefault(
                 (r.scenario, condition, r.label),
                 {"kind": "trained", "seeds": [], "episodes": 0, "pooled": [],
@@ -196,7 +194,7 @@ def condition_rows(runs: list[Run], references: list[Evaluation]) -> list[dict]:
     for ev in references:
         if ev.settings.get("sensing", "kalman") != "kalman":
             continue
-        agg = metrics.summarize(ev.rows)
+        agg = ev.summary
         variant = ev.settings.get("variant") or ""
         name = f"{ev.settings['method']}+{variant}" if variant else ev.settings["method"]
         out[(ev.settings["scenario"], ev.condition, name)] = {
