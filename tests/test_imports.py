@@ -6,8 +6,6 @@ import subprocess
 import sys
 from pathlib import Path
 
-import pytest
-
 ROOT = Path(__file__).resolve().parent.parent
 SOURCES = sorted([*ROOT.glob("rampbench/**/*.py"), *ROOT.glob("baselines/*.py")])
 
@@ -101,14 +99,44 @@ def test_the_data_flows_one_way_between_the_simulation_rooms():
     assert "rampbench.agents" not in edges.get("rampbench.features", set())
 
 
-@pytest.mark.parametrize("chunk", range(4))
-def test_every_module_imports_in_a_fresh_interpreter(chunk):
-    names = sorted(n for n in MODULES if not n.endswith(".__main__"))[chunk::4]  # not scripts
-    code = "import importlib, sys\nfor n in sys.argv[1:]:\n    importlib.import_module(n)\n"
-    for name in names:  # one interpreter each: a module must not lean on another's imports
-        done = subprocess.run([sys.executable, "-c", code, name], capture_output=True,
-                              text=True, cwd=ROOT, timeout=300)  # fmt: skip
-        assert done.returncode == 0, (name, done.stderr[-600:])
+def third_party_imports() -> list[str]:
+    """The outside packages the modules import when they load (the module bodies' import
+    statements; those inside functions run later), by top-level name."""
+    found: set[str] = set()
+    for path in SOURCES:
+        body = ast.parse(path.read_text(encoding="utf-8")).body
+        for node in [*body, *(n for t in body if isinstance(t, ast.Try) for n in t.body)]:
+            if isinstance(node, ast.Import):
+                found |= {a.name.split(".")[0] for a in node.names}
+            elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+                found.add(node.module.split(".")[0])
+    project = {name.split(".")[0] for name in MODULES}
+    return sorted(found - project - set(sys.stdlib_module_names))
+
+
+def test_every_module_imports_in_a_fresh_interpreter():
+    """Each module imports in a process of its own that has none of rampbench loaded, so
+    a module cannot lean on another's imports. The processes fork from one server that
+    has loaded the outside packages once (torch alone takes two seconds a process);
+    where one fails, a plain interpreter says why."""
+    import importlib
+    import multiprocessing
+
+    assert {"numpy", "torch"} <= set(third_party_imports())  # the walk sees
+    names = sorted(n for n in MODULES if not n.endswith(".__main__"))  # not scripts
+    context = multiprocessing.get_context("forkserver")
+    context.set_forkserver_preload(third_party_imports())
+    failed = []
+    for name in names:
+        process = context.Process(target=importlib.import_module, args=(name,))
+        process.start()
+        process.join(300)
+        if process.exitcode != 0:
+            failed.append(name)
+    why = {name: subprocess.run([sys.executable, "-c", f"import {name}"], capture_output=True,
+                                text=True, cwd=ROOT, timeout=300).stderr[-600:]
+           for name in failed}  # fmt: skip
+    assert not failed, why
 
 
 def test_the_readme_rooms_table_names_every_package():
