@@ -392,19 +392,11 @@ def iqm(values) -> float:
 
 
 def probability_of_improvement(x, y) -> float:
-    """P(X > Y) + 0.5 P(X = Y) over all pairs of the finite values (NaN without any)."""
+    """P(X > Y) + 0.5 P(X = Y) over all pairs: the Mann-Whitney U of X over Y / (n m)
+    (``scipy.stats.mannwhitneyu``, as rliable computes it)."""
+    from scipy.stats import mannwhitneyu
+
     a, b = _finite(x), _finite(y)
     if len(a) == 0 or len(b) == 0:
         return math.nan
-    return float(improvement_by_column(a, b))
-
-
-def improvement_by_column(x: np.ndarray, y: np.ndarray) -> np.ndarray:
-    """Per column of X (n × m, or n) and Y (k × m, or k), P(X > Y) + 0.5 P(X = Y) over
-    all n k pairs of their rows: the Mann-Whitney U of X over Y / (n k), the figure
-    rliable takes from ``scipy.stats.mannwhitneyu``, here a count of pairs (halves for
-    ties), so it is exact, and the same float, for every column at once; a bootstrap
-    of thousands of draws spends its time here."""
-    greater = (x[:, None] > y[None, :]).sum(axis=(0, 1))
-    ties = (x[:, None] == y[None, :]).sum(axis=(0, 1))
-    return (greater + 0.5 * ties) / (len(x) * len(y))
+    return float(mannwhitneyu(a, b, alternative="greater").statistic / (len(a) * len(b)))

@@ -31,10 +31,10 @@ def test_probability_of_improvement():
     assert out["x > x"] == pytest.approx((0.5, 0.5, 0.5))
 
 
-def test_the_counted_improvement_and_profile_are_rliables_own_floats():
-    """The report's P(X > Y) and score distribution count pairs and thresholds at once;
-    each equals what rliable's scipy-based functions give, float for float, on scores
-    with ties, equal columns and runs of unequal number."""
+def test_the_one_step_improvement_and_profile_are_rliables_own_floats():
+    """The report's P(X > Y) (one Mann-Whitney call over all conditions) and score
+    distribution (every threshold at once) equal rliable's own functions float for
+    float, on scores with ties, equal columns and runs of unequal number."""
     from rliable import library as rly
     from rliable import metrics as rlm
 

@@ -10,9 +10,10 @@ The mixture is left out of the tasks: it is a weighted draw of the named conditi
 so it would count them twice. A configuration enters when at least two of its seeds
 have every condition evaluated; bootstrap draws use a fixed random state, so the
 section regenerates byte for byte. rliable's bootstrap calls its statistic once per
-draw; the probability of improvement and the profile's fractions are computed by
-counting (:func:`probability_of_improvement`, :func:`score_distribution`), the floats
-rliable's scipy-based functions give, in a fraction of the time.
+draw, so the statistics it is given are rliable's own computed in one step over the
+conditions and thresholds (:func:`probability_of_improvement`: one
+``scipy.stats.mannwhitneyu`` call along the conditions' axis; :func:`score_distribution`):
+the same floats in a fraction of the time.
 """
 
 from __future__ import annotations
@@ -24,7 +25,6 @@ from pathlib import Path
 
 import numpy as np
 
-from rampbench.metrics import improvement_by_column
 from rampbench.report import frames
 from rampbench.report.folders import Run
 from rampbench.scenarios.conditions import condition_names
@@ -84,11 +84,14 @@ def aggregate_estimates(scores: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
 
 def probability_of_improvement(scores_x: np.ndarray, scores_y: np.ndarray) -> np.floating:
     """rliable's ``metrics.probability_of_improvement`` of two runs × conditions matrices,
-    the same figure (per condition the Mann-Whitney U / (n k), 0.5 where both columns
-    are equal, then the mean over conditions) counted in one step
-    (``metrics.improvement_by_column``) instead of one scipy test per condition and
-    draw, which was most of a report's time."""
-    per_task = improvement_by_column(scores_x, scores_y)
+    the same float: per condition the Mann-Whitney U of X over Y / (n k), 0.5 where both
+    columns are equal, then the mean over conditions. rliable calls
+    ``scipy.stats.mannwhitneyu`` once per condition; one call over the conditions' axis
+    gives each U, and the bootstrap calls this once per draw."""
+    from scipy.stats import mannwhitneyu
+
+    u = mannwhitneyu(scores_x, scores_y, alternative="greater", axis=0).statistic
+    per_task = np.asarray(u, dtype=float) / (len(scores_x) * len(scores_y))
     if scores_x.shape == scores_y.shape:
         per_task[(scores_x == scores_y).all(axis=0)] = 0.5
     return np.mean(per_task)
@@ -130,8 +133,8 @@ def aggregates_markdown(runs: list[Run]) -> list[str]:
                 "that a run of the full method beats a run of the variant on a condition, "
                 "averaged over the conditions, with its interval. `rliable` "
                 "(Agarwal et al., 2021) draws every interval; its probability of improvement "
-                "and profile fractions are counted here in one step, the same floats as its "
-                "own functions give.",
+                "(scipy's Mann-Whitney U) and profile fractions are computed here over all "
+                "conditions at once, the same floats as its own functions give.",
                 "",
             ]
         estimates = aggregate_estimates(scores)
