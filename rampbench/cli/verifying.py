@@ -39,8 +39,11 @@ def verify(
 def slim(
     root: Annotated[Path, typer.Option("--root", help="results root holding runs/")],
     keep_seeds: Annotated[
-        int, typer.Option(min=0, help="the seeds below this keep their weights")
-    ] = 3,
+        int | None,
+        typer.Option(
+            min=0, help="the seeds below this keep their weights [default: the paper grid's]"
+        ),  # fmt: skip
+    ] = None,
 ) -> None:
     """Leave out the weights of the finished runs of seed KEEP_SEEDS and above (their
     sha256 stays in selection.json; ``rampbench verify --run`` checks a retraining
@@ -51,6 +54,10 @@ def slim(
 
     if not (root / "runs").is_dir():
         fail(f"{root} holds no runs/ folder")
+    if keep_seeds is None:  # a slim by hand keeps what the grid's own keeps
+        from rampbench.config import PROFILES
+
+        keep_seeds = PROFILES["paper"].weights_seeds or 0
     slimmed, kept = slim_root(root, keep_seeds)
     for run, why in kept:
         err.print(f"kept the weights of {run}: {why}")
