@@ -33,6 +33,9 @@ def test_a_verdict_needs_the_interval_and_the_seed_level_test():
     assert verdict(_row("x", "y", -5.0, -8.0, -2.0, 0.01)).startswith("lower:")
     interval_only = verdict(_row("x", "y", 5.0, 2.0, 8.0, 0.2))
     assert "not established" in interval_only and "p 0.200" in interval_only
+    seeds_only = verdict(_row("x", "y", 1.1, 0.0, 2.3, 0.007))
+    assert seeds_only.startswith("higher across seeds (p 0.007, Holm), but the interval")
+    assert seeds_only.endswith("+1.1 points [+0.0, +2.3]: not established")
     unresolved = verdict(_row("x", "y", 1.0, -2.0, 4.0, 0.6, mdd10=4.9))
     assert unresolved.startswith("not detectable at this power") and "detect 4.9" in unresolved
 
@@ -71,7 +74,7 @@ def test_the_paper_condition_places_the_papers_gap_against_its_interval():
     text = "\n".join(findings_markdown(tables, []))
     assert ("cut-out, the paper's condition (medium): higher: +4.0 points [+2.5, +5.5], "
             "p 0.010 (Holm); the paper's gap +1.6, below the interval.") in text  # fmt: skip
-    v2v = text.split("**V2V improves decisions**")[1].split("\n- **")[0]
+    v2v = text.split("**V2V improves decisions and reduces collisions**")[1].split("\n- **")[0]
     assert "not in this grid" in v2v  # no mixture comparison: the claim is not read
 
 
@@ -92,3 +95,32 @@ def test_precision_gives_the_half_width_and_what_ten_seeds_leave_of_it():
     reference = {**row, "seeds": "3/ref", "sd_b": math.nan, "mdd10": 2.8 * 3.0 / math.sqrt(10)}
     assert "per-seed SD 3.0 points; 10 seeds a side: ±1.9" in precision(reference)
     assert precision({**row, "sd_a": math.nan, "sd_b": math.nan}) == "half-width 4.0 at 3/3 seeds"
+
+
+def test_the_v2v_claim_reads_collision_rates_paired_like_success():
+    """V2V is credited with fewer collisions too: the claim compares the collision rates
+    on the mixture and at medium, paired on common episodes, Holm over those two."""
+    from types import SimpleNamespace
+
+    def run(label, seed, collided):
+        rows = [{"seed": e, "outcome": "collision" if e < collided else "success"}
+                for e in range(20)]  # fmt: skip
+        return SimpleNamespace(
+            scenario="cut-in",
+            label=label,
+            seed=seed,
+            done=True,
+            validation=[],
+            evaluated=[("mixture", rows), ("medium", rows)],
+        )
+
+    runs = [run("per-hrl", s, c) for s, c in enumerate((0, 1, 0))]
+    runs += [run("per-hrl+no-v2v", s, c) for s, c in enumerate((8, 10, 12))]
+    tables = {("cut-in", "mixture"): [_row("per-hrl", "per-hrl+no-v2v", 1.0, -2.0, 4.0, 0.6)]}
+    text = "\n".join(findings_markdown(tables, runs))
+    v2v = text.split("**V2V improves decisions and reduces collisions**")[1].split("\n- **")[0]
+    # 1/60 against 30/60 collided: -48.3 points, three seeds a side, clearly apart
+    assert "cut-in, collisions, mixture: lower: -48.3 points" in v2v
+    assert "cut-in, collisions, medium: lower: -48.3 points" in v2v
+    gat = text.split("**the graph attention adds")[1].split("\n- **")[0]
+    assert "collisions" not in gat  # only the claim that is about safety reads them

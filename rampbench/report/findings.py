@@ -2,7 +2,8 @@
 
 Every finding is read off :func:`rampbench.report.paired.comparisons` (the difference
 on common episodes, its two-level bootstrap interval, the seed-level Holm-adjusted p)
-and, for prioritized replay, off the validation curves (:mod:`rampbench.report.learning`).
+and, for prioritized replay, off the validation curves (:mod:`rampbench.report.learning`);
+the V2V claim is about safety too, so its collision rates are compared the same way.
 A comparison the grid cannot resolve is a finding too: "not detectable at this power",
 with the difference a comparison of 10 seeds a side would detect given the variance
 seen. The paper's gaps were measured on its condition (medium density), so each claim
@@ -15,7 +16,7 @@ from __future__ import annotations
 import math
 
 from rampbench.report.learning import THRESHOLD, learning_rows
-from rampbench.report.paired import Z_POWER, p_value_text
+from rampbench.report.paired import Z_POWER, compare, holm, outcome_table, p_value_text
 from rampbench.report.statistics import paper_values
 
 ALPHA = 0.05
@@ -31,10 +32,12 @@ CLAIMS: tuple[tuple[str, str, str], ...] = (
     ("the graph attention adds 0.7–1.6 points", "per-hrl", "per-hrl+no-gat"),
     ("the safety field adds 0.7–1.6 points", "per-hrl", "per-hrl+no-safety-field"),
     ("the LSTM adds 0.7–1.6 points", "per-hrl", "per-hrl+no-lstm"),
-    ("V2V improves decisions", "per-hrl", "per-hrl+no-v2v"),
+    ("V2V improves decisions and reduces collisions", "per-hrl", "per-hrl+no-v2v"),
     ("Kalman filtering of V2V helps (ours)", "per-hrl", "per-hrl+no-kalman"),
     ("prioritized replay helps (final success)", "per-hrl", "per-hrl+no-per"),
 )
+# the paper credits V2V with fewer collisions as well as better decisions
+COLLISION_CLAIMS = {("per-hrl", "per-hrl+no-v2v")}
 
 
 def verdict(row: dict) -> str:
@@ -48,6 +51,9 @@ def verdict(row: dict) -> str:
     if lo > 0 or hi < 0:
         return (f"{sign} on these episodes, {interval}, but not across seeds ({p_text}, "
                 "Holm): not established")  # fmt: skip
+    if not math.isnan(p) and p < ALPHA:  # the seeds agree, the common episodes do not
+        return (f"{sign} across seeds ({p_text}, Holm), but the interval reaches zero, "
+                f"{interval}: not established")  # fmt: skip
     mdd = row.get("mdd10", math.nan)
     detect = "" if math.isnan(mdd) else f"; 10 seeds a side would detect {mdd:.1f}"
     return f"not detectable at this power: {interval}, {p_text} (Holm){detect}"
@@ -85,7 +91,9 @@ def findings_markdown(table_rows: dict[tuple[str, str], list[dict]], runs: list)
         "rule. The paper's gaps are on its condition (medium density): each claim is "
         "read there too, with the paper's gap against that interval. Half-width: of the "
         "mixture's interval, with the spread of each side's per-seed success rates that "
-        "sets most of it.",
+        "sets most of it. For V2V, whose claim is also one of safety, the collision "
+        "rates are compared the same way on the mixture and at medium density (their two "
+        "p-values Holm-adjusted together).",
         "",
     ]
     paper = paper_values()
@@ -112,6 +120,8 @@ def findings_markdown(table_rows: dict[tuple[str, str], list[dict]], runs: list)
                 against = _against_paper(medium, paper_gap(paper, scenario, a, b))
                 lines.append(f"  - {scenario}, the paper's condition ({PAPER_CONDITION}): "
                              f"{verdict(medium)}{against}.")  # fmt: skip
+            if (a, b) in COLLISION_CLAIMS:
+                lines += _collisions(runs, scenario, a, b)
             if b.endswith("+no-per"):
                 lines += _efficiency(learning.get((scenario, a)), learning.get((scenario, b)),
                                      scenario)  # fmt: skip
@@ -161,6 +171,21 @@ def _efficiency(full: dict | None, uniform: dict | None, scenario: str) -> list[
         f"{uniform['auc']:.1f} % ({uniform['auc_min']:.1f}–{uniform['auc_max']:.1f}) "
         f"uniform; episodes to {t} (median): {_episodes(full)} against {_episodes(uniform)}."
     ]
+
+
+def _collisions(runs: list, scenario: str, a: str, b: str) -> list[str]:
+    """A − B in collision points on the mixture and the paper's condition, paired on
+    common episodes as the success comparisons are; Holm over these two reads."""
+    table = outcome_table([r for r in runs if r.scenario == scenario and r.label in (a, b)],
+                          [], "collision")  # fmt: skip
+    reads = []
+    for condition in ("mixture", PAPER_CONDITION):
+        here = {m: o for (_, c, m), o in table.items() if c == condition}
+        if a in here and b in here and (row := compare(here, a, b)) is not None:
+            reads.append((condition, row))
+    for (_, row), q in zip(reads, holm([float(row["p"]) for _, row in reads]), strict=True):
+        row["p_holm"] = q
+    return [f"  - {scenario}, collisions, {condition}: {verdict(row)}." for condition, row in reads]
 
 
 def _episodes(row: dict) -> str:

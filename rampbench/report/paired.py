@@ -36,33 +36,35 @@ RESAMPLES = 2000
 Z_POWER = 1.96 + 0.84  # two-sided 5 %, 80 % power
 
 
-Outcomes = dict[int, dict[int, float]]  # training seed (-1: a reference) -> episode seed -> success
+Outcomes = dict[int, dict[int, float]]  # training seed (-1: a reference) -> episode seed -> 0/1
 
 
-def outcome_table(runs: list[Run], references: list[Evaluation]) -> dict[tuple, Outcomes]:
-    """(scenario, condition, method) -> its successes per training seed and episode
+def outcome_table(runs: list[Run], references: list[Evaluation],
+                  outcome: str = "success") -> dict[tuple, Outcomes]:  # fmt: skip
+    """(scenario, condition, method) -> whether each episode ended in ``outcome``
+    (success, or collision for the claims about safety), per training seed and episode
     seed."""
     out: dict[tuple, Outcomes] = {}
     for r in runs:
         for condition, rows in r.evaluated:
-            if rows and (successes := _successes(rows)):
+            if rows and (ended := _indicators(rows, outcome)):
                 seeds = out.setdefault((r.scenario, condition, r.label), {})
-                seeds[r.seed] = successes
+                seeds[r.seed] = ended
     for ev in references:
         if ev.settings.get("sensing", "kalman") != "kalman":
             continue
         variant = ev.settings.get("variant") or ""
         name = f"{ev.settings['method']}+{variant}" if variant else ev.settings["method"]
-        if successes := _successes(ev.rows):
-            out[(ev.settings["scenario"], ev.condition, name)] = {-1: successes}
+        if ended := _indicators(ev.rows, outcome):
+            out[(ev.settings["scenario"], ev.condition, name)] = {-1: ended}
     return out
 
 
-def _successes(rows: list[dict]) -> dict[int, float]:
-    """Episode seed -> success; rows that do not name their seed (older files) cannot be
-    paired and are left out."""
+def _indicators(rows: list[dict], outcome: str) -> dict[int, float]:
+    """Episode seed -> 1 if it ended in ``outcome``; rows that do not name their seed
+    (older files) cannot be paired and are left out."""
     return {
-        int(x["seed"]): float(x["outcome"] == "success")
+        int(x["seed"]): float(x["outcome"] == outcome)
         for x in rows
         if x.get("seed") not in (None, "")
     }
@@ -170,22 +172,27 @@ def comparisons(table: dict[tuple, Outcomes], scenario: str, condition: str) -> 
               for full in [m.split("+")[0]] if full in here]  # fmt: skip
     if "per-hrl" in here:  # the method against each baseline
         pairs += [("per-hrl", m) for m in trained if m != "per-hrl" and "+" not in m]
-    out: list[dict] = []
-    for a, b in pairs:
-        common = sorted(set.intersection(*(set(x) for x in (*here[a].values(), *here[b].values()))))
-        if not common:
-            continue
-        ma, mb = _matrix(here[a], common), _matrix(here[b], common)
-        diff, lo, hi = paired_difference(ma, mb)
-        seeds = "/".join("ref" if -1 in here[m] else str(len(here[m])) for m in (a, b))
-        out.append({"a": a, "b": b, "seeds": seeds, "episodes": len(common),
-                    "diff": diff, "lo": lo, "hi": hi, "p": seed_test(ma, mb),
-                    "mdd3": detectable_difference(ma, mb, 3),
-                    "mdd10": detectable_difference(ma, mb, 10),
-                    "sd_a": seed_spread(ma), "sd_b": seed_spread(mb)})  # fmt: skip
+    out = [row for a, b in pairs if (row := compare(here, a, b)) is not None]
     for r, q in zip(out, holm([float(r["p"]) for r in out]), strict=True):
         r["p_holm"] = q
     return out
+
+
+def compare(here: dict[str, Outcomes], a: str, b: str) -> dict | None:
+    """A − B on the episodes both were evaluated on (None: none in common): the
+    difference in points with its interval, the seed-level p (unadjusted), and the
+    detectable differences and seed spreads behind them."""
+    common = sorted(set.intersection(*(set(x) for x in (*here[a].values(), *here[b].values()))))
+    if not common:
+        return None
+    ma, mb = _matrix(here[a], common), _matrix(here[b], common)
+    diff, lo, hi = paired_difference(ma, mb)
+    seeds = "/".join("ref" if -1 in here[m] else str(len(here[m])) for m in (a, b))
+    return {"a": a, "b": b, "seeds": seeds, "episodes": len(common),
+            "diff": diff, "lo": lo, "hi": hi, "p": seed_test(ma, mb),
+            "mdd3": detectable_difference(ma, mb, 3),
+            "mdd10": detectable_difference(ma, mb, 10),
+            "sd_a": seed_spread(ma), "sd_b": seed_spread(mb)}  # fmt: skip
 
 
 def paired_tables(runs: list[Run], references: list[Evaluation]) -> dict[tuple, list[dict]]:
