@@ -16,7 +16,14 @@ from __future__ import annotations
 import math
 
 from rampbench.report.learning import THRESHOLD, learning_rows
-from rampbench.report.paired import Z_POWER, compare, holm, outcome_table, p_value_text
+from rampbench.report.paired import (
+    Z_POWER,
+    at_condition,
+    compare,
+    holm,
+    outcome_table,
+    p_value_text,
+)
 from rampbench.report.statistics import paper_values
 
 ALPHA = 0.05
@@ -180,7 +187,7 @@ def _collisions(runs: list, scenario: str, a: str, b: str) -> list[str]:
                           [], "collision")  # fmt: skip
     reads = []
     for condition in ("mixture", PAPER_CONDITION):
-        here = {m: o for (_, c, m), o in table.items() if c == condition}
+        here = at_condition(table, scenario, condition)
         if a in here and b in here and (row := compare(here, a, b)) is not None:
             reads.append((condition, row))
     for (_, row), q in zip(reads, holm([float(row["p"]) for _, row in reads]), strict=True):

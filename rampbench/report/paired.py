@@ -159,7 +159,7 @@ def _matrix(outcomes: Outcomes, episodes: list[int]) -> np.ndarray:
 def comparisons(table: dict[tuple, Outcomes], scenario: str, condition: str) -> list[dict]:
     """The condition's comparisons: each trained row against the best constant policy
     and the privileged driver, and each full method against its variants."""
-    here = {m: o for (s, c, m), o in table.items() if s == scenario and c == condition}
+    here = at_condition(table, scenario, condition)
     trained = sorted(m for m, o in here.items() if -1 not in o)
     constants = [m for m in here if m.startswith("constant+")]
     pairs: list[tuple[str, str]] = []
@@ -176,6 +176,12 @@ def comparisons(table: dict[tuple, Outcomes], scenario: str, condition: str) -> 
     for r, q in zip(out, holm([float(r["p"]) for r in out]), strict=True):
         r["p_holm"] = q
     return out
+
+
+def at_condition(table: dict[tuple, Outcomes], scenario: str, condition: str
+                 ) -> dict[str, Outcomes]:  # fmt: skip
+    """Each method's outcomes under one scenario and condition."""
+    return {m: o for (s, c, m), o in table.items() if s == scenario and c == condition}
 
 
 def compare(here: dict[str, Outcomes], a: str, b: str) -> dict | None:
