@@ -4,6 +4,7 @@ answers."""
 from __future__ import annotations
 
 import math
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -28,6 +29,26 @@ def _row(a, b, diff, lo, hi, p, mdd10=4.0):
             "mdd10": mdd10}  # fmt: skip
 
 
+def _claim(text: str, name: str) -> str:
+    """The findings' lines under the claim whose name starts with ``name``."""
+    return text.split(f"**{name}")[1].split("\n- **")[0]
+
+
+def _run(label, seed, validation=(), evaluated=()):
+    """A finished cut-in run of 300 episodes, as the findings read one."""
+    return SimpleNamespace(scenario="cut-in", label=label, seed=seed, done=True,
+                           validation=list(validation), evaluated=list(evaluated),
+                           config={"episodes": 300})  # fmt: skip
+
+
+def _read_beside(runs: list, variant: str, claim: str) -> tuple[str, str]:
+    """What ``claim`` reads besides an (unresolved) mixture comparison of PER-HRL with
+    ``variant``, and the graph attention's claim on the same runs for contrast."""
+    tables = {("cut-in", "mixture"): [_row("per-hrl", variant, 1.0, -2.0, 4.0, 0.6)]}
+    text = "\n".join(findings_markdown(tables, runs))
+    return _claim(text, claim), _claim(text, "the graph attention adds")
+
+
 def test_a_verdict_needs_the_interval_and_the_seed_level_test():
     assert verdict(_row("x", "y", 5.0, 2.0, 8.0, 0.01)).startswith("higher: +5.0 points")
     assert verdict(_row("x", "y", -5.0, -8.0, -2.0, 0.01)).startswith("lower:")
@@ -47,10 +68,10 @@ def test_findings_state_each_claim_per_scenario_and_count_the_conditions():
         ("cut-in", "platoon"): [_row("per-hrl", "per-hrl+no-gat", -1.0, -9.0, 7.0, 0.8)],
     }
     text = "\n".join(findings_markdown(tables, []))
-    gat = text.split("**the graph attention adds 0.7–1.6 points**")[1].split("\n- **")[0]
+    gat = _claim(text, "the graph attention adds 0.7–1.6 points")
     assert "cut-in, mixture: higher: +15.2 points [+8.2, +22.5], p 0.010 (Holm)" in gat
     assert "higher in 1, lower in 0, unresolved in 1 of 2" in gat
-    robust = text.split("**PER-HRL succeeds more often than Robust-HRL**")[1].split("\n- **")[0]
+    robust = _claim(text, "PER-HRL succeeds more often than Robust-HRL")
     assert "not in this grid" in robust
     assert findings_markdown({}, []) == []
 
@@ -74,7 +95,7 @@ def test_the_paper_condition_places_the_papers_gap_against_its_interval():
     text = "\n".join(findings_markdown(tables, []))
     assert ("cut-out, the paper's condition (medium): higher: +4.0 points [+2.5, +5.5], "
             "p 0.010 (Holm); the paper's gap +1.6, below the interval.") in text  # fmt: skip
-    v2v = text.split("**V2V improves decisions and reduces collisions**")[1].split("\n- **")[0]
+    v2v = _claim(text, "V2V improves decisions and reduces collisions")
     assert "not in this grid" in v2v  # no mixture comparison: the claim is not read
 
 
@@ -100,27 +121,47 @@ def test_precision_gives_the_half_width_and_what_ten_seeds_leave_of_it():
 def test_the_v2v_claim_reads_collision_rates_paired_like_success():
     """V2V is credited with fewer collisions too: the claim compares the collision rates
     on the mixture and at medium, paired on common episodes, Holm over those two."""
-    from types import SimpleNamespace
 
     def run(label, seed, collided):
         rows = [{"seed": e, "outcome": "collision" if e < collided else "success"}
                 for e in range(20)]  # fmt: skip
-        return SimpleNamespace(
-            scenario="cut-in",
-            label=label,
-            seed=seed,
-            done=True,
-            validation=[],
-            evaluated=[("mixture", rows), ("medium", rows)],
-        )
+        return _run(label, seed, evaluated=[("mixture", rows), ("medium", rows)])
 
     runs = [run("per-hrl", s, c) for s, c in enumerate((0, 1, 0))]
     runs += [run("per-hrl+no-v2v", s, c) for s, c in enumerate((8, 10, 12))]
-    tables = {("cut-in", "mixture"): [_row("per-hrl", "per-hrl+no-v2v", 1.0, -2.0, 4.0, 0.6)]}
-    text = "\n".join(findings_markdown(tables, runs))
-    v2v = text.split("**V2V improves decisions and reduces collisions**")[1].split("\n- **")[0]
+    v2v, gat = _read_beside(runs, "per-hrl+no-v2v", "V2V improves decisions and reduces")
     # 1/60 against 30/60 collided: -48.3 points, three seeds a side, clearly apart
     assert "cut-in, collisions, mixture: lower: -48.3 points" in v2v
     assert "cut-in, collisions, medium: lower: -48.3 points" in v2v
-    gat = text.split("**the graph attention adds")[1].split("\n- **")[0]
     assert "collisions" not in gat  # only the claim that is about safety reads them
+
+
+def test_auc_comparison_takes_the_seeds_as_units_with_welchs_test():
+    from scipy import stats
+
+    from rampbench.report.learning import auc_comparison
+
+    fast, slow = [60.0, 62.0, 64.0, 66.0, 68.0], [50.0, 52.0, 54.0, 56.0, 58.0]
+    row = auc_comparison(fast, slow)
+    # equal SDs sqrt(10), five a side: t = 10 / sqrt(10/5 + 10/5) = 5 on 8 df
+    assert row["diff"] == pytest.approx(10.0)
+    assert row["p"] == pytest.approx(2 * stats.t.sf(5.0, 8))
+    assert 5.0 < row["lo"] < 10.0 < row["hi"] < 15.0 and row["seeds"] == "5/5"
+    assert auc_comparison(fast, slow[:1]) is None  # one seed has no spread to test
+
+
+def test_the_replay_claim_compares_learning_speed_over_seeds():
+    """Prioritized replay is credited with learning efficiency: the claim reads the runs'
+    validation AUCs, PER-HRL against uniform replay, with the seeds as the units."""
+
+    def run(label, seed, rate):
+        return _run(label, seed, validation=[{"episode": e, "success_rate": rate}
+                                             for e in (100, 200, 300)])  # fmt: skip
+
+    runs = [run("per-hrl", s, r) for s, r in enumerate((90.0, 92.0, 94.0))]
+    runs += [run("per-hrl+no-per", s, r) for s, r in enumerate((60.0, 62.0, 64.0))]
+    replay, gat = _read_beside(runs, "per-hrl+no-per", "prioritized replay improves")
+    # AUC of a flat curve from (0, 0): rate · (1 - 50/300); 30 points apart, times 5/6
+    assert "learning speed: validation AUC 76.7 % (75.0–78.3)" in replay
+    assert "AUC, A − B over seeds: higher: +25.0 points" in replay
+    assert "learning speed" not in gat

@@ -2,7 +2,8 @@
 
 Every finding is read off :func:`rampbench.report.paired.comparisons` (the difference
 on common episodes, its two-level bootstrap interval, the seed-level Holm-adjusted p)
-and, for prioritized replay, off the validation curves (:mod:`rampbench.report.learning`);
+and, for prioritized replay's learning efficiency, off the validation curves (their
+AUCs compared over training seeds, :func:`rampbench.report.learning.auc_comparison`);
 the V2V claim is about safety too, so its collision rates are compared the same way.
 A comparison the grid cannot resolve is a finding too: "not detectable at this power",
 with the difference a comparison of 10 seeds a side would detect given the variance
@@ -15,7 +16,7 @@ from __future__ import annotations
 
 import math
 
-from rampbench.report.learning import THRESHOLD, learning_rows
+from rampbench.report.learning import THRESHOLD, auc_comparison, learning_rows, run_auc
 from rampbench.report.paired import (
     Z_POWER,
     at_condition,
@@ -41,7 +42,11 @@ CLAIMS: tuple[tuple[str, str, str], ...] = (
     ("the LSTM adds 0.7–1.6 points", "per-hrl", "per-hrl+no-lstm"),
     ("V2V improves decisions and reduces collisions", "per-hrl", "per-hrl+no-v2v"),
     ("Kalman filtering of V2V helps (ours)", "per-hrl", "per-hrl+no-kalman"),
-    ("prioritized replay helps (final success)", "per-hrl", "per-hrl+no-per"),
+    (
+        "prioritized replay improves learning efficiency (and final success)",
+        "per-hrl",
+        "per-hrl+no-per",
+    ),
 )
 # the paper credits V2V with fewer collisions as well as better decisions
 COLLISION_CLAIMS = {("per-hrl", "per-hrl+no-v2v")}
@@ -100,11 +105,15 @@ def findings_markdown(table_rows: dict[tuple[str, str], list[dict]], runs: list)
         "mixture's interval, with the spread of each side's per-seed success rates that "
         "sets most of it. For V2V, whose claim is also one of safety, the collision "
         "rates are compared the same way on the mixture and at medium density (their two "
-        "p-values Holm-adjusted together).",
+        "p-values Holm-adjusted together). For prioritized replay, credited with "
+        "learning efficiency, the runs' validation AUCs are compared with the training "
+        "seeds as the units (difference of the means, a bootstrap interval over each "
+        "side's seeds, Welch's p, Holm over the scenarios).",
         "",
     ]
     paper = paper_values()
     learning = {(r["scenario"], r["label"]): r for r in learning_rows(runs)}
+    speed = _auc_reads(runs, [(a, b) for _, a, b in CLAIMS if b.endswith("+no-per")], scenarios)
     for claim, a, b in CLAIMS:
         lines = []
         for scenario in scenarios:
@@ -131,7 +140,7 @@ def findings_markdown(table_rows: dict[tuple[str, str], list[dict]], runs: list)
                 lines += _collisions(runs, scenario, a, b)
             if b.endswith("+no-per"):
                 lines += _efficiency(learning.get((scenario, a)), learning.get((scenario, b)),
-                                     scenario)  # fmt: skip
+                                     speed.get((scenario, a, b)), scenario)  # fmt: skip
         out.append(f"- **{claim}** ({a} − {b}):")
         out += lines or ["  - not in this grid (no runs of both)."]
     out.append("")
@@ -166,18 +175,41 @@ def _holds(row: dict, direction: int) -> bool:
     return excludes and not math.isnan(p) and p < ALPHA
 
 
-def _efficiency(full: dict | None, uniform: dict | None, scenario: str) -> list[str]:
+def _efficiency(
+    full: dict | None, uniform: dict | None, compared: dict | None, scenario: str
+) -> list[str]:
     """Prioritized replay on learning speed: the validation curves' AUC and episodes to
-    the threshold, PER-HRL against uniform replay (descriptive: seed ranges, no test)."""
+    the threshold, PER-HRL against uniform replay, and the AUCs compared over seeds."""
     if full is None or uniform is None:
         return []
     t = f"{THRESHOLD:g} %"
+    test = "" if compared is None else f"; AUC, A − B over seeds: {verdict(compared)}"
     return [
         f"  - {scenario}, learning speed: validation AUC {full['auc']:.1f} % "
         f"({full['auc_min']:.1f}–{full['auc_max']:.1f}) with prioritized replay, "
         f"{uniform['auc']:.1f} % ({uniform['auc_min']:.1f}–{uniform['auc_max']:.1f}) "
-        f"uniform; episodes to {t} (median): {_episodes(full)} against {_episodes(uniform)}."
+        f"uniform; episodes to {t} (median): {_episodes(full)} against {_episodes(uniform)}"
+        f"{test}."
     ]
+
+
+def _auc_reads(runs: list, pairs: list[tuple[str, str]],
+               scenarios: list[str]) -> dict[tuple[str, str, str], dict]:  # fmt: skip
+    """(scenario, A, B) -> A − B in validation AUC over the finished runs' seeds, with
+    Holm over these reads (one per scenario and pair)."""
+
+    def aucs(scenario: str, label: str) -> list[float]:
+        return [
+            run_auc(r)
+            for r in runs
+            if r.done and r.validation and r.scenario == scenario and r.label == label
+        ]
+
+    reads = {(s, a, b): row for s in scenarios for a, b in pairs
+             if (row := auc_comparison(aucs(s, a), aucs(s, b))) is not None}  # fmt: skip
+    for row, q in zip(reads.values(), holm([row["p"] for row in reads.values()]), strict=True):
+        row["p_holm"] = q
+    return reads
 
 
 def _collisions(runs: list, scenario: str, a: str, b: str) -> list[str]:

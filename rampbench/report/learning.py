@@ -6,6 +6,10 @@ rate does not show; a run's curve does: the training episodes it took to first r
 validation success threshold, and the area under its validation success curve (the mean
 success over training, as a percentage). Validations that score 100 % are counted too:
 where many do, the best-validation selection is choosing among ties.
+
+Two configurations' learning speeds are compared on their runs' AUCs with the training
+seeds as the units (:func:`auc_comparison`): the difference of the means, a percentile
+bootstrap interval with each side's seeds resampled, and Welch's t-test (``scipy.stats``).
 """
 
 from __future__ import annotations
@@ -14,11 +18,13 @@ import math
 from collections import defaultdict
 
 import numpy as np
+from scipy import stats
 
 from rampbench.report.folders import Run
 from rampbench.report.statistics import label_order
 
 THRESHOLD = 80.0  # validation success % a run must first reach
+RESAMPLES = 2000
 
 
 def episodes_to_threshold(validation: list[dict], threshold: float = THRESHOLD) -> float:
@@ -41,6 +47,27 @@ def validation_auc(validation: list[dict], episodes: int) -> float:
     return float(np.trapezoid(y, x) / episodes)
 
 
+def run_auc(run: Run) -> float:
+    """One run's validation AUC over its configured budget."""
+    return validation_auc(run.validation, int(run.config["episodes"]))
+
+
+def auc_comparison(a: list[float], b: list[float], seed: int = 0) -> dict | None:
+    """A − B in validation AUC points over training seeds (None below two seeds a side):
+    the difference of the means, its 95 % percentile bootstrap interval (each side's seeds
+    resampled on their own) and Welch's two-sided p, unadjusted."""
+    if len(a) < 2 or len(b) < 2:
+        return None
+    x, y = np.asarray(a, float), np.asarray(b, float)
+    interval = stats.bootstrap(
+        (x, y), lambda u, v, axis=-1: u.mean(axis=axis) - v.mean(axis=axis),
+        n_resamples=RESAMPLES, method="percentile", rng=np.random.default_rng(seed),
+    ).confidence_interval  # fmt: skip
+    return {"diff": float(x.mean() - y.mean()), "lo": float(interval.low),
+            "hi": float(interval.high), "p": float(stats.ttest_ind(x, y, equal_var=False).pvalue),
+            "seeds": f"{len(x)}/{len(y)}"}  # fmt: skip
+
+
 def learning_rows(runs: list[Run]) -> list[dict]:
     """Per scenario and configuration, over its finished, validated runs: how many, the
     median episodes to the threshold over those that reached it (and how many did),
@@ -55,7 +82,7 @@ def learning_rows(runs: list[Run]) -> list[dict]:
         groups.items(), key=lambda kv: (kv[0][0], label_order(kv[0][1]))
     ):
         reached = [e for r in group if not math.isnan(e := episodes_to_threshold(r.validation))]
-        aucs = [validation_auc(r.validation, int(r.config["episodes"])) for r in group]
+        aucs = [run_auc(r) for r in group]
         scores = [[float(v["success_rate"]) for v in r.validation] for r in group]
         rows.append({
             "scenario": scenario, "label": label, "runs": len(group),

@@ -15,7 +15,7 @@ from rampbench.report import frames
 from rampbench.report.aggregates import aggregates_markdown
 from rampbench.report.findings import findings_markdown
 from rampbench.report.folders import Evaluation, Run, training_minutes
-from rampbench.report.learning import THRESHOLD, learning_rows
+from rampbench.report.learning import THRESHOLD, episodes_to_threshold, learning_rows, run_auc
 from rampbench.report.paired import paired_markdown, paired_tables
 from rampbench.report.provenance import provenance, reference_provenance
 from rampbench.report.statistics import (
@@ -95,13 +95,15 @@ def runs_markdown(runs: list[Run], root: Path) -> str:
         "",
         "Training minutes: wall time of the training loop (validation included, "
         "evaluation not), as measured on the machine that ran it. Selected: the training "
-        "episode whose validated weights became `policy.pt`.",
+        "episode whose validated weights became `policy.pt`. Episodes to "
+        f"{THRESHOLD:g} % and validation AUC: the run's learning efficiency (below).",
         "",
     ]
     columns = ["scenario", "method", "seed", "profile", "trained episodes", "training min",
                "last-100 training success %", "best validation success % (selected episode)",
-               "eval episodes", "success % [95 % CI]", "collision %", "timeout %",
-               "off-road %", "ΔV km/h (n)", "mean speed km/h"]  # fmt: skip
+               f"episodes to {THRESHOLD:g} %", "validation AUC %", "eval episodes",
+               "success % [95 % CI]", "collision %", "timeout %", "off-road %",
+               "ΔV km/h (n)", "mean speed km/h"]  # fmt: skip
     body: list[list[str]] = []
     for r in sorted(runs, key=lambda r: (r.scenario, label_order(r.label), r.seed)):
         last = r.train[-100:]
@@ -110,7 +112,7 @@ def runs_markdown(runs: list[Run], root: Path) -> str:
         cells = [
             r.scenario, r.label, str(r.seed), r.config.get("profile", "?"),
             f"{len(r.train)} / {r.config['episodes']}", fmt(training_minutes(r)),
-            fmt(train_succ), selection,
+            fmt(train_succ), selection, *learning_cells(r),
         ]  # fmt: skip
         if r.eval:
             agg = metrics.summarize(r.eval)
@@ -160,6 +162,15 @@ def learning_markdown(runs: list[Run]) -> list[str]:
         for r in rows
     ]  # fmt: skip
     return lines + frames.markdown(frames.table(columns, cells))
+
+
+def learning_cells(run: Run) -> list[str]:
+    """A run's episodes to the validation threshold and its validation AUC (– without
+    validations)."""
+    if not run.validation:
+        return ["–", "–"]
+    reached = episodes_to_threshold(run.validation)
+    return ["never" if math.isnan(reached) else fmt(reached, 0), fmt(run_auc(run))]
 
 
 def selection_cell(run: Run) -> str:
