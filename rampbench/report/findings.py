@@ -16,12 +16,12 @@ from __future__ import annotations
 
 import math
 
-from rampbench.report.learning import THRESHOLD, auc_comparison, learning_rows, run_auc
+from rampbench.report.learning import THRESHOLD, auc_comparison, learning_rows
 from rampbench.report.paired import (
     Z_POWER,
     at_condition,
     compare,
-    holm,
+    holm_adjust,
     outcome_table,
     p_value_text,
 )
@@ -50,6 +50,8 @@ CLAIMS: tuple[tuple[str, str, str], ...] = (
 )
 # the paper credits V2V with fewer collisions as well as better decisions
 COLLISION_CLAIMS = {("per-hrl", "per-hrl+no-v2v")}
+# and prioritized replay with learning efficiency, which the validation curves show
+EFFICIENCY_CLAIMS = {("per-hrl", "per-hrl+no-per")}
 
 
 def verdict(row: dict) -> str:
@@ -113,7 +115,7 @@ def findings_markdown(table_rows: dict[tuple[str, str], list[dict]], runs: list)
     ]
     paper = paper_values()
     learning = {(r["scenario"], r["label"]): r for r in learning_rows(runs)}
-    speed = _auc_reads(runs, [(a, b) for _, a, b in CLAIMS if b.endswith("+no-per")], scenarios)
+    speed = _auc_reads(learning, scenarios)
     for claim, a, b in CLAIMS:
         lines = []
         for scenario in scenarios:
@@ -138,7 +140,7 @@ def findings_markdown(table_rows: dict[tuple[str, str], list[dict]], runs: list)
                              f"{verdict(medium)}{against}.")  # fmt: skip
             if (a, b) in COLLISION_CLAIMS:
                 lines += _collisions(runs, scenario, a, b)
-            if b.endswith("+no-per"):
+            if (a, b) in EFFICIENCY_CLAIMS:
                 lines += _efficiency(learning.get((scenario, a)), learning.get((scenario, b)),
                                      speed.get((scenario, a, b)), scenario)  # fmt: skip
         out.append(f"- **{claim}** ({a} − {b}):")
@@ -193,22 +195,19 @@ def _efficiency(
     ]
 
 
-def _auc_reads(runs: list, pairs: list[tuple[str, str]],
+def _auc_reads(learning: dict[tuple[str, str], dict],
                scenarios: list[str]) -> dict[tuple[str, str, str], dict]:  # fmt: skip
-    """(scenario, A, B) -> A − B in validation AUC over the finished runs' seeds, with
-    Holm over these reads (one per scenario and pair)."""
-
-    def aucs(scenario: str, label: str) -> list[float]:
-        return [
-            run_auc(r)
-            for r in runs
-            if r.done and r.validation and r.scenario == scenario and r.label == label
-        ]
-
-    reads = {(s, a, b): row for s in scenarios for a, b in pairs
-             if (row := auc_comparison(aucs(s, a), aucs(s, b))) is not None}  # fmt: skip
-    for row, q in zip(reads.values(), holm([row["p"] for row in reads.values()]), strict=True):
-        row["p_holm"] = q
+    """(scenario, A, B) -> A − B in validation AUC over the runs' seeds for each
+    efficiency claim, with Holm over these reads (one per scenario and claim)."""
+    reads = {
+        (s, a, b): row
+        for s in scenarios
+        for a, b in sorted(EFFICIENCY_CLAIMS)
+        if (s, a) in learning and (s, b) in learning
+        and (row := auc_comparison(learning[(s, a)]["aucs"], learning[(s, b)]["aucs"]))
+        is not None
+    }  # fmt: skip
+    holm_adjust(list(reads.values()))
     return reads
 
 
@@ -222,8 +221,7 @@ def _collisions(runs: list, scenario: str, a: str, b: str) -> list[str]:
         here = at_condition(table, scenario, condition)
         if a in here and b in here and (row := compare(here, a, b)) is not None:
             reads.append((condition, row))
-    for (_, row), q in zip(reads, holm([float(row["p"]) for _, row in reads]), strict=True):
-        row["p_holm"] = q
+    holm_adjust([row for _, row in reads])
     return [f"  - {scenario}, collisions, {condition}: {verdict(row)}." for condition, row in reads]
 
 

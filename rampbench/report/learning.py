@@ -71,8 +71,8 @@ def auc_comparison(a: list[float], b: list[float], seed: int = 0) -> dict | None
 def learning_rows(runs: list[Run]) -> list[dict]:
     """Per scenario and configuration, over its finished, validated runs: how many, the
     median episodes to the threshold over those that reached it (and how many did),
-    the validation AUC's mean, min and max, and the validations at 100 % (of all, and
-    of the runs whose best, the selected one, was)."""
+    the runs' validation AUCs with their mean, min and max, and the validations at
+    100 % (of all, and of the runs whose best, the selected one, was)."""
     groups: dict[tuple[str, str], list[Run]] = defaultdict(list)
     for run in runs:
         if run.done and run.validation:
@@ -88,7 +88,8 @@ def learning_rows(runs: list[Run]) -> list[dict]:
             "scenario": scenario, "label": label, "runs": len(group),
             "episodes_to_threshold": float(np.median(reached)) if reached else math.nan,
             "reached": len(reached),
-            "auc": float(np.mean(aucs)), "auc_min": min(aucs), "auc_max": max(aucs),
+            "aucs": aucs, "auc": float(np.mean(aucs)), "auc_min": min(aucs),
+            "auc_max": max(aucs),
             "validations": sum(len(s) for s in scores),
             "validations_full": sum(x >= 100.0 for s in scores for x in s),
             "selected_full": sum(max(s) >= 100.0 for s in scores),

@@ -138,6 +138,13 @@ def seed_test(a: np.ndarray, b: np.ndarray) -> float:
     return float(p)
 
 
+def holm_adjust(rows: list[dict]) -> list[dict]:
+    """Sets each row's ``p_holm``: its ``p`` adjusted over the rows as one family."""
+    for row, q in zip(rows, holm([float(row["p"]) for row in rows]), strict=True):
+        row["p_holm"] = q
+    return rows
+
+
 def holm(p_values: list[float]) -> list[float]:
     """Holm-adjusted p-values (``statsmodels``); NaN stays NaN and is not counted."""
     from statsmodels.stats.multitest import multipletests
@@ -172,10 +179,7 @@ def comparisons(table: dict[tuple, Outcomes], scenario: str, condition: str) -> 
               for full in [m.split("+")[0]] if full in here]  # fmt: skip
     if "per-hrl" in here:  # the method against each baseline
         pairs += [("per-hrl", m) for m in trained if m != "per-hrl" and "+" not in m]
-    out = [row for a, b in pairs if (row := compare(here, a, b)) is not None]
-    for r, q in zip(out, holm([float(r["p"]) for r in out]), strict=True):
-        r["p_holm"] = q
-    return out
+    return holm_adjust([row for a, b in pairs if (row := compare(here, a, b)) is not None])
 
 
 def at_condition(table: dict[tuple, Outcomes], scenario: str, condition: str
