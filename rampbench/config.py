@@ -154,9 +154,10 @@ PROFILES = {
         # pilot's best validations tied at 95 % (docs/results.md, "The grid")
         validate_every=100, validate_episodes=50, condition_episodes=200,
         extra_variants=("no-v2v", "no-kalman", "no-per"), extra_seeds=tuple(range(5)),
-        # seed 0's weights are what a reader runs or inspects; any other seed's digest
-        # is checked by retraining it (rampbench verify), so its weights stay in history
-        weights_seeds=1,
+        # seeds 0-2 keep their weights (the grid issue's three full run folders per
+        # configuration); any other seed's digest is checked by retraining it
+        # (rampbench verify, which --restore-weights can write back)
+        weights_seeds=3,
         # five, not ten: a batch of ten PER-HRL seeds trains about 2.7 h on a core, longer
         # than a working session; an interrupted batch loses at most its episodes since
         # the last checkpoint, or all of them where the machine does not keep its working

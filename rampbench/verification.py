@@ -14,6 +14,7 @@ rows are kept xz-compressed there (gzip before; both read).
 from __future__ import annotations
 
 import json
+import shutil
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -23,6 +24,8 @@ from rampbench.evaluation import git_commit
 from rampbench.files import compress_rows, file_sha256, read_csv_rows, same_cell, write_json
 from rampbench.jobs import run_conditions
 
+# checks that say what happened, not whether the run agrees with its retraining
+NOTES = frozenset({"code", "weights"})
 # what depends on the machine and its load, not on the code and the configuration
 WALL_TIMES = frozenset({"wall_time_s", "episode_time_s"})
 WEIGHTS = ("policy.pt", "last_policy.pt")
@@ -37,16 +40,46 @@ class Check:
     detail: str = ""
 
 
-def verify_run(folder: Path, scratch: Path | None = None) -> list[Check]:
+def verify_run(
+    folder: Path, scratch: Path | None = None, restore_weights: bool = False
+) -> list[Check]:
     """Retrain the run in ``folder`` (with the seeds of its batch) and compare; one
     :class:`Check` per recorded file. ``scratch``: where the retraining goes (a
-    temporary folder, removed after)."""
+    temporary folder, removed after). ``restore_weights``: a run whose weights were left
+    out (:func:`slim_root`) gets the retrained ``policy.pt`` back when every file
+    checks, its digest the recorded one (a "weights" check says so)."""
+    return verify_runs([folder], scratch, restore_weights)[folder]
+
+
+def verify_runs(
+    folders: list[Path], scratch: Path | None = None, restore_weights: bool = False
+) -> dict[Path, list[Check]]:
+    """:func:`verify_run` for several runs, retraining each seed batch once: the runs
+    of one batch (the same folder of seeds, configuration and ``seed_batch``) are
+    checked against one retraining."""
+    batches: dict[str, list[tuple[Path, dict]]] = {}
+    for folder in folders:
+        config = json.loads((folder / "config.json").read_text())
+        shared = {k: v for k, v in config.items() if k != "seed"}
+        key = json.dumps([str(folder.parent), shared], sort_keys=True)
+        batches.setdefault(key, []).append((folder, config))
+    checks: dict[Path, list[Check]] = {}
+    for members in batches.values():
+        checks.update(_verify_batch(members, scratch, restore_weights))
+    return {folder: checks[folder] for folder in folders}
+
+
+def _verify_batch(
+    members: list[tuple[Path, dict]], scratch: Path | None, restore_weights: bool
+) -> dict[Path, list[Check]]:
+    """Retrain the batch the runs ``members`` (folder, config) belong to once and
+    compare each of them."""
     from rampbench.seed_batch import train_seeds  # training's imports only when used
 
-    config = json.loads((folder / "config.json").read_text())
-    seed = int(config["seed"])
-    batch = [int(s) for s in config.get("seed_batch", [seed])]
+    config = members[0][1]
+    batch = [int(s) for s in config.get("seed_batch", [config["seed"]])]
     validation = config["validation"]
+    checks: dict[Path, list[Check]] = {}
     with tempfile.TemporaryDirectory(dir=scratch) as tmp:
         outs = [Path(tmp) / f"seed{s}" for s in batch]
         errors = train_seeds(
@@ -56,24 +89,34 @@ def verify_run(folder: Path, scratch: Path | None = None) -> list[Check]:
             method_config=config["method_config"], validate_every=int(validation["every"]),
             validate_episodes=int(validation["episodes"]),
         )  # fmt: skip
-        again = outs[batch.index(seed)]
-        error = errors[batch.index(seed)]
-        if error is not None:
-            return [Check("training", False, f"the retraining stopped: {error}")]
-        checks = [
-            _rows(folder, again, "train_episodes.csv"),
-            _rows(folder, again, "validation.csv"),
-            _selection(folder, again),
-            _weights(folder, again),
-        ]
-    trained_at, now = config.get("git_commit", ""), git_commit()
-    if trained_at != now or config.get("resumes"):
-        resumed = [r.get("git_commit", "") for r in config.get("resumes", [])]
-        checks.append(Check("code", trained_at == now and all(c == now for c in resumed),
-                            f"trained at {trained_at or '?'}"
-                            + (f", resumed at {', '.join(resumed)}" if resumed else "")
-                            + f"; retrained at {now or '?'}"))  # fmt: skip
+        for folder, run_config in members:
+            slot = batch.index(int(run_config["seed"]))
+            again, error = outs[slot], errors[slot]
+            if error is not None:
+                checks[folder] = [Check("training", False, f"the retraining stopped: {error}")]
+                continue
+            found = [
+                _rows(folder, again, "train_episodes.csv"),
+                _rows(folder, again, "validation.csv"),
+                _selection(folder, again),
+                _weights(folder, again),
+            ]
+            if restore_weights and all(c.same for c in found):
+                found.append(_restore(folder, again))
+            checks[folder] = found + _code(run_config)
     return checks
+
+
+def _code(config: dict) -> list[Check]:
+    """Which code trained the run, where it is not the code retraining it (a note)."""
+    trained_at, now = config.get("git_commit", ""), git_commit()
+    if trained_at == now and not config.get("resumes"):
+        return []
+    resumed = [r.get("git_commit", "") for r in config.get("resumes", [])]
+    return [Check("code", trained_at == now and all(c == now for c in resumed),
+                  f"trained at {trained_at or '?'}"
+                  + (f", resumed at {', '.join(resumed)}" if resumed else "")
+                  + f"; retrained at {now or '?'}")]  # fmt: skip
 
 
 def _rows(folder: Path, again: Path, name: str) -> Check:
@@ -115,6 +158,18 @@ def _weights(folder: Path, again: Path) -> Check:
     if recorded == _legacy_digest(again):
         return Check("policy.pt", True, f"sha256 {recorded[:12]} (written before 3f0a884)")
     return Check("policy.pt", False, f"sha256 recorded {recorded[:12]}, retrained {retrained[:12]}")
+
+
+def _restore(folder: Path, again: Path) -> Check:
+    """Write the retrained weights into a run that has none, when their digest is the
+    recorded one (a note, as "code" is: whether it wrote them and why not)."""
+    if (folder / "policy.pt").exists():
+        return Check("weights", True, "kept: the run has its weights")
+    if file_sha256(again / "policy.pt") != recorded_digest(folder):
+        # the same weights in a file written before 3f0a884: other bytes than recorded
+        return Check("weights", False, "not restored: the recorded digest is of another file")
+    shutil.copyfile(again / "policy.pt", folder / "policy.pt")
+    return Check("weights", True, "policy.pt restored from the retraining")
 
 
 def _legacy_digest(run: Path) -> str:

@@ -11,6 +11,7 @@ from typer.testing import CliRunner
 
 from rampbench.cli import app
 from rampbench.config import EnvSettings
+from rampbench.files import file_sha256
 from rampbench.runs import complete_runs
 from rampbench.verification import recorded_digest, slim_root, verify_run
 
@@ -58,7 +59,7 @@ def test_a_batch_seed_verifies_and_a_changed_row_or_digest_does_not(tmp_path):
     assert checks["policy.pt"].same and checks["selection.json"].same
 
 
-def test_slim_keeps_the_first_seeds_weights_and_the_others_digests(tmp_path):
+def test_slim_keeps_the_first_seeds_weights_and_verify_restores_the_others(tmp_path, monkeypatch):
     seed0, seed1 = _batch(tmp_path)
     digest = recorded_digest(seed1)
     before = _report(tmp_path, tmp_path / "before")
@@ -83,12 +84,31 @@ def test_slim_keeps_the_first_seeds_weights_and_the_others_digests(tmp_path):
     ok = runner.invoke(app, ["verify", "--run", str(seed1)])
     assert ok.exit_code == 0, ok.output
     assert "policy.pt: same" in ok.output
+    assert not (seed1 / "policy.pt").exists()  # verifying alone writes nothing
 
+    # both seeds of the batch against one retraining; the left-out weights come back
+    from rampbench import seed_batch
+
+    calls = []
+    train_seeds = seed_batch.train_seeds
+    monkeypatch.setattr(
+        seed_batch, "train_seeds", lambda *a, **k: calls.append(a) or train_seeds(*a, **k)
+    )
+    both = runner.invoke(app, ["verify", "--run", str(seed0), "--run", str(seed1),
+                               "--restore-weights"])  # fmt: skip
+    assert both.exit_code == 0, both.output
+    assert len(calls) == 1 and both.output.count("policy.pt: same") == 2
+    assert "weights: kept" in both.output and "weights: policy.pt restored" in both.output
+    assert file_sha256(seed1 / "policy.pt") == digest
+    assert _report(tmp_path, tmp_path / "restored") == before
+
+    (seed1 / "policy.pt").unlink()
     selection = json.loads((seed1 / "selection.json").read_text())
     selection["policy_sha256"] = "0" * 64
     (seed1 / "selection.json").write_text(json.dumps(selection))
-    bad = runner.invoke(app, ["verify", "--run", str(seed1)])
+    bad = runner.invoke(app, ["verify", "--run", str(seed1), "--restore-weights"])
     assert bad.exit_code == 1 and "policy.pt: DIFFERS" in bad.output
+    assert not (seed1 / "policy.pt").exists()  # weights that do not check stay out
 
 
 def test_slim_keeps_the_weights_a_condition_still_needs(tmp_path):

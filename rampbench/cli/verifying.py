@@ -12,26 +12,48 @@ from rampbench.cli.app import app, err, fail, out
 
 @app.command()
 def verify(
-    run: Annotated[Path, typer.Option("--run", help="a trained run folder")],
+    runs: Annotated[
+        list[Path],
+        typer.Option(
+            "--run",
+            help="a trained run folder (repeat for several; the seeds of "
+            "one batch share one retraining)",
+        ),
+    ],
     scratch: Annotated[
         Path | None, typer.Option(help="where the retraining goes (default: a temporary folder)")
     ] = None,
+    restore_weights: Annotated[
+        bool,
+        typer.Option(
+            "--restore-weights",
+            help="write the retrained policy.pt into a run whose weights were left out, "
+            "when every file checks",
+        ),
+    ] = False,
 ) -> None:
-    """Retrain a run (with the seeds of its batch, as its config.json records them) and
+    """Retrain runs (with the seeds of their batch, as config.json records them) and
     compare every training row, the validations, the selection and the weights' sha256
-    with what the run holds; exit code 1 when any differs. It costs what training the
-    batch costs."""
-    from rampbench.verification import verify_run
+    with what each run holds; exit code 1 when any differs. It costs what training the
+    batches costs, once per batch."""
+    from rampbench.verification import NOTES, verify_runs
 
-    if not (run / "config.json").exists() or not (run / "selection.json").exists():
-        fail(f"{run} is not a trained run folder (config.json, selection.json)")
-    checks = verify_run(run, scratch)
-    for check in checks:
-        if check.name == "code":  # which code trained it: said, not judged
-            out.print(f"code: {'the same' if check.same else 'another commit'} ({check.detail})")
-            continue
-        out.print(f"{check.name}: {'same' if check.same else 'DIFFERS'} ({check.detail})")
-    if not all(c.same for c in checks if c.name != "code"):
+    for run in runs:
+        if not (run / "config.json").exists() or not (run / "selection.json").exists():
+            fail(f"{run} is not a trained run folder (config.json, selection.json)")
+    results = verify_runs(runs, scratch, restore_weights)
+    for run, checks in results.items():
+        if len(results) > 1:
+            out.print(f"{run}:")
+        for check in checks:
+            if check.name == "code":  # which code trained it: said, not judged
+                said = "the same" if check.same else "another commit"
+                out.print(f"code: {said} ({check.detail})")
+            elif check.name in NOTES:
+                out.print(f"{check.name}: {check.detail}")
+            else:
+                out.print(f"{check.name}: {'same' if check.same else 'DIFFERS'} ({check.detail})")
+    if not all(c.same for checks in results.values() for c in checks if c.name not in NOTES):
         raise typer.Exit(1)
 
 
