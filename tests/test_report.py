@@ -185,6 +185,40 @@ def test_traffic_conditions_give_floors_ceiling_headroom_and_mark_rows_below_the
     assert text.index("cut-in, mixture") < text.index("cut-in, platoon")
 
 
+def test_the_conditions_figure_draws_the_learners_between_floor_and_ceiling(tmp_path, monkeypatch):
+    import matplotlib.axes
+
+    from rampbench.report.figures import conditions_figure
+
+    def row(method, kind, condition):
+        return {"scenario": "cut-in", "condition": condition, "method": method, "kind": kind,
+                "seeds": [0, 1] if kind == "trained" else [], "episodes": 200,
+                "success": [80.0, 90.0] if kind == "trained" else [70.0]}  # fmt: skip
+
+    named = [row("per-hrl", "trained", "medium"), row("privileged", "reference", "medium"),
+             row("constant+danger-then-danger", "reference", "medium")]  # fmt: skip
+    assert conditions_figure(named, tmp_path / "none.png") is None  # no mixture yet
+    unframed = [row("per-hrl", "trained", "mixture"), row("robust-hrl", "trained", "mixture")]
+    assert conditions_figure(unframed, tmp_path / "none.png") is None  # no floor, no ceiling
+    rows = [row(m, k, c) for c in ("mixture", "platoon")
+            for m, k in (("per-hrl", "trained"), ("per-hrl+no-gat", "trained"),
+                         ("robust-hrl", "trained"), ("constant+danger-then-danger", "reference"),
+                         ("privileged", "reference"), ("random", "reference"))]  # fmt: skip
+    drawn = []
+    errorbar = matplotlib.axes.Axes.errorbar
+
+    def spy(ax, x, y, **kw):
+        drawn.append((kw["label"], list(x), list(y)))
+        return errorbar(ax, x, y, **kw)
+
+    monkeypatch.setattr(matplotlib.axes.Axes, "errorbar", spy)
+    path = conditions_figure(rows, tmp_path / "conditions.png")
+    assert path is not None and path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    # the learners only (variants are the ablation tables'), each on both conditions
+    assert [label for label, _, _ in drawn] == ["per-hrl (n=2)", "robust-hrl (n=2)"]
+    assert all(y == [85.0, 85.0] and len(x) == 2 for _, x, y in drawn)
+
+
 def test_a_run_still_training_is_left_out_of_the_report(finished, tmp_path):
     """What git does not see (an unfinished run's mark), the report does not read: a
     committed report regenerates from a clone, whatever was training beside it."""

@@ -19,6 +19,7 @@ from rampbench.files import write_text
 from rampbench.report import tuning
 from rampbench.report.aggregates import performance_profiles
 from rampbench.report.figures import (
+    conditions_figure,
     episode_gifs,
     fig2_safety_field,
     fig5_cut_in,
@@ -107,6 +108,9 @@ def write_report(root: Path, out_dir: Path, formats: set[str], videos: bool = Fa
         for stale in (out_dir / "runs.md", figures / "learning_curves.png"):
             stale.unlink(missing_ok=True)
     written.append(outcome_bars(tables_rows(runs, references), figures / "outcomes.png"))
+    conditions = conditions_figure(condition_rows(runs, references), figures / "conditions.png")
+    if conditions is not None:
+        written.append(conditions)
     fig5 = fig5_cut_in(fig5_traces(runs, reference_root), figures / "fig5_cut_in.png")
     if fig5 is not None:
         written.append(fig5)

@@ -1,5 +1,6 @@
-"""The report's figures: learning curves, outcome bars, Fig. 2 (the safety field) and
-Fig. 5 (a cut-in's speed and lane).
+"""The report's figures: learning curves, outcome bars, success per traffic condition
+between floor and ceiling, Fig. 2 (the safety field) and Fig. 5 (a cut-in's speed and
+lane).
 """
 
 from __future__ import annotations
@@ -12,7 +13,14 @@ import numpy as np
 from rampbench import metrics, trace_files
 from rampbench.files import write_bytes
 from rampbench.report.folders import Run
-from rampbench.report.statistics import FULL_METHOD, TABLES, label_order
+from rampbench.report.statistics import (
+    FULL_METHOD,
+    TABLES,
+    best_constant,
+    interval,
+    label_order,
+)
+from rampbench.scenarios.conditions import MIXTURE, condition_names
 
 
 def fig5_traces(runs: list[Run], reference_root: Path) -> list[Path]:
@@ -218,6 +226,69 @@ def outcome_bars(rows: list[dict], path: Path) -> Path:
         ax.set_ylabel("% of evaluation episodes")
         ax.tick_params(axis="x", rotation=60, labelsize=7)
     axes[0][0].legend(fontsize=7)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    save_png(fig, path)
+    plt.close(fig)
+    return path
+
+
+def conditions_figure(rows: list[dict], path: Path) -> Path | None:
+    """Where decisions matter, condition by condition: per scenario and traffic
+    condition (the mixture first) a grey bar from the best constant policy (the floor
+    that never looks at traffic) to the privileged driver (the ceiling), each learner's
+    mean success over seeds with its 95 % bootstrap interval on it, and random as a
+    cross. ``rows``: :func:`~rampbench.report.statistics.condition_rows`. None: no
+    evaluation on the mixture yet, or no floor and ceiling to place it between."""
+    order = {name: k for k, name in enumerate(condition_names())}
+    rows = [r for r in rows if r["condition"] in order]
+    methods = {r["method"] for r in rows}
+    framed = "privileged" in methods and any(m.startswith("constant+") for m in methods)
+    if not framed or not any(r["condition"] == MIXTURE for r in rows):
+        return None
+    trained = {r["method"] for r in rows if r["kind"] == "trained"}
+    learners = sorted((m for m in trained if "+" not in m), key=label_order)
+    scenarios = sorted({r["scenario"] for r in rows})
+    plt = pyplot()
+    fig, axes = plt.subplots(len(scenarios), 1, figsize=(13, 3.6 * len(scenarios)),
+                             squeeze=False)  # fmt: skip
+    width = 0.7 / max(1, len(learners))
+    for ax, scenario in zip(axes[:, 0], scenarios, strict=True):
+        here = [r for r in rows if r["scenario"] == scenario]
+        conditions = sorted({r["condition"] for r in here}, key=order.__getitem__)
+        for x, condition in enumerate(conditions):
+            sel = {r["method"]: r for r in here if r["condition"] == condition}
+            floor = best_constant(list(sel.values()))
+            if floor is not None and "privileged" in sel:
+                low, high = interval(floor, "success")[0], interval(sel["privileged"], "success")[0]
+                ax.bar(x, high - low, bottom=low, width=0.8, color="0.88",
+                       label="best constant → privileged" if x == 0 else None)  # fmt: skip
+            if "random" in sel:
+                ax.plot(x, interval(sel["random"], "success")[0], "x", color="0.4",
+                        label="random" if x == 0 else None)  # fmt: skip
+        for k, method in enumerate(learners):
+            xs: list[float] = []
+            means: list[float] = []
+            errors: list[list[float]] = [[], []]  # below and above the mean
+            for x, condition in enumerate(conditions):
+                row = next((r for r in here if r["condition"] == condition
+                            and r["method"] == method), None)  # fmt: skip
+                if row is None:
+                    continue
+                mean, lo, hi = interval(row, "success")
+                xs.append(x - 0.35 + width * (k + 0.5))
+                means.append(mean)
+                errors[0].append(0.0 if np.isnan(lo) else mean - lo)
+                errors[1].append(0.0 if np.isnan(hi) else hi - mean)
+            seeds = max((len(r["seeds"]) for r in here if r["method"] == method), default=0)
+            ax.errorbar(xs, means, yerr=errors, fmt="o", ms=4, capsize=2, lw=1,
+                        label=f"{method} (n={seeds})")  # fmt: skip
+        ax.set_xticks(range(len(conditions)), conditions, rotation=20, fontsize=8)
+        ax.set_ylim(0, 102)
+        ax.set_ylabel("success %")
+        ax.set_title(f"{scenario}: success per traffic condition, between floor and ceiling")
+        ax.grid(axis="y", alpha=0.3)
+        ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     save_png(fig, path)
