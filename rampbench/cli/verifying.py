@@ -16,6 +16,7 @@ def verify(
         list[Path],
         typer.Option(
             "--run",
+            metavar="<path>",
             help="a trained run folder (repeat for several; the seeds of "
             "one batch share one retraining)",
         ),
