@@ -284,6 +284,9 @@ class Run:
                 "rampbench": version("rampbench"),
                 "highway-env": version("highway-env"),
                 "torch": torch.__version__,
+                # the instruction set torch's CPU kernels dispatch to: the same code and
+                # seeds train to other floats under another one (verify says so)
+                "torch_cpu_capability": torch.backends.cpu.get_cpu_capability(),
                 "python": platform.python_version(),
             },
             "git_commit": git_commit(),

@@ -25,7 +25,7 @@ from rampbench.files import compress_rows, file_sha256, read_csv_rows, same_cell
 from rampbench.jobs import run_conditions
 
 # checks that say what happened, not whether the run agrees with its retraining
-NOTES = frozenset({"code", "weights"})
+NOTES = frozenset({"code", "kernels", "weights"})
 # what depends on the machine and its load, not on the code and the configuration
 WALL_TIMES = frozenset({"wall_time_s", "episode_time_s"})
 WEIGHTS = ("policy.pt", "last_policy.pt")
@@ -103,7 +103,7 @@ def _verify_batch(
             ]
             if restore_weights and all(c.same for c in found):
                 found.append(_restore(folder, again))
-            checks[folder] = found + _code(run_config)
+            checks[folder] = found + _code(run_config) + _kernels(run_config)
     return checks
 
 
@@ -117,6 +117,19 @@ def _code(config: dict) -> list[Check]:
                   f"trained at {trained_at or '?'}"
                   + (f", resumed at {', '.join(resumed)}" if resumed else "")
                   + f"; retrained at {now or '?'}")]  # fmt: skip
+
+
+def _kernels(config: dict) -> list[Check]:
+    """Which CPU kernels trained the run, where they are not the retraining's (a note):
+    under another instruction set the floats differ, so rows cannot match bit for bit."""
+    import torch
+
+    trained = config.get("versions", {}).get("torch_cpu_capability")
+    now = torch.backends.cpu.get_cpu_capability()
+    if trained == now:
+        return []
+    return [Check("kernels", False, f"trained with torch's {trained or 'unrecorded'} CPU "
+                                    f"kernels; retrained with its {now}")]  # fmt: skip
 
 
 def _rows(folder: Path, again: Path, name: str) -> Check:

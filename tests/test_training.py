@@ -52,6 +52,7 @@ def test_run_folder_contract(tmp_path):
     assert not (out / "DONE").exists()  # trained, not evaluated: not complete (runs.py)
     config = json.loads((out / "config.json").read_text())
     assert config["versions"]["highway-env"] == "1.12.1"
+    assert config["versions"]["torch_cpu_capability"] == torch.backends.cpu.get_cpu_capability()
     assert config["env_id"] == "rampbench/CutIn-v0" and config["method"] == "per-hrl"
     rows = _rows(out / "train_episodes.csv")
     assert [r["episode"] for r in rows] == ["0", "1"]

@@ -13,7 +13,7 @@ from rampbench.cli import app
 from rampbench.config import EnvSettings
 from rampbench.files import file_sha256
 from rampbench.runs import complete_runs
-from rampbench.verification import recorded_digest, slim_root, verify_run
+from rampbench.verification import _kernels, recorded_digest, slim_root, verify_run
 
 
 def _batch(root):
@@ -171,3 +171,17 @@ def test_a_run_slimmed_before_the_four_digit_rows_still_verifies(tmp_path, monke
     checks = {c.name: c for c in verify_run(seed1)}
     assert not checks["train_episodes.csv"].same
     assert "row 1, mean_speed_kmh" in checks["train_episodes.csv"].detail
+
+
+def test_a_run_trained_under_other_cpu_kernels_gets_a_kernels_note() -> None:
+    """Another instruction set trains to other floats: verify says so beside a mismatch
+    (a note, not a judgement), and says nothing when the kernels are the same."""
+    import torch
+
+    now = torch.backends.cpu.get_cpu_capability()
+    assert _kernels({"versions": {"torch_cpu_capability": now}}) == []
+    other = _kernels({"versions": {"torch_cpu_capability": "AVX512"}})
+    unrecorded = _kernels({"versions": {}})
+    if now != "AVX512":
+        assert [c.name for c in other] == ["kernels"] and "AVX512" in other[0].detail
+    assert [c.name for c in unrecorded] == ["kernels"] and "unrecorded" in unrecorded[0].detail
