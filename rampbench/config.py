@@ -111,6 +111,9 @@ class Profile(BaseModel):
     # the seeds below this keep their weights in the results root (rampbench slim; the
     # others keep their sha256); None: every seed
     weights_seeds: int | None = None
+    # the most the kept weights of one configuration on one scenario may take: seeds
+    # past it keep their sha256 instead (seed 0 always keeps its weights); None: no limit
+    weights_budget_mb: float | None = None
     # seeds of one configuration trained together in one process (--seed-batch's default)
     seed_batch: int = 10
     # a method's own default where it differs from ``seed_batch``
@@ -158,6 +161,10 @@ PROFILES = {
         # configuration); any other seed's digest is checked by retraining it
         # (rampbench verify, which --restore-weights can write back)
         weights_seeds=3,
+        # seeds 0-2 of a configuration take at most 2.6 MB on a scenario, except
+        # Robust-HRL's (2.9 MB a seed: two 256-wide LSTMs), which would take results/
+        # past its 80 MB on disk (du counts each small file at 4 KiB): it keeps seed 0's
+        weights_budget_mb=3.0,
         # five, not ten: a batch of ten PER-HRL seeds trains about 2.7 h on a core, longer
         # than a working session; an interrupted batch loses at most its episodes since
         # the last checkpoint, or all of them where the machine does not keep its working

@@ -203,13 +203,27 @@ def _legacy_digest(run: Path) -> str:
         return file_sha256(Path(scratch) / "policy.pt")
 
 
-def slim_root(root: Path, keep_seeds: int) -> tuple[list[Path], list[tuple[Path, str]]]:
+def keeps_weights(
+    seed: int, weights_bytes: int, keep_seeds: int, budget_mb: float | None = None
+) -> bool:
+    """Whether a finished run of ``seed`` keeps its weights in a lean results root: the
+    seeds below ``keep_seeds`` do, as many as fit in ``budget_mb`` for their
+    configuration on their scenario (every seed's file the size of this one: one
+    architecture), and seed 0 whatever its size."""
+    if seed >= keep_seeds:
+        return False
+    return seed == 0 or budget_mb is None or (seed + 1) * weights_bytes <= budget_mb * 1e6
+
+
+def slim_root(
+    root: Path, keep_seeds: int, weights_budget_mb: float | None = None
+) -> tuple[list[Path], list[tuple[Path, str]]]:
     """Keep a results root small: every finished run under ``root/runs`` (its
     evaluation and every named condition's made) keeps its training and evaluation rows
     xz-compressed (rows compressed before with gzip stay so), drops its resume state
     (``checkpoint.pt``, git-ignored: a PER-HRL run's holds its full replay buffer, some
-    470 MB, and a finished run resumes nothing), and leaves out its weights when its
-    seed is ``keep_seeds`` or more (their digest stays in ``selection.json``); every
+    470 MB, and a finished run resumes nothing), and leaves out its weights unless
+    :func:`keeps_weights` (their digest stays in ``selection.json``); every
     finished reference evaluation keeps its rows compressed. The report and ``verify``
     read every form. Returns (the
     runs slimmed, the runs kept as they are, with why)."""
@@ -230,7 +244,9 @@ def slim_root(root: Path, keep_seeds: int) -> tuple[list[Path], list[tuple[Path,
         changed = any(p.exists() for p in local)
         for path in local:
             path.unlink(missing_ok=True)
-        if int(config["seed"]) >= keep_seeds and any((run / n).exists() for n in WEIGHTS):
+        size = (run / "policy.pt").stat().st_size if (run / "policy.pt").exists() else 0
+        keep = keeps_weights(int(config["seed"]), size, keep_seeds, weights_budget_mb)
+        if not keep and any((run / n).exists() for n in WEIGHTS):
             selection = json.loads((run / "selection.json").read_text())
             if "policy_sha256" not in selection:  # a run trained before digests were kept
                 selection["policy_sha256"] = file_sha256(run / "policy.pt")

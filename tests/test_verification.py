@@ -6,14 +6,21 @@ from __future__ import annotations
 import csv
 import io
 import json
+from pathlib import Path
 
 from typer.testing import CliRunner
 
 from rampbench.cli import app
-from rampbench.config import EnvSettings
+from rampbench.config import PROFILES, EnvSettings
 from rampbench.files import file_sha256
 from rampbench.runs import complete_runs
-from rampbench.verification import _kernels, recorded_digest, slim_root, verify_run
+from rampbench.verification import (
+    _kernels,
+    keeps_weights,
+    recorded_digest,
+    slim_root,
+    verify_run,
+)
 
 
 def _batch(root):
@@ -109,6 +116,42 @@ def test_slim_keeps_the_first_seeds_weights_and_verify_restores_the_others(tmp_p
     bad = runner.invoke(app, ["verify", "--run", str(seed1), "--restore-weights"])
     assert bad.exit_code == 1 and "policy.pt: DIFFERS" in bad.output
     assert not (seed1 / "policy.pt").exists()  # weights that do not check stay out
+
+
+def test_slim_keeps_the_weights_that_fit_a_configurations_budget(tmp_path):
+    seed0, seed1 = _batch(tmp_path)
+    size = (seed1 / "policy.pt").stat().st_size
+    digest = recorded_digest(seed1)
+    # two seeds' files do not fit: seed 1 keeps its digest, seed 0 its weights (any size)
+    slim_root(tmp_path, keep_seeds=3, weights_budget_mb=1.5 * size / 1e6)
+    assert (seed0 / "policy.pt").exists() and not (seed1 / "policy.pt").exists()
+    assert recorded_digest(seed1) == digest
+    # the rule per seed: below keep_seeds and within the budget with the seeds before it
+    assert keeps_weights(0, 10**9, keep_seeds=3, budget_mb=1.0)
+    assert keeps_weights(2, 10**6, keep_seeds=3, budget_mb=3.0)
+    assert not keeps_weights(2, 10**6 + 1, keep_seeds=3, budget_mb=3.0)
+    assert not keeps_weights(3, 1, keep_seeds=3, budget_mb=3.0)
+    assert keeps_weights(2, 10**9, keep_seeds=3, budget_mb=None)
+
+
+def test_the_paper_grids_budget_keeps_what_results_paper_keeps():
+    """Robust-HRL's seeds 1-2 (2.9 MB a file) past the paper grid's budget, every other
+    configuration's seeds 0-2 within it (their committed files' sizes)."""
+    paper = PROFILES["paper"]
+    root = Path(__file__).resolve().parents[1] / "results" / "paper" / "runs"
+    weights = sorted(root.glob("*/*/seed0/policy.pt"))
+    assert weights, "results/paper keeps seed 0's weights"
+    for policy in weights:
+        run = policy.parent.parent
+        kept = [s for s in range(paper.weights_seeds or 0)
+                if keeps_weights(s, policy.stat().st_size, paper.weights_seeds or 0,
+                                 paper.weights_budget_mb)]  # fmt: skip
+        on_disk = [s for s in range(paper.weights_seeds or 0)
+                   if (run / f"seed{s}" / "policy.pt").exists()]  # fmt: skip
+        if run.name == "robust-hrl":
+            assert kept == [0], run
+        # the extra variants' seeds 1-2 were slimmed before the rule: fewer, never more
+        assert set(on_disk) <= set(kept), run
 
 
 def test_slim_keeps_the_weights_a_condition_still_needs(tmp_path):

@@ -305,9 +305,10 @@ def reproduce(
 ) -> None:
     """Everything: reference evaluations, every learning method and the paper's
     ablations on both scenarios over the profile's seeds (and its extra variants), then
-    the report; runs of the seeds past the profile's ``weights_seeds`` keep their
-    weights' digest instead of the weights. ``--only`` / ``--seeds`` run a part of that
-    grid (the same jobs, batches and folders), for a session that has time for it."""
+    the report; runs of the seeds past the profile's ``weights_seeds`` (or its
+    ``weights_budget_mb``) keep their weights' digest instead of the weights. ``--only``
+    / ``--seeds`` run a part of that grid (the same jobs, batches and folders), for a
+    session that has time for it."""
     import time as _time
 
     from rampbench.config import PROFILES
@@ -364,11 +365,13 @@ def reproduce(
     report(root=out_dir, out_dir=out_dir, formats="md,csv,tex")
     keep = PROFILES[profile].weights_seeds
     if keep is not None:  # the other seeds keep their weights' sha256 (rampbench verify)
+        from rampbench.cli.verifying import weights_left_out
         from rampbench.verification import slim_root
 
-        slimmed, _ = slim_root(out_dir, keep)
+        budget = PROFILES[profile].weights_budget_mb
+        slimmed, _ = slim_root(out_dir, keep, budget)
         err.print(f"slimmed {len(slimmed)} finished runs: rows compressed, resume state "
-                  f"deleted, the weights of seed {keep} and above left out")  # fmt: skip
+                  f"deleted, {weights_left_out(keep, budget)}")  # fmt: skip
     wall = _time.perf_counter() - start
     entry.update(wall_time_s=round(wall, 1), finished=True, jobs=len(results))
     write_json(log, history)

@@ -58,6 +58,12 @@ def verify(
         raise typer.Exit(1)
 
 
+def weights_left_out(keep_seeds: int, budget_mb: float | None) -> str:
+    """What :func:`rampbench.verification.slim_root` left out, in words."""
+    past = f" or past {budget_mb:g} MB a configuration" if budget_mb is not None else ""
+    return f"the weights of seed {keep_seeds} and above{past} left out"
+
+
 @app.command()
 def slim(
     root: Annotated[Path, typer.Option("--root", help="results root holding runs/")],
@@ -67,22 +73,34 @@ def slim(
             min=0, help="the seeds below this keep their weights [default: the paper grid's]"
         ),  # fmt: skip
     ] = None,
+    weights_budget_mb: Annotated[
+        float | None,
+        typer.Option(
+            min=0,
+            help="the most one configuration's kept weights take on a scenario; seeds "
+            "past it keep their sha256 (seed 0 keeps its weights) [default: the paper grid's]",
+        ),
+    ] = None,
 ) -> None:
-    """Leave out the weights of the finished runs of seed KEEP_SEEDS and above (their
+    """Leave out the weights of the finished runs of seed KEEP_SEEDS and above, and of
+    the seeds whose weights would take a configuration past WEIGHTS_BUDGET_MB (their
     sha256 stays in selection.json; ``rampbench verify --run`` checks a retraining
     against it), delete every finished run's resume state (checkpoint.pt) and keep
     every finished run's and reference's rows xz-compressed. A run with evaluations
     still to make is left as it is."""
+    from rampbench.config import PROFILES
     from rampbench.verification import slim_root
 
     if not (root / "runs").is_dir():
         fail(f"{root} holds no runs/ folder")
-    if keep_seeds is None:  # a slim by hand keeps what the grid's own keeps
-        from rampbench.config import PROFILES
-
-        keep_seeds = PROFILES["paper"].weights_seeds or 0
-    slimmed, kept = slim_root(root, keep_seeds)
+    paper = PROFILES["paper"]  # a slim by hand keeps what the grid's own keeps
+    keep_seeds = (paper.weights_seeds or 0) if keep_seeds is None else keep_seeds
+    if weights_budget_mb is None:
+        weights_budget_mb = paper.weights_budget_mb
+    slimmed, kept = slim_root(root, keep_seeds, weights_budget_mb)
     for run, why in kept:
         err.print(f"kept the weights of {run}: {why}")
-    err.print(f"slimmed {len(slimmed)} finished runs: rows compressed, resume state deleted, "
-              f"the weights of seed {keep_seeds} and above left out")  # fmt: skip
+    err.print(
+        f"slimmed {len(slimmed)} finished runs: rows compressed, resume state deleted, "
+        f"{weights_left_out(keep_seeds, weights_budget_mb)}"
+    )
