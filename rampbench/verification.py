@@ -222,8 +222,9 @@ def slim_root(
     evaluation and every named condition's made) keeps its training and evaluation rows
     xz-compressed (rows compressed before with gzip stay so), drops its resume state
     (``checkpoint.pt``, git-ignored: a PER-HRL run's holds its full replay buffer, some
-    470 MB, and a finished run resumes nothing), and leaves out its weights unless
-    :func:`keeps_weights` (their digest stays in ``selection.json``); every
+    470 MB, and a finished run resumes nothing), and leaves out its weights and its
+    evaluation traces unless :func:`keeps_weights` (the weights' digest stays in
+    ``selection.json``; a trace comes back from retrained weights and the seed); every
     finished reference evaluation keeps its rows compressed. The report and ``verify``
     read every form. Returns (the
     runs slimmed, the runs kept as they are, with why)."""
@@ -246,6 +247,9 @@ def slim_root(
             path.unlink(missing_ok=True)
         size = (run / "policy.pt").stat().st_size if (run / "policy.pt").exists() else 0
         keep = keeps_weights(int(config["seed"]), size, keep_seeds, weights_budget_mb)
+        if not keep and (run / "traces").is_dir():  # a full folder's traces only: the
+            shutil.rmtree(run / "traces")  # figure reads the first seeds' (fig5_traces)
+            changed = True
         if not keep and any((run / n).exists() for n in WEIGHTS):
             selection = json.loads((run / "selection.json").read_text())
             if "policy_sha256" not in selection:  # a run trained before digests were kept

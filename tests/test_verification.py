@@ -122,10 +122,15 @@ def test_slim_keeps_the_weights_that_fit_a_configurations_budget(tmp_path):
     seed0, seed1 = _batch(tmp_path)
     size = (seed1 / "policy.pt").stat().st_size
     digest = recorded_digest(seed1)
+    for run in (seed0, seed1):  # as PER-HRL's cut-in runs keep them for Fig. 5
+        (run / "traces").mkdir()
+        (run / "traces" / "seed10000_ego.csv.gz").write_bytes(b"")
     # two seeds' files do not fit: seed 1 keeps its digest, seed 0 its weights (any size)
     slim_root(tmp_path, keep_seeds=3, weights_budget_mb=1.5 * size / 1e6)
     assert (seed0 / "policy.pt").exists() and not (seed1 / "policy.pt").exists()
     assert recorded_digest(seed1) == digest
+    # a full folder keeps its traces; a run reduced to its record does not
+    assert (seed0 / "traces").is_dir() and not (seed1 / "traces").exists()
     # the rule per seed: below keep_seeds and within the budget with the seeds before it
     assert keeps_weights(0, 10**9, keep_seeds=3, budget_mb=1.0)
     assert keeps_weights(2, 10**6, keep_seeds=3, budget_mb=3.0)
@@ -152,6 +157,8 @@ def test_the_paper_grids_budget_keeps_what_results_paper_keeps():
             assert kept == [0], run
         # the extra variants' seeds 1-2 were slimmed before the rule: fewer, never more
         assert set(on_disk) <= set(kept), run
+        for seed in run.glob("seed*"):  # traces only where the weights are
+            assert (seed / "policy.pt").exists() or not (seed / "traces").exists(), seed
 
 
 def test_slim_keeps_the_weights_a_condition_still_needs(tmp_path):

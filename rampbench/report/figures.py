@@ -25,7 +25,8 @@ from rampbench.scenarios.conditions import MIXTURE, condition_names
 
 def fig5_traces(runs: list[Run], reference_root: Path) -> list[Path]:
     """Where to look for a cut-in with a merge: PER-HRL's evaluation traces by seed,
-    then the rule-based reference's (the only traces runs keep: ``runs.kept_traces``)."""
+    then the rule-based reference's (the only traces runs keep: ``runs.kept_traces``,
+    and of PER-HRL's runs those that keep their weights: ``verification.slim_root``)."""
     dirs = [
         r.path / "traces"
         for r in sorted(runs, key=lambda r: r.seed)
