@@ -130,30 +130,56 @@ def die_with_parent(parent: int) -> None:
 RAY_HINT = "the Ray backend needs Ray: pip install 'rampbench[ray]'"
 
 
-def _pack(root: Path, folders: list[Path], skip: tuple[str, ...] = ()) -> bytes:
-    """Folders under ``root`` as tar.gz bytes, named relative to it (``skip``: file names
-    to leave out)."""
+# the resume state that a run trained by an older rampbench kept in its folder: never
+# shipped with the folder (a training job ships its state with ``resume``)
+_LEGACY_RESUME_FILES = ("checkpoint.pt", "best_policy.pt")
+# where a packed folder's resume state travels (``training.resume_folder`` at each end)
+_RESUME_ARC = ".resume"
+
+
+def _pack(root: Path, folders: list[Path], resume: bool = False) -> bytes:
+    """Folders under ``root`` as tar.gz bytes, named relative to it; with ``resume``,
+    each folder's resume state too (under ``.resume/<folder>``), so that an unfinished
+    run resumes where it is unpacked."""
     import io
     import tarfile
+
+    from rampbench.training import resume_folder
 
     buf = io.BytesIO()
     with tarfile.open(fileobj=buf, mode="w:gz") as tar:
         for folder in folders:
-            if not folder.exists():
-                continue
-            for path in sorted(folder.rglob("*")):
-                if path.is_file() and path.name not in skip and not path.name.endswith(".tmp"):
-                    tar.add(path, arcname=path.relative_to(root).as_posix())
+            name = folder.relative_to(root).as_posix()
+            listed = sorted(folder.rglob("*")) if folder.exists() else []
+            files = [(p, p.relative_to(root).as_posix()) for p in listed
+                     if p.name not in _LEGACY_RESUME_FILES]  # fmt: skip
+            if resume:
+                state = resume_folder(folder)
+                files += [(p, f"{_RESUME_ARC}/{name}/{p.name}") for p in sorted(state.glob("*"))]
+            for path, arcname in files:
+                if path.is_file() and not path.name.endswith(".tmp"):
+                    tar.add(path, arcname=arcname)
     return buf.getvalue()
 
 
 def _unpack(data: bytes, root: Path) -> None:
+    """What :func:`_pack` made, into ``root``; resume state into its runs' resume folders."""
     import io
+    import shutil
     import tarfile
+
+    from rampbench.training import resume_folder
 
     root.mkdir(parents=True, exist_ok=True)
     with tarfile.open(fileobj=io.BytesIO(data), mode="r:gz") as tar:
         tar.extractall(root, filter="data")
+    shipped = root / _RESUME_ARC
+    for path in sorted(shipped.rglob("*")) if shipped.is_dir() else []:
+        if path.is_file():
+            target = resume_folder(root / path.parent.relative_to(shipped)) / path.name
+            target.parent.mkdir(parents=True, exist_ok=True)
+            shutil.move(path, target)
+    shutil.rmtree(shipped, ignore_errors=True)
 
 
 def _result_folders(job: Job, root: Path) -> list[Path]:
@@ -169,18 +195,24 @@ def _state_folders(job: Job, root: Path) -> list[Path]:
 
 
 def ray_task(job: Job, state: bytes) -> tuple[JobResult, bytes]:
-    """One job on a Ray worker: in a scratch root seeded with the job's folders' state
-    (so an unfinished run resumes), returning its finished folders (no checkpoint)."""
+    """One job on a Ray worker: in a scratch root seeded with the job's folders and
+    resume state (so an unfinished run resumes), returning its finished folders."""
     import tempfile
+
+    from rampbench.training import drop_resume_state
 
     with tempfile.TemporaryDirectory(prefix="rampbench-") as scratch:
         root = Path(scratch)
-        if state:
-            _unpack(state, root)
-        result = run_job(job, str(root))
-        if not result.ok:
-            raise RuntimeError(f"{job.label()}: {result.message}")  # Ray retries, then reports
-        return result, _pack(root, _result_folders(job, root), skip=("checkpoint.pt",))
+        try:
+            if state:
+                _unpack(state, root)
+            result = run_job(job, str(root))
+            if not result.ok:
+                raise RuntimeError(f"{job.label()}: {result.message}")  # Ray retries, then reports
+            return result, _pack(root, _result_folders(job, root))
+        finally:  # the scratch root goes, and with it any state kept for its runs
+            for folder in _state_folders(job, root):
+                drop_resume_state(folder)
 
 
 def run_ray(
@@ -208,8 +240,9 @@ def run_ray(
     refs: dict = {}
     while True:
         while len(refs) < slots and (start := schedule.next()) is not None:
-            skip = ("checkpoint.pt",) if isinstance(start, ConditionJob) else ()
-            refs[task.remote(start, _pack(root, _state_folders(start, root), skip=skip))] = start
+            state = _pack(root, _state_folders(start, root),
+                          resume=not isinstance(start, ConditionJob))  # fmt: skip
+            refs[task.remote(start, state)] = start
         if not refs:
             return results
         ready, _ = ray.wait(list(refs), num_returns=1)

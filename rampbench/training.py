@@ -2,12 +2,17 @@
 
 Run folder (``docs/commands.md``): ``config.json`` (resolved config, versions, commit),
 ``train_episodes.csv`` (a row per finished episode, flushed at once),
-``checkpoint.pt`` (everything to resume: method state with replay and random states,
-the episode count; written atomically every ``checkpoint_every`` episodes and at the
-end), ``validation.csv`` (greedy validation every ``validate_every`` episodes),
+``validation.csv`` (greedy validation every ``validate_every`` episodes),
 ``policy.pt`` (the selected weights, see below), ``last_policy.pt`` (the weights at the
 end of training), ``selection.json`` (which weights, written last: the run is trained).
 The evaluation and ``DONE`` follow in :mod:`rampbench.runs`.
+
+Resume state lives outside the run folder, in :func:`resume_folder` (under
+``$RAMPBENCH_RESUME_DIR``, by default the user's cache): ``checkpoint.pt`` (everything
+to resume: method state with replay and random states, the episode count; written
+atomically every ``checkpoint_every`` episodes and at the end) and ``best_policy.pt``
+(the best validated weights so far). A PER-HRL checkpoint holds its replay buffer, some
+470 MB, which no reader of a results root needs; it goes once the run is selected.
 
 Policy selection (ours; the paper does not say which weights it evaluates): every
 ``validate_every`` training episodes the greedy policy plays the same
@@ -34,6 +39,7 @@ import json
 import math
 import os
 import platform
+import shutil
 import time
 from collections.abc import Callable
 from importlib.metadata import version
@@ -112,10 +118,45 @@ class Curves:
         self.writer.close()
 
 
+RESUME_DIR_ENV = "RAMPBENCH_RESUME_DIR"
+
+
+def resume_base() -> Path:
+    """``$RAMPBENCH_RESUME_DIR``, by default ``~/.cache/rampbench/resume``."""
+    base = os.environ.get(RESUME_DIR_ENV) or (
+        Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "rampbench" / "resume"
+    )
+    return Path(base).expanduser().resolve()
+
+
+def resume_folder(out: Path) -> Path:
+    """Where the run in ``out`` keeps its resume state until it is selected: the
+    :func:`resume_base` followed by the run folder's absolute path, so that a results
+    root holds only what its readers need while a grid is under way (a run folder moved
+    elsewhere before it is selected restarts its training)."""
+    run = out.resolve()
+    return resume_base() / run.relative_to(run.anchor)
+
+
+def drop_resume_state(out: Path) -> bool:
+    """Delete the resume state of the run in ``out`` (and the folders it leaves empty);
+    whether it had any."""
+    folder, base = resume_folder(out), resume_base()
+    had = folder.exists()
+    shutil.rmtree(folder, ignore_errors=True)
+    parent = folder.parent
+    while (
+        parent != base and base in parent.parents and parent.is_dir() and not any(parent.iterdir())
+    ):
+        parent.rmdir()
+        parent = parent.parent
+    return had
+
+
 def unfinished(out: Path) -> bool:
-    """Whether ``out`` holds a run that started training and has not been selected."""
-    started = (out / "checkpoint.pt").exists() or (out / "train_episodes.csv").exists()
-    return started and not (out / "selection.json").exists()
+    """Whether ``out`` holds a run that started training and has not been selected (its
+    rows come before any checkpoint)."""
+    return (out / "train_episodes.csv").exists() and not (out / "selection.json").exists()
 
 
 def build_method(
@@ -250,12 +291,20 @@ class Run:
         self.trained = (out / "selection.json").exists()
         if self.trained:
             return
-        self.checkpoint_path = out / "checkpoint.pt"
+        self.resume = resume_folder(out)
+        self.checkpoint_path = self.resume / "checkpoint.pt"
         if unfinished(out) and not resume:
             raise TrainingError(f"{out} holds an unfinished run; pass --resume to continue it")
         mark_unfinished(out)  # until its evaluation (or its selection, unevaluated) ends it
-        for stale in out.glob("*.tmp"):  # what a killed write left; it never took a real name
-            stale.unlink()
+        if not (out / "train_episodes.csv").exists():  # a new run: what a run of the same
+            drop_resume_state(out)  # folder left before it was deleted is not its state
+        self.resume.mkdir(parents=True, exist_ok=True)
+        for folder in (out, self.resume):  # what a killed write left; never a real name
+            for stale in folder.glob("*.tmp"):
+                stale.unlink()
+        for name in ("checkpoint.pt", "best_policy.pt"):  # a run started by an older
+            if (out / name).exists():  # rampbench kept its resume state in its folder
+                shutil.move(out / name, self.resume / name)
         agent, env_info = build_method(method, env_settings, variant, seed, method_config)
         if not agent.trainable:
             raise TrainingError(f"method {method!r} does not learn; evaluate it instead")
@@ -350,8 +399,8 @@ class Run:
                 self.curves.validation(done, result)
             if self.best is None or _better(result, self.best):
                 self.best = result
-                agent.save(self.out / "best_policy.pt.tmp")
-                os.replace(self.out / "best_policy.pt.tmp", self.out / "best_policy.pt")
+                agent.save(self.resume / "best_policy.pt.tmp")
+                os.replace(self.resume / "best_policy.pt.tmp", self.resume / "best_policy.pt")
         if done % self.checkpoint_every == 0 or done == self.episodes:
             torch_save(
                 {"method": agent.checkpoint_state(), "episodes_done": done,
@@ -379,7 +428,7 @@ class Run:
         out, best = self.out, self.best
         self.agent.save(out / "last_policy.pt.tmp")
         os.replace(out / "last_policy.pt.tmp", out / "last_policy.pt")
-        selected = out / ("best_policy.pt" if best is not None else "last_policy.pt")
+        selected = self.resume / "best_policy.pt" if best is not None else out / "last_policy.pt"
         write_bytes(out / "policy.pt", selected.read_bytes())
         write_json(
             out / "selection.json",
@@ -391,8 +440,9 @@ class Run:
              "policy_sha256": file_sha256(out / "policy.pt")},
             sort_keys=True,
         )  # fmt: skip
-        # after selection.json: until then a resume may still need it
-        (out / "best_policy.pt").unlink(missing_ok=True)
+        # after selection.json: until then a resume may still need them; a selected run
+        # resumes nothing
+        drop_resume_state(out)
         self.trained = True
 
 
@@ -433,7 +483,7 @@ POLICY_FILES = {"selected": "policy.pt", "last": "last_policy.pt"}
 def load_run(path: Path, policy_name: str = "selected") -> tuple[Method, dict]:
     """The trained method of a run folder and its config (for re-evaluation):
     ``policy_name`` "selected" (``policy.pt``, the validated choice) or "last" (the
-    weights at the end of training, kept locally beside the resume state)."""
+    weights at the end of training, kept locally until ``rampbench slim``)."""
     config_path = path / "config.json"
     if not config_path.exists():
         raise FileNotFoundError(f"{path} is not a run folder (no config.json)")

@@ -221,13 +221,15 @@ def slim_root(
     """Keep a results root small: every finished run under ``root/runs`` (its
     evaluation and every named condition's made) keeps its training and evaluation rows
     xz-compressed (rows compressed before with gzip stay so), drops its resume state
-    (``checkpoint.pt``, git-ignored: a PER-HRL run's holds its full replay buffer, some
-    470 MB, and a finished run resumes nothing), and leaves out its weights and its
-    evaluation traces unless :func:`keeps_weights` (the weights' digest stays in
-    ``selection.json``; a trace comes back from retrained weights and the seed); every
-    finished reference evaluation keeps its rows compressed. The report and ``verify``
-    read every form. Returns (the
-    runs slimmed, the runs kept as they are, with why)."""
+    (``training.resume_folder``: a PER-HRL run's checkpoint holds its full replay buffer,
+    some 470 MB, and a finished run resumes nothing) and its unselected weights, and
+    leaves out its weights and its evaluation traces unless :func:`keeps_weights` (the
+    weights' digest stays in ``selection.json``; a trace comes back from retrained
+    weights and the seed); every finished reference evaluation keeps its rows
+    compressed. The report and ``verify`` read every form. Returns (the runs slimmed,
+    the runs kept as they are, with why)."""
+    from rampbench.training import drop_resume_state
+
     slimmed: list[Path] = []
     kept: list[tuple[Path, str]] = []
     for config_path in sorted((root / "runs").glob("*/*/seed*/config.json")):
@@ -240,11 +242,13 @@ def slim_root(
         if missing:
             kept.append((run, f"conditions to evaluate: {', '.join(missing)}"))
             continue
-        # resume state and the unselected weights (git-ignored): a finished run reads neither
-        local = [run / n for n in ("checkpoint.pt", "last_policy.pt", "best_policy.pt")]
+        # the unselected weights (git-ignored) and any resume state: a finished run reads
+        # neither (runs trained before resume state left the run folder kept it there)
+        local = [run / n for n in ("last_policy.pt", "checkpoint.pt", "best_policy.pt")]
         changed = any(p.exists() for p in local)
         for path in local:
             path.unlink(missing_ok=True)
+        changed = drop_resume_state(run) or changed
         size = (run / "policy.pt").stat().st_size if (run / "policy.pt").exists() else 0
         keep = keeps_weights(int(config["seed"]), size, keep_seeds, weights_budget_mb)
         if not keep and (run / "traces").is_dir():  # a full folder's traces only: the

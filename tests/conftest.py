@@ -8,6 +8,15 @@ assert libm_transcendentals(), "numpy was imported before the tests' conftest"
 # rgb_array rendering is offscreen already; SDL_VIDEODRIVER=dummy would make it black
 os.environ.setdefault("MPLBACKEND", "Agg")
 
+import atexit  # noqa: E402
+import shutil  # noqa: E402
+import tempfile  # noqa: E402
+
+# the runs' resume state (training.resume_folder) in a folder of this test process's own,
+# never in the user's cache; subprocesses inherit it
+os.environ["RAMPBENCH_RESUME_DIR"] = tempfile.mkdtemp(prefix="rampbench-resume-")
+atexit.register(shutil.rmtree, os.environ["RAMPBENCH_RESUME_DIR"], ignore_errors=True)
+
 
 import hashlib  # noqa: E402
 

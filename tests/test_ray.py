@@ -6,7 +6,7 @@ import pytest
 
 from rampbench.backends import run_local, run_ray
 from rampbench.jobs import ConditionJob, EvalJob, TrainJob, training_grid
-from rampbench.training import WALL_COLUMNS
+from rampbench.training import WALL_COLUMNS, resume_folder
 
 ray = pytest.importorskip("ray")
 
@@ -39,7 +39,8 @@ def test_ray_smoke_grid_equals_local(local_ray, tmp_path):
     for name in ("train_episodes.csv", "eval_episodes.csv"):
         assert _rows(tmp_path / "ray" / run / name) == _rows(tmp_path / "local" / run / name)
     assert (tmp_path / "ray" / run / "DONE").exists()
-    assert not (tmp_path / "ray" / run / "checkpoint.pt").exists()  # stays on the worker
+    # resume state neither comes back nor stays on the worker once the run is selected
+    assert not resume_folder(tmp_path / "ray" / run).exists()
     ref = "reference/cut-in/random/high/eval_episodes.csv"
     assert _rows(tmp_path / "ray" / ref) == _rows(tmp_path / "local" / ref)
     # a condition job ships its finished run to the worker and brings back its evaluation
@@ -48,6 +49,7 @@ def test_ray_smoke_grid_equals_local(local_ray, tmp_path):
     assert result.ok, result.message
     assert (condition.folder(tmp_path / "ray") / "eval_episodes.csv").exists()
     assert not (tmp_path / "ray" / run / "checkpoint.pt").exists()
+    assert not resume_folder(tmp_path / "ray" / run).exists()
 
 
 def test_a_seed_batch_on_ray_brings_back_every_seeds_run(local_ray, tmp_path):

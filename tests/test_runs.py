@@ -18,6 +18,7 @@ from rampbench.cli import app
 from rampbench.config import EnvSettings
 from rampbench.evaluation import EvaluationExistsError
 from rampbench.runs import complete_run, evaluate_run
+from rampbench.training import resume_folder
 
 
 def git_untracked(root) -> list[str]:
@@ -172,8 +173,9 @@ def test_a_full_disk_stops_training_cleanly_and_resume_finishes(tmp_path):
     folder = out / "cut-in" / "per-hrl" / "seed2"
     assert not (folder / "DONE").exists()
     assert not list(folder.glob("*.tmp"))  # a partial write never takes a file's name
-    if (folder / "checkpoint.pt").exists():  # an earlier, smaller one: intact
-        torch.load(folder / "checkpoint.pt", weights_only=False)
+    checkpoint = resume_folder(folder) / "checkpoint.pt"
+    if checkpoint.exists():  # an earlier, smaller one: intact
+        torch.load(checkpoint, weights_only=False)
     room = subprocess.run([sys.executable, "-c", code, "0", *args, "--resume"],
                           capture_output=True, text=True, timeout=300)  # fmt: skip
     assert room.returncode == 0, room.stderr

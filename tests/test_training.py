@@ -13,7 +13,7 @@ import pytest
 import torch
 
 from rampbench.config import EnvSettings
-from rampbench.training import WALL_COLUMNS, TrainingError, load_run, train
+from rampbench.training import WALL_COLUMNS, TrainingError, load_run, resume_folder, train
 
 TINY = {"learning_starts": 16, "batch_size": 8, "buffer_size": 2000, "train_every": 1,
         "target_update": 5, "hidden": 16, "gat_dim": 8}  # fmt: skip
@@ -43,12 +43,13 @@ def test_run_folder_contract(tmp_path):
     for name in (
         "config.json",
         "train_episodes.csv",
-        "checkpoint.pt",
         "policy.pt",
         "last_policy.pt",
         "selection.json",
     ):
         assert (out / name).exists(), name
+    # resume state lives outside the run folder, and a selected run keeps none
+    assert not (out / "checkpoint.pt").exists() and not resume_folder(out).exists()
     assert not (out / "DONE").exists()  # trained, not evaluated: not complete (runs.py)
     config = json.loads((out / "config.json").read_text())
     assert config["versions"]["highway-env"] == "1.12.1"
@@ -120,7 +121,7 @@ def test_policy_is_the_best_validated(tmp_path, monkeypatch):
     selection = json.loads((out / "selection.json").read_text())
     key = [(float(r["success_rate"]), float(r["mean_return"])) for r in rows]
     assert selection["episode"] == int(rows[key.index(max(key))]["episode"])
-    assert not (out / "best_policy.pt").exists()  # folded into policy.pt
+    assert not (resume_folder(out) / "best_policy.pt").exists()  # folded into policy.pt
     best = [w for name, w in saved if name == "best_policy.pt.tmp"][-1]  # the last improvement
     policy, last = torch.load(out / "policy.pt"), torch.load(out / "last_policy.pt")
     assert all(torch.equal(policy["net"][k], best["net"][k]) for k in policy["net"])
@@ -157,7 +158,7 @@ def test_a_non_finite_loss_stops_the_run_and_the_checkpoint_resumes(
     out = tmp_path / method
 
     def poisoned(self):
-        if (out / "checkpoint.pt").exists():
+        if (resume_folder(out) / "checkpoint.pt").exists():
             for name in self.POLICY_MODULES:
                 for p in getattr(self, name).parameters():
                     p.data.fill_(float("nan"))
@@ -168,7 +169,8 @@ def test_a_non_finite_loss_stops_the_run_and_the_checkpoint_resumes(
         train(method, EnvSettings(scenario="cut-in"), out, episodes=4, checkpoint_every=1,
               method_config=config)  # fmt: skip
     assert "last good checkpoint" in str(err.value)
-    assert (out / "checkpoint.pt").exists() and not (out / "selection.json").exists()
+    assert (resume_folder(out) / "checkpoint.pt").exists()
+    assert not (out / "selection.json").exists()
     monkeypatch.setattr(cls, "learn", learn)
     train(method, EnvSettings(scenario="cut-in"), out, episodes=4, checkpoint_every=1,
           method_config=config, resume=True)  # fmt: skip
@@ -176,13 +178,25 @@ def test_a_non_finite_loss_stops_the_run_and_the_checkpoint_resumes(
     assert [r["episode"] for r in _rows(out / "train_episodes.csv")] == ["0", "1", "2", "3"]
 
 
+class _StoppedError(Exception):
+    """Raised by a progress hook: training stops as a kill would stop it."""
+
+
+def _stop_after(episodes: int):
+    def hook(done, total, row):
+        if done == episodes:
+            raise _StoppedError
+
+    return hook
+
+
 def test_resuming_rows_of_other_columns_is_refused_with_a_reason(tmp_path):
     """An unfinished run begun by code that wrote other row columns is not continued
     into a CSV of mixed rows: one clear error (the run folder is left as it was)."""
     out = tmp_path / "run"
-    train("per-hrl", EnvSettings(scenario="cut-in"), out, seed=0, episodes=1,
-          checkpoint_every=1, method_config=TINY)  # fmt: skip
-    (out / "selection.json").unlink()  # unfinished again: a resume would go on
+    with pytest.raises(_StoppedError):  # stopped after its first episode's checkpoint
+        train("per-hrl", EnvSettings(scenario="cut-in"), out, seed=0, episodes=2,
+              checkpoint_every=1, method_config=TINY, progress=_stop_after(1))  # fmt: skip
     rows = (out / "train_episodes.csv").read_text().splitlines()
     header, first = rows[0].split(","), rows[1].split(",")
     keep = [i for i, name in enumerate(header) if name != "unsafe_starts"]  # older code
@@ -191,3 +205,64 @@ def test_resuming_rows_of_other_columns_is_refused_with_a_reason(tmp_path):
     with pytest.raises(TrainingError, match="columns of other code"):
         train("per-hrl", EnvSettings(scenario="cut-in"), out, seed=0, episodes=2,
               checkpoint_every=1, method_config=TINY, resume=True)  # fmt: skip
+
+
+def test_resume_state_stays_outside_the_run_folder_and_a_folder_of_older_code_resumes(
+    tmp_path,
+):
+    """An unfinished run's checkpoint lives in its resume folder (none in the run folder:
+    a results root holds what its readers need); a run folder in which an older
+    rampbench kept its checkpoint resumes from it; selection leaves no resume state."""
+    settings = EnvSettings(scenario="cut-in")
+    whole, out = tmp_path / "whole", tmp_path / "run"
+    train("per-hrl", settings, whole, seed=3, episodes=4, checkpoint_every=1, method_config=TINY)
+    with pytest.raises(_StoppedError):
+        train("per-hrl", settings, out, seed=3, episodes=4, checkpoint_every=1,
+              method_config=TINY, progress=_stop_after(2))  # fmt: skip
+    assert (resume_folder(out) / "checkpoint.pt").exists()
+    assert not list(out.glob("*.pt"))
+    with pytest.raises(TrainingError, match="--resume"):
+        train("per-hrl", settings, out, seed=3, episodes=4, method_config=TINY)
+    os.replace(resume_folder(out) / "checkpoint.pt", out / "checkpoint.pt")  # older layout
+    train("per-hrl", settings, out, seed=3, episodes=4, checkpoint_every=1,
+          method_config=TINY, resume=True)  # fmt: skip
+    assert json.loads((out / "config.json").read_text())["resumes"][0]["episode"] == 2
+    assert _rows(out / "train_episodes.csv") == _rows(whole / "train_episodes.csv")
+    assert not resume_folder(out).exists() and not (out / "checkpoint.pt").exists()
+
+
+def test_a_new_run_does_not_take_the_state_a_deleted_folder_left(tmp_path):
+    """A run folder deleted part-way leaves its resume state behind; a new run in the
+    same place starts from episode 0 (and asks for no --resume)."""
+    import shutil
+
+    settings, out = EnvSettings(scenario="cut-in"), tmp_path / "run"
+    with pytest.raises(_StoppedError):
+        train("per-hrl", settings, out, seed=4, episodes=3, checkpoint_every=1,
+              method_config=TINY, progress=_stop_after(2))  # fmt: skip
+    shutil.rmtree(out)
+    train("per-hrl", settings, out, seed=4, episodes=3, method_config=TINY)
+    assert "resumes" not in json.loads((out / "config.json").read_text())
+    assert [r["episode"] for r in _rows(out / "train_episodes.csv")] == ["0", "1", "2"]
+
+
+def test_a_packed_run_takes_its_resume_state_along(tmp_path):
+    """What the Ray backend ships to a worker: the run folder and, for a training job,
+    its resume state, which lands in the resume folder of the run where it is unpacked
+    (a checkpoint an older rampbench kept in the folder never travels)."""
+    from rampbench.backends import _pack, _unpack
+
+    here, there = tmp_path / "here", tmp_path / "there"
+    run = here / "runs" / "cut-in" / "per-hrl" / "seed0"
+    run.mkdir(parents=True)
+    (run / "train_episodes.csv").write_text("episode\n0\n")
+    (run / "checkpoint.pt").write_bytes(b"legacy")
+    resume_folder(run).mkdir(parents=True)
+    (resume_folder(run) / "checkpoint.pt").write_bytes(b"state")
+    _unpack(_pack(here, [run], resume=True), there)
+    moved = there / run.relative_to(here)
+    assert (moved / "train_episodes.csv").read_text() == "episode\n0\n"
+    assert (resume_folder(moved) / "checkpoint.pt").read_bytes() == b"state"
+    assert not (moved / "checkpoint.pt").exists() and not (there / ".resume").exists()
+    _unpack(_pack(here, [run]), tmp_path / "bare")  # a condition job's: the folder alone
+    assert not resume_folder(tmp_path / "bare" / run.relative_to(here)).exists()

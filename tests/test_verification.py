@@ -14,6 +14,7 @@ from rampbench.cli import app
 from rampbench.config import PROFILES, EnvSettings
 from rampbench.files import file_sha256
 from rampbench.runs import complete_runs
+from rampbench.training import resume_folder
 from rampbench.verification import (
     _kernels,
     keeps_weights,
@@ -70,13 +71,16 @@ def test_slim_keeps_the_first_seeds_weights_and_verify_restores_the_others(tmp_p
     seed0, seed1 = _batch(tmp_path)
     digest = recorded_digest(seed1)
     before = _report(tmp_path, tmp_path / "before")
-    assert (seed0 / "checkpoint.pt").exists() and (seed1 / "checkpoint.pt").exists()
     assert (seed0 / "last_policy.pt").exists()
+    # resume state a run of an older rampbench kept in its folder, and some left over
+    (seed1 / "checkpoint.pt").write_bytes(b"legacy")
+    resume_folder(seed0).mkdir(parents=True)
+    (resume_folder(seed0) / "checkpoint.pt").write_bytes(b"left over")
     slimmed, kept = slim_root(tmp_path, keep_seeds=1)
     assert slimmed == [seed0, seed1] and kept == []  # both runs' rows compressed
     assert (seed0 / "policy.pt").exists() and not (seed1 / "policy.pt").exists()
     # a finished run resumes nothing: its resume state goes, whatever its seed
-    assert not (seed0 / "checkpoint.pt").exists() and not (seed1 / "checkpoint.pt").exists()
+    assert not (seed1 / "checkpoint.pt").exists() and not resume_folder(seed0).exists()
     assert not (seed0 / "last_policy.pt").exists()  # unselected weights, never read again
     assert recorded_digest(seed1) == digest  # selection.json's
     for run in (seed0, seed1):
@@ -169,7 +173,7 @@ def test_slim_keeps_the_weights_a_condition_still_needs(tmp_path):
     slimmed, kept = slim_root(tmp_path, keep_seeds=1)
     assert slimmed == [seed0] and kept[0][0] == seed1 and "conditions to evaluate" in kept[0][1]
     assert (seed1 / "policy.pt").exists() and (seed1 / "train_episodes.csv").exists()
-    assert (seed1 / "checkpoint.pt").exists()
+    assert (seed1 / "last_policy.pt").exists()  # left as it is
 
 
 def test_a_digest_recorded_before_3f0a884_still_checks(tmp_path):

@@ -82,12 +82,12 @@ def slim(
         ),
     ] = None,
 ) -> None:
-    """Leave out the weights of the finished runs of seed KEEP_SEEDS and above, and of
-    the seeds whose weights would take a configuration past WEIGHTS_BUDGET_MB (their
-    sha256 stays in selection.json; ``rampbench verify --run`` checks a retraining
-    against it), delete every finished run's resume state (checkpoint.pt) and keep
-    every finished run's and reference's rows xz-compressed. A run with evaluations
-    still to make is left as it is."""
+    """Leave out the weights and evaluation traces of the finished runs of seed
+    KEEP_SEEDS and above, and of the seeds whose weights would take a configuration past
+    WEIGHTS_BUDGET_MB (their sha256 stays in selection.json; ``rampbench verify --run``
+    checks a retraining against it), delete every finished run's resume state and
+    unselected weights, and keep every finished run's and reference's rows
+    xz-compressed. A run with evaluations still to make is left as it is."""
     from rampbench.config import PROFILES
     from rampbench.verification import slim_root
 
