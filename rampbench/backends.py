@@ -133,7 +133,7 @@ RAY_HINT = "the Ray backend needs Ray: pip install 'rampbench[ray]'"
 # the resume state that a run trained by an older rampbench kept in its folder: never
 # shipped with the folder (a training job ships its state with ``resume``)
 _LEGACY_RESUME_FILES = ("checkpoint.pt", "best_policy.pt")
-# where a packed folder's resume state travels (``training.resume_folder`` at each end)
+# where a packed folder's resume state travels (``resume_state.resume_folder`` at each end)
 _RESUME_ARC = ".resume"
 
 
@@ -144,7 +144,7 @@ def _pack(root: Path, folders: list[Path], resume: bool = False) -> bytes:
     import io
     import tarfile
 
-    from rampbench.training import resume_folder
+    from rampbench.resume_state import resume_folder
 
     buf = io.BytesIO()
     with tarfile.open(fileobj=buf, mode="w:gz") as tar:
@@ -168,7 +168,7 @@ def _unpack(data: bytes, root: Path) -> None:
     import shutil
     import tarfile
 
-    from rampbench.training import resume_folder
+    from rampbench.resume_state import resume_folder
 
     root.mkdir(parents=True, exist_ok=True)
     with tarfile.open(fileobj=io.BytesIO(data), mode="r:gz") as tar:
@@ -199,7 +199,7 @@ def ray_task(job: Job, state: bytes) -> tuple[JobResult, bytes]:
     resume state (so an unfinished run resumes), returning its finished folders."""
     import tempfile
 
-    from rampbench.training import drop_resume_state
+    from rampbench.resume_state import drop_resume_state
 
     with tempfile.TemporaryDirectory(prefix="rampbench-") as scratch:
         root = Path(scratch)

@@ -7,7 +7,7 @@ Run folder (``docs/commands.md``): ``config.json`` (resolved config, versions, c
 end of training), ``selection.json`` (which weights, written last: the run is trained).
 The evaluation and ``DONE`` follow in :mod:`rampbench.runs`.
 
-Resume state lives outside the run folder, in :func:`resume_folder` (under
+Resume state lives outside the run folder (:mod:`rampbench.resume_state`, under
 ``$RAMPBENCH_RESUME_DIR``, by default the user's cache): ``checkpoint.pt`` (everything
 to resume: method state with replay and random states, the episode count; written
 atomically every ``checkpoint_every`` episodes and at the end) and ``best_policy.pt``
@@ -60,6 +60,7 @@ from rampbench.files import (
     write_json,
     write_text,
 )
+from rampbench.resume_state import drop_resume_state, resume_folder
 from rampbench.scenarios import ENV_IDS
 from rampbench.variants import method_overrides, resolve
 
@@ -116,41 +117,6 @@ class Curves:
 
     def close(self) -> None:
         self.writer.close()
-
-
-RESUME_DIR_ENV = "RAMPBENCH_RESUME_DIR"
-
-
-def resume_base() -> Path:
-    """``$RAMPBENCH_RESUME_DIR``, by default ``~/.cache/rampbench/resume``."""
-    base = os.environ.get(RESUME_DIR_ENV) or (
-        Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "rampbench" / "resume"
-    )
-    return Path(base).expanduser().resolve()
-
-
-def resume_folder(out: Path) -> Path:
-    """Where the run in ``out`` keeps its resume state until it is selected: the
-    :func:`resume_base` followed by the run folder's absolute path, so that a results
-    root holds only what its readers need while a grid is under way (a run folder moved
-    elsewhere before it is selected restarts its training)."""
-    run = out.resolve()
-    return resume_base() / run.relative_to(run.anchor)
-
-
-def drop_resume_state(out: Path) -> bool:
-    """Delete the resume state of the run in ``out`` (and the folders it leaves empty);
-    whether it had any."""
-    folder, base = resume_folder(out), resume_base()
-    had = folder.exists()
-    shutil.rmtree(folder, ignore_errors=True)
-    parent = folder.parent
-    while (
-        parent != base and base in parent.parents and parent.is_dir() and not any(parent.iterdir())
-    ):
-        parent.rmdir()
-        parent = parent.parent
-    return had
 
 
 def unfinished(out: Path) -> bool:

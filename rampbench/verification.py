@@ -221,14 +221,14 @@ def slim_root(
     """Keep a results root small: every finished run under ``root/runs`` (its
     evaluation and every named condition's made) keeps its training and evaluation rows
     xz-compressed (rows compressed before with gzip stay so), drops its resume state
-    (``training.resume_folder``: a PER-HRL run's checkpoint holds its full replay buffer,
+    (``resume_state.resume_folder``: a PER-HRL run's checkpoint holds its full replay buffer,
     some 470 MB, and a finished run resumes nothing) and its unselected weights, and
     leaves out its weights and its evaluation traces unless :func:`keeps_weights` (the
     weights' digest stays in ``selection.json``; a trace comes back from retrained
     weights and the seed); every finished reference evaluation keeps its rows
     compressed. The report and ``verify`` read every form. Returns (the runs slimmed,
     the runs kept as they are, with why)."""
-    from rampbench.training import drop_resume_state
+    from rampbench.resume_state import drop_resume_state
 
     slimmed: list[Path] = []
     kept: list[tuple[Path, str]] = []

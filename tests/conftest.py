@@ -12,7 +12,7 @@ import atexit  # noqa: E402
 import shutil  # noqa: E402
 import tempfile  # noqa: E402
 
-# the runs' resume state (training.resume_folder) in a folder of this test process's own,
+# the runs' resume state (resume_state.resume_folder) in a folder of this test process's own,
 # never in the user's cache; subprocesses inherit it
 os.environ["RAMPBENCH_RESUME_DIR"] = tempfile.mkdtemp(prefix="rampbench-resume-")
 atexit.register(shutil.rmtree, os.environ["RAMPBENCH_RESUME_DIR"], ignore_errors=True)

@@ -6,7 +6,8 @@ import pytest
 
 from rampbench.backends import run_local, run_ray
 from rampbench.jobs import ConditionJob, EvalJob, TrainJob, training_grid
-from rampbench.training import WALL_COLUMNS, resume_folder
+from rampbench.resume_state import resume_folder
+from rampbench.training import WALL_COLUMNS
 
 ray = pytest.importorskip("ray")
 

@@ -17,8 +17,8 @@ from typer.testing import CliRunner
 from rampbench.cli import app
 from rampbench.config import EnvSettings
 from rampbench.evaluation import EvaluationExistsError
+from rampbench.resume_state import resume_folder
 from rampbench.runs import complete_run, evaluate_run
-from rampbench.training import resume_folder
 
 
 def git_untracked(root) -> list[str]:

@@ -13,7 +13,8 @@ import pytest
 import torch
 
 from rampbench.config import EnvSettings
-from rampbench.training import WALL_COLUMNS, TrainingError, load_run, resume_folder, train
+from rampbench.resume_state import resume_folder
+from rampbench.training import WALL_COLUMNS, TrainingError, load_run, train
 
 TINY = {"learning_starts": 16, "batch_size": 8, "buffer_size": 2000, "train_every": 1,
         "target_update": 5, "hidden": 16, "gat_dim": 8}  # fmt: skip

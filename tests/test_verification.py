@@ -13,8 +13,8 @@ from typer.testing import CliRunner
 from rampbench.cli import app
 from rampbench.config import PROFILES, EnvSettings
 from rampbench.files import file_sha256
+from rampbench.resume_state import resume_folder
 from rampbench.runs import complete_runs
-from rampbench.training import resume_folder
 from rampbench.verification import (
     _kernels,
     keeps_weights,
